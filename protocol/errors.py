@@ -1,0 +1,25 @@
+"""The one error tree of the Morduc codec: every error names the input that was wrong."""
+
+
+class ProtocolError(ValueError):
+    """Anything on the wire that does not follow the Morduc protocol."""
+
+
+class ResourceError(ProtocolError):
+    """A request path outside the resource grammar (the server answers 404)."""
+
+
+class HeaderError(ProtocolError):
+    """A malformed ``Server: Morduc/...`` or ``Data: Laser/...`` header."""
+
+
+class LaserDataError(HeaderError):
+    """Laser data that is not exactly 181 non-negative integer samples."""
+
+
+class ReplyError(ProtocolError):
+    """A raw HTTP reply that cannot be framed or lacks a part its resource needs."""
+
+
+class TelegramError(ProtocolError):
+    """A SICK LMS200 serial telegram that cannot be built or decoded."""

@@ -1,0 +1,112 @@
+"""The three small interfaces every sensor and drive backend implements.
+
+A backend is context-managed and its ``close()`` is idempotent. ``read``/``step`` may block:
+the robot calls them from a worker thread, never on the event loop. To add a real base or
+sensor, subclass one of these and register a scheme in :mod:`server.sources.registry`.
+"""
+
+from __future__ import annotations
+
+import abc
+from dataclasses import dataclass
+from types import TracebackType
+from typing import Self
+
+import numpy as np
+import numpy.typing as npt
+
+from protocol.headers import LaserData
+from protocol.resources import Move
+
+
+@dataclass(frozen=True, slots=True)
+class CameraModel:
+    """A rectified stereo head: pinhole intrinsics of one eye (pixels) and the baseline."""
+
+    width: int
+    height: int
+    fx: float
+    fy: float
+    cx: float
+    cy: float
+    baseline_mm: float
+
+
+@dataclass(frozen=True, slots=True)
+class StereoFrame:
+    """One capture: left and right eye side by side, BGR ``uint8`` of shape (H, 2W, 3)."""
+
+    image: npt.NDArray[np.uint8]
+    stamp: float
+    """``time.monotonic()`` when the frame was taken."""
+
+
+@dataclass(frozen=True, slots=True)
+class LaserReading:
+    """One scan in the Morduc form and when it was taken (``time.monotonic()``)."""
+
+    laser: LaserData
+    stamp: float
+
+
+@dataclass(frozen=True, slots=True)
+class DriveState:
+    """What the drive knows: the odometry pose and the bumper bitmask pressed now."""
+
+    x_mm: float
+    y_mm: float
+    theta_deg: float
+    collisions: int
+
+
+class Source(abc.ABC):
+    """Common life cycle: open on construction, ``close()`` idempotent, context-managed."""
+
+    name: str = "source"
+
+    def close(self) -> None:  # noqa: B027 - most backends have nothing to release
+        """Release the device; calling it twice is harmless."""
+
+    def __enter__(self) -> Self:
+        return self
+
+    def __exit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        tb: TracebackType | None,
+    ) -> None:
+        self.close()
+
+
+class CameraSource(Source):
+    """A stereo camera. ``read`` blocks until the next frame; raises ``DeviceError``."""
+
+    @abc.abstractmethod
+    def read(self) -> StereoFrame:
+        """Capture the next side-by-side frame."""
+
+    @property
+    def model(self) -> CameraModel | None:
+        """The camera's intrinsics and baseline where known."""
+        return None
+
+
+class LaserSource(Source):
+    """A planar range sensor in the Morduc form (181 one-degree bearings, mm)."""
+
+    @abc.abstractmethod
+    def read(self) -> LaserReading | None:
+        """The latest scan, or ``None`` when none has arrived yet."""
+
+
+class DriveSource(Source):
+    """The robot's base: one step per call, and its odometry."""
+
+    @abc.abstractmethod
+    def step(self, move: Move) -> DriveState:
+        """Make one step (blocking until it ends) and return the state after it."""
+
+    @abc.abstractmethod
+    def state(self) -> DriveState:
+        """The current odometry pose and bumpers."""
