@@ -45,18 +45,14 @@ class Parts:
     odometry: bool
 
 
-# Thesis table 4.2: "ServerMethodName URLresource LsrMap Img LsrData Odometry".
+# Thesis table 4.2, in its column order: laser map, image, laser data, odometry.
 _PARTS: dict[tuple[Service, Extension], Parts] = {
-    (Service.STEREO, Extension.JPG): Parts(laser_map=False, image=True, laser_data=False, odometry=True),
-    (Service.LASER, Extension.JPG): Parts(laser_map=True, image=False, laser_data=False, odometry=True),
-    (Service.LASERIMG, Extension.JPG): Parts(laser_map=True, image=True, laser_data=False, odometry=True),
-    (Service.LASER, Extension.TXT): Parts(laser_map=False, image=False, laser_data=True, odometry=False),
-    (Service.DATILASERANDIMG, Extension.JPG): Parts(
-        laser_map=False, image=True, laser_data=True, odometry=True
-    ),
-    (Service.STEREOLASER, Extension.TXT): Parts(
-        laser_map=False, image=False, laser_data=True, odometry=False
-    ),
+    (Service.STEREO, Extension.JPG): Parts(False, True, False, True),
+    (Service.LASER, Extension.JPG): Parts(True, False, False, True),
+    (Service.LASERIMG, Extension.JPG): Parts(True, True, False, True),
+    (Service.LASER, Extension.TXT): Parts(False, False, True, False),
+    (Service.DATILASERANDIMG, Extension.JPG): Parts(False, True, True, True),
+    (Service.STEREOLASER, Extension.TXT): Parts(False, False, True, False),
 }
 
 VALID_FORMS = (
@@ -119,19 +115,18 @@ def parse_resource(path: str) -> Resource:
     match = _RESOURCE.fullmatch(path)
     if match is None:
         raise ResourceError(f"illegal resource {path!r}; {VALID_FORMS}")
-    words = {k: (v.lower() if v else None) for k, v in match.groupdict().items()}
     try:
-        service = Service(words["service"])
+        service = Service(match["service"].lower())
     except ValueError:
         raise ResourceError(f"unknown service {match['service']!r}; {VALID_FORMS}") from None
     move = None
-    if words["move"] is not None:
+    if match["move"] is not None:
         try:
-            move = Move(words["move"])
+            move = Move(match["move"].lower())
         except ValueError:
             raise ResourceError(f"unknown move {match['move']!r}; {VALID_FORMS}") from None
     try:
-        extension = Extension(words["ext"])
+        extension = Extension(match["ext"].lower())
     except ValueError:
         raise ResourceError(f"unknown extension {match['ext']!r}; {VALID_FORMS}") from None
     return Resource(service, move, extension)
