@@ -225,15 +225,13 @@ class ReplyReader:
         """
         buffer = self._buffer
         if not buffer:
-            if self._eof:
-                return None
             return None
+        if not buffer.startswith(b"HTTP/"[: len(buffer)]):
+            raise ReplyError(f"not an HTTP reply: starts {bytes(buffer[:16])!r}")
         head_end, sep_len = _find_head_end(buffer)
         if head_end < 0:
             if len(buffer) > self._max_header:
                 raise ReplyError(f"reply header longer than {self._max_header} bytes")
-            if not buffer.startswith(b"HTTP/"[: len(buffer)]):
-                raise ReplyError(f"not an HTTP reply: starts {bytes(buffer[:16])!r}")
             if self._eof:
                 raise ReplyError(f"reply header cut short after {len(buffer)} bytes")
             return None
