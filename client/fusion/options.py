@@ -1,0 +1,134 @@
+"""The fusion's settings: every option of the thesis's AR4MORDUC application (chapter 5).
+
+One frozen pydantic model, readable from a TOML file or built from command-line flags.
+"""
+
+from __future__ import annotations
+
+import enum
+from typing import Self
+
+from pydantic import BaseModel, ConfigDict, Field, model_validator
+
+from protocol.headers import LASER_SAMPLES
+
+AHEAD_BEARING = LASER_SAMPLES // 2
+"""The laser bearing straight ahead of the robot, in degrees (LMS200 convention)."""
+
+
+class Mode(enum.StrEnum):
+    """The thesis's three teleguiding modes (section 5.8)."""
+
+    COLORS_AND_LINES = "colors+lines"
+    LINES = "lines"
+    COLORS = "colors"
+
+    @property
+    def colors(self) -> bool:
+        """Whether this mode colours the obstacles' edges and surfaces."""
+        return self is not Mode.LINES
+
+    @property
+    def lines(self) -> bool:
+        """Whether this mode draws lines and distance labels towards the obstacles."""
+        return self is not Mode.COLORS
+
+
+class Eye(enum.StrEnum):
+    """Which camera of the stereo head is augmented (thesis 4.2: one eye, or both)."""
+
+    LEFT = "left"
+    RIGHT = "right"
+    BOTH = "both"
+
+
+class FusionOptions(BaseModel):
+    """The laser-on-video fusion's parameters, each with its meaning in the thesis.
+
+    Distances are millimetres, sizes pixels of one eye's image, angles degrees.
+    """
+
+    model_config = ConfigDict(frozen=True, extra="forbid")
+
+    # Edge Detection Options (thesis 4.3, 5.7): OpenCV's Canny, then a dilation.
+    canny_low_threshold: float = Field(
+        50.0, ge=0, description="Canny hysteresis: the gradient an edge may fall to (threshold1)"
+    )
+    canny_high_threshold: float = Field(
+        150.0, ge=0, description="Canny hysteresis: the gradient an edge must reach (threshold2)"
+    )
+    canny_aperture: int = Field(3, description="Sobel aperture of Canny: 3, 5 or 7")
+    edge_dilation: int = Field(
+        1, ge=0, le=10, description="3x3 dilations of the edge image that thicken the edges"
+    )
+
+    # Laser Options (thesis 5.4): the colour scale of figure 4.7.
+    min_laser_dist_mm: int = Field(
+        200, ge=0, description="MIN LASER DIST: a NEAR OBJECT at or under it is pure red"
+    )
+    max_laser_dist_mm: int = Field(
+        4000, gt=0, description="MAX LASER DIST: a FAR OBJECT at or beyond it has no red"
+    )
+    laser_disparity: float = Field(
+        1.0, gt=0, description="Laser Disparity: GREEN = 255 - RED / disparity"
+    )
+
+    # Laser Map Alignment (thesis 5.6): the bearings the camera sees, and the map's alpha.
+    laser_left_deg: int = Field(
+        30, ge=0, le=AHEAD_BEARING, description="Lft Laser: degrees kept left of bearing 90"
+    )
+    laser_right_deg: int = Field(
+        30, ge=0, le=AHEAD_BEARING, description="Rgt Laser: degrees kept right of bearing 90"
+    )
+    alpha: float = Field(
+        1.0, ge=0, le=1, description="Alpha of the laser colour map added onto the pixels"
+    )
+
+    # Teleguide Options (thesis 5.5) and the surface height (thesis 4.5).
+    map_top_px: int = Field(
+        0, ge=0, description="Space from the top of the image to the colour map, in pixels"
+    )
+    object_threshold_mm: int = Field(
+        300, gt=0, description="Threshold for different-object recognition between lines"
+    )
+    max_line_dist_mm: int = Field(
+        2500, ge=0, description="MAX distance for lines: only obstacles this near get lines"
+    )
+    surface_height_px: int = Field(
+        40, ge=0, description="Height of the coloured obstacle surface above its base edge"
+    )
+
+    # Teleguiding Modes (thesis 5.8) and the eye (thesis 4.2).
+    mode: Mode = Field(Mode.COLORS_AND_LINES, description="colors+lines, lines or colors")
+    eye: Eye = Field(Eye.LEFT, description="the eye augmented: left, right or both")
+
+    @model_validator(mode="after")
+    def _check_ranges(self) -> Self:
+        if self.canny_aperture not in (3, 5, 7):
+            raise ValueError(f"canny_aperture must be 3, 5 or 7, got {self.canny_aperture}")
+        if self.canny_low_threshold > self.canny_high_threshold:
+            raise ValueError(
+                f"canny_low_threshold {self.canny_low_threshold:g} is above "
+                f"canny_high_threshold {self.canny_high_threshold:g}"
+            )
+        if self.min_laser_dist_mm >= self.max_laser_dist_mm:
+            raise ValueError(
+                f"min_laser_dist_mm {self.min_laser_dist_mm} must be below "
+                f"max_laser_dist_mm {self.max_laser_dist_mm}"
+            )
+        return self
+
+    @property
+    def kept_bearings(self) -> int:
+        """How many laser bearings the colour map spreads over the image width."""
+        return self.laser_left_deg + self.laser_right_deg + 1
+
+    @property
+    def leftmost_bearing(self) -> int:
+        """The bearing at the image's left edge (laser index 0 is the robot's right)."""
+        return AHEAD_BEARING + self.laser_left_deg
+
+    @property
+    def distance_step_mm(self) -> float:
+        """The distance one step of RED stands for: the colour's quantisation."""
+        return (self.max_laser_dist_mm - self.min_laser_dist_mm) / 255.0

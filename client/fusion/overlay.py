@@ -1,0 +1,419 @@
+"""The fusion algorithm of the thesis (4.5): laser colours, surfaces, lines and distances.
+
+Scanning the edge image from the bottom, the lowest edge pixel of each column is the base
+of the obstacle that column sees. Edge pixels take the colour map's colour at their column,
+added (saturating, scaled by alpha) to the red and green of the original pixels; the
+obstacle's surface is filled from its base up to the set height. Lines run from the robot's
+centre (the bottom middle of the image) to the base of each strip's obstacle, coloured like
+it, grouped into objects where neighbouring distances differ by less than the threshold; each
+group is labelled with its distance recovered from the colour by the inverse formula.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import cv2
+import numpy as np
+import numpy.typing as npt
+
+from client.fusion.colormap import LaserColourMap, laser_array, laser_colour_map, red_to_distance
+from client.fusion.edges import Image, check_image, detect_edges, split_stereo
+from client.fusion.options import Eye, FusionOptions
+
+LABEL_FONT = cv2.FONT_HERSHEY_SIMPLEX
+LABEL_SCALE = 0.4
+LABEL_GAP_PX = 4
+"""Space between a group's line end and the bottom of its label."""
+
+
+@dataclass(frozen=True, slots=True)
+class ObstacleLine:
+    """One line from the robot's centre to the base of the obstacle seen in one strip.
+
+    ``column``/``row`` is the end pixel; ``red``/``green`` the strip's colour; ``laser_mm``
+    the raw sample and ``distance_mm`` the distance recovered from ``red``.
+    """
+
+    strip: int
+    bearing: int
+    column: int
+    row: int
+    red: int
+    green: int
+    laser_mm: int
+    distance_mm: float
+
+
+@dataclass(frozen=True, slots=True)
+class ObstacleGroup:
+    """Neighbouring lines towards one object, with the label drawn at its end."""
+
+    lines: tuple[ObstacleLine, ...]
+    distance_mm: float
+    """The nearest distance of the group, recovered from its reddest line's colour."""
+    label: str
+    label_origin: tuple[int, int]
+    """Bottom-left corner of the label text, (x, y) pixels."""
+
+    @property
+    def bearings(self) -> tuple[int, int]:
+        """The group's bearings from its left end to its right end."""
+        return self.lines[0].bearing, self.lines[-1].bearing
+
+    def to_dict(self) -> dict[str, Any]:
+        """A JSON-ready summary."""
+        left, right = self.bearings
+        return {
+            "bearings_deg": [left, right],
+            "lines": len(self.lines),
+            "distance_mm": round(self.distance_mm, 1),
+            "laser_min_mm": min(line.laser_mm for line in self.lines),
+            "label": self.label,
+        }
+
+
+@dataclass(frozen=True, slots=True)
+class FusedEye:
+    """One augmented eye and what the fusion found in it."""
+
+    image: Image
+    """(H, W, 3) uint8 BGR: the augmented image."""
+    edges: Image
+    """(H, W) uint8: the dilated Canny edges the fusion used."""
+    colour_map: LaserColourMap
+    groups: tuple[ObstacleGroup, ...]
+
+
+@dataclass(frozen=True, slots=True)
+class FusedFrame:
+    """The augmented frame: one eye, or both side by side (``--eye both``)."""
+
+    image: Image
+    eyes: tuple[FusedEye, ...]
+
+
+def robot_centre(height: int, width: int) -> tuple[int, int]:
+    """Where the robot is in the image: the bottom middle pixel, (x, y)."""
+    return width // 2, height - 1
+
+
+def obstacle_bases(
+    edges: Image, map_top_px: int = 0
+) -> tuple[npt.NDArray[np.int64], npt.NDArray[np.bool_]]:
+    """Scan the edge image from the bottom: the lowest edge pixel of each column.
+
+    Parameters
+    ----------
+    edges : (H, W) uint8
+        Non-zero on an edge.
+    map_top_px : int
+        Rows above it are outside the colour map and ignored.
+
+    Returns
+    -------
+    base_row : (W,) int64
+        Row of the lowest edge pixel of each column, -1 where there is none.
+    found : (W,) bool
+        Whether the column has an edge pixel at or below ``map_top_px``.
+    """
+    check_image(edges, "edges", channels=None)
+    height = edges.shape[0]
+    region = edges[min(map_top_px, height) :][::-1] != 0
+    if region.shape[0] == 0:
+        empty = np.zeros(edges.shape[1], dtype=bool)
+        return np.full(edges.shape[1], -1, dtype=np.int64), empty
+    found = region.any(axis=0)
+    base_row = (height - 1) - region.argmax(axis=0).astype(np.int64)
+    base_row[~found] = -1
+    return base_row, found
+
+
+def colour_mask(
+    edges: Image,
+    base_row: npt.NDArray[np.int64],
+    colour_map: LaserColourMap,
+    options: FusionOptions,
+) -> npt.NDArray[np.bool_]:
+    """The pixels the colour map is added to: edge pixels and the obstacles' surfaces.
+
+    Only columns whose strip has a laser return, only rows from ``map_top_px`` down. A
+    surface runs from the column's base edge pixel up ``surface_height_px`` rows.
+
+    Returns
+    -------
+    mask : (H, W) bool
+    """
+    height = edges.shape[0]
+    rows = np.arange(height, dtype=np.int64)[:, None]
+    in_map = rows >= options.map_top_px
+    edge_pixels = (edges != 0) & in_map
+    surface = (
+        (rows <= base_row)
+        & (rows > base_row - options.surface_height_px)
+        & in_map
+        & (base_row >= 0)
+    )
+    mask: npt.NDArray[np.bool_] = (edge_pixels | surface) & colour_map.valid
+    return mask
+
+
+def added_colours(colour_map: LaserColourMap, alpha: float) -> npt.NDArray[np.uint8]:
+    """The BGR added at each column: the map's red and green scaled by ``alpha``, half up.
+
+    Returns
+    -------
+    colours : (W, 3) uint8
+    """
+    colours = np.zeros((colour_map.width, 3), dtype=np.uint8)
+    colours[:, 1] = np.floor(colour_map.green * alpha + 0.5).astype(np.uint8)
+    colours[:, 2] = np.floor(colour_map.red * alpha + 0.5).astype(np.uint8)
+    return colours
+
+
+def add_colours(
+    eye: Image, mask: npt.NDArray[np.bool_], colour_map: LaserColourMap, alpha: float
+) -> Image:
+    """Add (saturating, not replacing) the map's red and green to the masked pixels.
+
+    Returns a new (H, W, 3) uint8 image; ``eye`` is not modified.
+    """
+    check_image(eye, "eye")
+    if mask.shape != eye.shape[:2] or mask.dtype != np.bool_:
+        raise ValueError(
+            f"mask must be bool of shape {eye.shape[:2]}, got {mask.dtype} {mask.shape}"
+        )
+    layer = np.empty_like(eye)
+    layer[:] = added_colours(colour_map, alpha)
+    out = np.array(eye, copy=True, order="C")
+    cv2.add(eye, layer, dst=out, mask=mask.view(np.uint8))
+    return out
+
+
+def obstacle_lines(
+    base_row: npt.NDArray[np.int64],
+    found: npt.NDArray[np.bool_],
+    colour_map: LaserColourMap,
+    options: FusionOptions,
+) -> list[ObstacleLine]:
+    """One line per strip whose obstacle is within ``max_line_dist_mm``, left to right.
+
+    A strip's line ends at its lowest base edge pixel (the leftmost one on a tie); strips
+    without a return or without an edge get none.
+    """
+    width = colour_map.width
+    strips = options.kept_bearings
+    columns = np.arange(width, dtype=np.int64)
+    eligible = found & colour_map.valid
+    key = np.where(eligible, base_row * width + (width - 1 - columns), -1)
+    starts = np.searchsorted(colour_map.strip, np.arange(strips))
+    best = np.maximum.reduceat(key, starts)
+    red = colour_map.red[starts]
+    distance = red_to_distance(red, options.min_laser_dist_mm, options.max_laser_dist_mm)
+    chosen = np.flatnonzero((best >= 0) & (distance <= options.max_line_dist_mm))
+    lines = []
+    for strip in chosen.tolist():
+        column = width - 1 - int(best[strip] % width)
+        lines.append(
+            ObstacleLine(
+                strip=strip,
+                bearing=int(colour_map.bearing[column]),
+                column=column,
+                row=int(best[strip] // width),
+                red=int(red[strip]),
+                green=int(colour_map.green[column]),
+                laser_mm=int(colour_map.distance_mm[column]),
+                distance_mm=float(distance[strip]),
+            )
+        )
+    return lines
+
+
+def group_lines(
+    lines: list[ObstacleLine], image_shape: tuple[int, int], options: FusionOptions
+) -> tuple[ObstacleGroup, ...]:
+    """Group lines of neighbouring strips into objects and place each group's label.
+
+    Two neighbouring lines belong to the same object when their distances differ by less
+    than ``object_threshold_mm``; a strip without a line separates objects. The label is
+    the group's nearest distance, at the end of its middle line.
+    """
+    height, width = image_shape
+    groups: list[ObstacleGroup] = []
+    run: list[ObstacleLine] = []
+    for line in lines:
+        if run and (
+            line.strip != run[-1].strip + 1
+            or abs(line.distance_mm - run[-1].distance_mm) >= options.object_threshold_mm
+        ):
+            groups.append(_group(run, height, width))
+            run = []
+        run.append(line)
+    if run:
+        groups.append(_group(run, height, width))
+    return tuple(groups)
+
+
+def distance_label(distance_mm: float) -> str:
+    """The label text of a distance: whole millimetres."""
+    return f"{int(np.floor(distance_mm + 0.5))} mm"
+
+
+def _group(run: list[ObstacleLine], height: int, width: int) -> ObstacleGroup:
+    distance = min(line.distance_mm for line in run)
+    label = distance_label(distance)
+    (text_w, text_h), _ = cv2.getTextSize(label, LABEL_FONT, LABEL_SCALE, 1)
+    end = run[len(run) // 2]
+    x = min(max(end.column - text_w // 2, 0), max(width - text_w, 0))
+    y = min(max(end.row - LABEL_GAP_PX, text_h), height - 1)
+    return ObstacleGroup(tuple(run), distance, label, (x, y))
+
+
+def line_pixels(
+    lines: list[ObstacleLine], height: int, width: int
+) -> tuple[npt.NDArray[np.int64], npt.NDArray[np.int64], npt.NDArray[np.int64]]:
+    """Rasterise every line from the robot's centre: rows, columns and the line index.
+
+    A line of ``n = max(|dx|, |dy|)`` steps has the points ``t = 0..n`` at
+    ``centre + round(t * (dx, dy) / n)`` (half up), in integer arithmetic.
+    """
+    x0, y0 = robot_centre(height, width)
+    if not lines:
+        empty = np.zeros(0, dtype=np.int64)
+        return empty, empty, empty
+    ends = np.array([(line.column, line.row) for line in lines], dtype=np.int64)
+    dx = ends[:, 0] - x0
+    dy = ends[:, 1] - y0
+    steps = np.maximum(np.abs(dx), np.abs(dy))
+    counts = steps + 1
+    which = np.repeat(np.arange(len(lines), dtype=np.int64), counts)
+    t = np.arange(int(counts.sum()), dtype=np.int64) - np.repeat(np.cumsum(counts) - counts, counts)
+    n = np.maximum(steps, 1)[which]
+    cols = x0 + (2 * dx[which] * t + n) // (2 * n)
+    rows = y0 + (2 * dy[which] * t + n) // (2 * n)
+    return rows, cols, which
+
+
+def draw_lines(image: Image, lines: list[ObstacleLine], strips: int) -> Image:
+    """Draw the lines opaque in their obstacles' colours; returns a new image.
+
+    Where lines cross, the nearer obstacle's (redder) line wins, then the higher strip.
+    """
+    out = image.copy()
+    height, width = image.shape[:2]
+    rows, cols, which = line_pixels(lines, height, width)
+    if which.size == 0:
+        return out
+    reds = np.array([line.red for line in lines], dtype=np.int64)
+    greens = np.array([line.green for line in lines], dtype=np.uint8)
+    line_strips = np.array([line.strip for line in lines], dtype=np.int64)
+    priority = np.full(height * width, -1, dtype=np.int64)
+    np.maximum.at(priority, rows * width + cols, (reds * strips + line_strips)[which])
+    hit = np.flatnonzero(priority >= 0)
+    winner = priority[hit]
+    # Map each winning (red, strip) key back to its line's colour.
+    order = np.argsort(reds * strips + line_strips)
+    keys = (reds * strips + line_strips)[order]
+    index = order[np.searchsorted(keys, winner)]
+    flat = out.reshape(-1, 3)
+    flat[hit, 0] = 0
+    flat[hit, 1] = greens[index]
+    flat[hit, 2] = reds[index].astype(np.uint8)
+    return out
+
+
+def draw_labels(image: Image, groups: tuple[ObstacleGroup, ...]) -> Image:
+    """Write each group's distance at its end: black outline, the group's colour inside."""
+    out = image.copy()
+    for group in groups:
+        nearest = max(group.lines, key=lambda line: line.red)
+        colour = (0, nearest.green, nearest.red)
+        cv2.putText(
+            out, group.label, group.label_origin, LABEL_FONT, LABEL_SCALE, (0, 0, 0), 3, cv2.LINE_AA
+        )
+        cv2.putText(
+            out, group.label, group.label_origin, LABEL_FONT, LABEL_SCALE, colour, 1, cv2.LINE_AA
+        )
+    return out
+
+
+def fuse_eye(
+    eye: Image, laser_scan: Any, options: FusionOptions, edges: Image | None = None
+) -> FusedEye:
+    """Fuse a laser scan onto one camera image.
+
+    Parameters
+    ----------
+    eye : (H, W, 3) uint8 BGR
+        One camera image; not modified.
+    laser_scan : (181,) int
+        Laser samples in mm, index = bearing (0 = robot's right); 8183..8191 no return.
+    options : FusionOptions
+        The thesis's parameters; ``options.mode`` chooses colours, lines or both.
+    edges : (H, W) uint8, optional
+        A precomputed edge image; by default Canny and dilation with ``options``.
+
+    Returns
+    -------
+    FusedEye
+        The augmented (H, W, 3) uint8 image, the edges, the colour map and the groups.
+    """
+    check_image(eye, "eye")
+    samples = laser_array(laser_scan)
+    height, width = eye.shape[:2]
+    if edges is None:
+        edges = detect_edges(
+            eye,
+            options.canny_low_threshold,
+            options.canny_high_threshold,
+            options.canny_aperture,
+            options.edge_dilation,
+        )
+    else:
+        check_image(edges, "edges", channels=None)
+        if edges.shape != (height, width):
+            raise ValueError(f"edges has shape {edges.shape}, expected {(height, width)}")
+    colour_map = laser_colour_map(samples, width, options)
+    base_row, found = obstacle_bases(edges, options.map_top_px)
+    image = np.ascontiguousarray(eye)
+    if options.mode.colors:
+        mask = colour_mask(edges, base_row, colour_map, options)
+        image = add_colours(image, mask, colour_map, options.alpha)
+    lines = obstacle_lines(base_row, found, colour_map, options)
+    groups = group_lines(lines, (height, width), options)
+    if options.mode.lines:
+        image = draw_labels(draw_lines(image, lines, options.kept_bearings), groups)
+    elif image is eye:
+        image = eye.copy()
+    return FusedEye(image, edges, colour_map, groups)
+
+
+def fuse_stereo(stereo_pair: Image, laser_scan: Any, options: FusionOptions) -> FusedFrame:
+    """Split a stereo frame and fuse the laser onto the eye ``options.eye`` chooses.
+
+    Parameters
+    ----------
+    stereo_pair : (H, 2W, 3) uint8 BGR
+        Left and right eyes side by side; not modified.
+    laser_scan : (181,) int
+        Laser samples in mm.
+    options : FusionOptions
+
+    Returns
+    -------
+    FusedFrame
+        ``image`` is (H, W, 3) for one eye, (H, 2W, 3) with both eyes augmented side by
+        side for ``Eye.BOTH``.
+    """
+    left, right = split_stereo(stereo_pair)
+    fused: tuple[FusedEye, ...]
+    if options.eye is Eye.LEFT:
+        fused = (fuse_eye(left, laser_scan, options),)
+    elif options.eye is Eye.RIGHT:
+        fused = (fuse_eye(right, laser_scan, options),)
+    else:
+        fused = (fuse_eye(left, laser_scan, options), fuse_eye(right, laser_scan, options))
+    if len(fused) == 1:
+        return FusedFrame(fused[0].image, fused)
+    return FusedFrame(np.hstack([eye.image for eye in fused]), fused)
