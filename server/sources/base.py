@@ -59,7 +59,7 @@ class DriveState:
     collisions: int
 
 
-class Source(abc.ABC):
+class Source(abc.ABC):  # noqa: B024 - a life cycle, not an interface of its own
     """Common life cycle: open on construction, ``close()`` idempotent, context-managed."""
 
     name: str = "source"

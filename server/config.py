@@ -1,0 +1,114 @@
+"""The server's one settings model: defaults < ``--config FILE.toml`` < ``MORDUC_*`` < flags."""
+
+from __future__ import annotations
+
+import ipaddress
+from pathlib import Path
+from typing import Any, Literal
+
+from pydantic import Field, ValidationError, field_validator
+from pydantic_settings import (
+    BaseSettings,
+    PydanticBaseSettingsSource,
+    SettingsConfigDict,
+    TomlConfigSettingsSource,
+)
+
+ScanMethod = Literal["max", "min", "mean", "median"]
+
+
+class ServerSettings(BaseSettings):
+    """Everything ``morduc-server`` can be told. Each field is a flag, an env var and a key."""
+
+    model_config = SettingsConfigDict(env_prefix="MORDUC_", extra="forbid", frozen=True)
+
+    host: str = Field("127.0.0.1", description="address to bind (default loopback only)")
+    port: int = Field(8080, ge=0, le=65535, description="TCP port (0 = any free port)")
+    camera: str = Field(
+        "sim", description="camera source: sim | v4l2:N | v4l2:N,M | file:PATH (video or glob)"
+    )
+    laser: str = Field(
+        "sim",
+        description="laser source: sim | lms200:<pyserial URL> | stereo | both[:PRIMARY] | "
+        "fused[:PRIMARY] (PRIMARY = sim or lms200:URL, default sim)",
+    )
+    drive: str = Field("sim", description="drive source: sim")
+    scene: str = Field("lab", description="simulator scene: a built-in name or a .toml path")
+    seed: int = Field(0, description="simulator noise seed")
+    fps: float = Field(30.0, gt=0, le=240, description="camera frame rate to capture at")
+    width: int = Field(640, ge=16, le=4096, description="simulated camera width per eye (px)")
+    height: int = Field(480, ge=16, le=4096, description="simulated camera height (px)")
+    baseline_mm: float = Field(120.0, ge=50, le=200, description="simulated stereo baseline")
+    step_mm: float = Field(100.0, gt=0, le=2000, description="length of one fow/bak step")
+    step_deg: float = Field(10.0, gt=0, le=180, description="angle of one lft/rgh step")
+    jpeg_quality: int = Field(80, ge=10, le=100, description="JPEG quality of every image")
+    laser_max_age_ms: float = Field(
+        500.0, gt=0, description="a laser scan older than this is reported stale"
+    )
+    scan_row: int | None = Field(None, ge=0, description="image row of the stereo scan")
+    scan_method: ScanMethod = Field("median", description="stereo scan reducer")
+    calib: Path | None = Field(None, description="stereo calibration file for real cameras")
+    safety_stop_mm: float = Field(
+        300.0, ge=0, description="refuse a forward step with an obstacle this near in the path"
+    )
+    allow_move: str = Field(
+        "127.0.0.0/8,::1", description="clients allowed to move the robot: CIDR,CIDR,..."
+    )
+    move_token: str | None = Field(
+        None, description="when set, moves need header X-Morduc-Token or query token="
+    )
+    move_rate: float = Field(10.0, gt=0, description="moves per second allowed per client")
+
+    @field_validator("allow_move")
+    @classmethod
+    def _cidrs(cls, value: str) -> str:
+        for part in value.split(","):
+            if part.strip():
+                ipaddress.ip_network(part.strip(), strict=False)
+        return value
+
+    def allowed_networks(self) -> list[ipaddress.IPv4Network | ipaddress.IPv6Network]:
+        """The parsed ``allow_move`` networks."""
+        return [
+            ipaddress.ip_network(p.strip(), strict=False)
+            for p in self.allow_move.split(",")
+            if p.strip()
+        ]
+
+
+class SettingsError(ValueError):
+    """A bad setting; the message is one line naming the setting and the value."""
+
+
+def load_settings(config_file: Path | None = None, **flags: Any) -> ServerSettings:
+    """Settings from defaults, then the TOML file, then ``MORDUC_*``, then ``flags``."""
+    if config_file is not None and not config_file.is_file():
+        raise SettingsError(f"config file {str(config_file)!r} not found")
+
+    class _Settings(ServerSettings):
+        @classmethod
+        def settings_customise_sources(
+            cls,
+            settings_cls: type[BaseSettings],
+            init_settings: PydanticBaseSettingsSource,
+            env_settings: PydanticBaseSettingsSource,
+            dotenv_settings: PydanticBaseSettingsSource,
+            file_secret_settings: PydanticBaseSettingsSource,
+        ) -> tuple[PydanticBaseSettingsSource, ...]:
+            sources: list[PydanticBaseSettingsSource] = [init_settings, env_settings]
+            if config_file is not None:
+                sources.append(TomlConfigSettingsSource(settings_cls, toml_file=config_file))
+            return tuple(sources)
+
+    given = {k: v for k, v in flags.items() if v is not None}
+    try:
+        settings = _Settings(**given)
+    except ValidationError as err:
+        first = err.errors()[0]
+        where = ".".join(str(p) for p in first["loc"]) or "settings"
+        raise SettingsError(
+            f"bad setting {where}={first.get('input')!r}: {first['msg']}"
+        ) from err
+    except ValueError as err:  # a TOML file that does not parse
+        raise SettingsError(f"config file {config_file}: {err}") from err
+    return ServerSettings.model_construct(**settings.model_dump())

@@ -1,0 +1,105 @@
+"""Images the server draws: the top-down laser map and the ``laserimg`` composition."""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+import numpy.typing as npt
+
+from protocol.headers import BEYOND_MAX, LASER_SAMPLES, LaserData
+
+MAP_RANGE_MM = float(BEYOND_MAX)
+"""The map's radius in the world: the LMS200's 8.183 m."""
+_BEARINGS = np.radians(np.arange(LASER_SAMPLES, dtype=np.float64))
+_BACKGROUND = (24, 24, 24)
+_FREE = (40, 70, 40)
+_RING = (90, 90, 90)
+_RETURN = (0, 0, 255)
+_ROBOT = (255, 200, 0)
+
+
+def _check_eye(image: npt.NDArray[np.uint8], name: str) -> None:
+    if image.dtype != np.uint8 or image.ndim != 3 or image.shape[2] != 3:
+        raise ValueError(f"{name} must be a BGR uint8 array (H, W, 3), got {image.shape}")
+
+
+def laser_map(laser: LaserData, width: int, height: int) -> npt.NDArray[np.uint8]:
+    """The top-down laser map: robot at bottom centre, the 181 returns, 1 m range rings.
+
+    Parameters
+    ----------
+    laser : the 181 samples; no-return codes are drawn as free space to the map's edge.
+    width, height : size of the map in pixels.
+
+    Returns
+    -------
+    BGR uint8 array of shape (height, width, 3).
+    """
+    if width < 8 or height < 8:
+        raise ValueError(f"laser map must be at least 8x8 pixels, got {width}x{height}")
+    image = np.full((height, width, 3), _BACKGROUND, dtype=np.uint8)
+    radius_px = min(width / 2.0, float(height - 4))
+    scale = radius_px / MAP_RANGE_MM
+    origin = np.array([width / 2.0, height - 2.0])
+    ranges = laser.ranges_mm()
+    valid = ~np.isnan(ranges)
+    reach = np.where(valid, ranges, MAP_RANGE_MM)
+    # bearing 0 = right (+x in the image), 90 = ahead (up), 180 = left
+    points = np.stack(
+        [
+            origin[0] + np.cos(_BEARINGS) * reach * scale,
+            origin[1] - np.sin(_BEARINGS) * reach * scale,
+        ],
+        axis=1,
+    )
+    polygon = np.vstack([origin, points]).round().astype(np.int32)
+    cv2.fillPoly(image, [polygon], _FREE)
+    for metres in range(1, int(MAP_RANGE_MM // 1000) + 1):
+        axes = (round(metres * 1000 * scale), round(metres * 1000 * scale))
+        cv2.ellipse(image, tuple(origin.round().astype(int)), axes, 0, 180, 360, _RING, 1)
+    hits = points[valid].round().astype(np.int64)
+    inside = (hits[:, 0] >= 0) & (hits[:, 0] < width) & (hits[:, 1] >= 0) & (hits[:, 1] < height)
+    hits = hits[inside]
+    dots = np.zeros((height, width), dtype=np.uint8)
+    dots[hits[:, 1], hits[:, 0]] = 255
+    image[cv2.dilate(dots, np.ones((3, 3), np.uint8)) > 0] = _RETURN
+    triangle = np.array([[-8.0, 0.0], [8.0, 0.0], [0.0, -14.0]])
+    robot = (origin + triangle).round().astype(np.int32)
+    cv2.fillPoly(image, [robot], _ROBOT)
+    return image
+
+
+def grey_stereo(stereo: npt.NDArray[np.uint8]) -> npt.NDArray[np.uint8]:
+    """The side-by-side stereo frame in grey scale, still 3 channels (H, 2W, 3)."""
+    _check_eye(stereo, "stereo")
+    grey = cv2.cvtColor(stereo, cv2.COLOR_BGR2GRAY)
+    return np.asarray(cv2.cvtColor(grey, cv2.COLOR_GRAY2BGR), dtype=np.uint8)
+
+
+def laserimg(stereo: npt.NDArray[np.uint8], laser: LaserData) -> npt.NDArray[np.uint8]:
+    """``laserimg.jpg``'s frame: the grey stereo image above, its width's laser map below.
+
+    Returns a BGR uint8 array of shape (2H, 2W, 3) for a stereo frame of shape (H, 2W, 3).
+    """
+    grey = grey_stereo(stereo)
+    height, width = grey.shape[:2]
+    return np.vstack([grey, laser_map(laser, width, height)])
+
+
+def split_eyes(
+    stereo: npt.NDArray[np.uint8],
+) -> tuple[npt.NDArray[np.uint8], npt.NDArray[np.uint8]]:
+    """Left and right eye views of a side-by-side frame (no copy)."""
+    _check_eye(stereo, "stereo")
+    if stereo.shape[1] % 2:
+        raise ValueError(f"stereo frame width {stereo.shape[1]} is odd: not two eyes")
+    half = stereo.shape[1] // 2
+    return stereo[:, :half], stereo[:, half:]
+
+
+def encode_jpeg(image: npt.NDArray[np.uint8], quality: int = 80) -> bytes:
+    """JPEG bytes of a BGR image."""
+    ok, data = cv2.imencode(".jpg", image, [cv2.IMWRITE_JPEG_QUALITY, quality])
+    if not ok:
+        raise ValueError(f"JPEG encoding failed for an image of shape {image.shape}")
+    return bytes(data)

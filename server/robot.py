@@ -1,0 +1,353 @@
+"""The robot: owns the sources, runs the frame loop, holds the latest Snapshot, makes moves.
+
+One Snapshot per camera frame holds everything a reply can need from one instant: the
+stereo JPEG (encoded once, shared by every request and stream viewer), the other views
+(encoded lazily, once), the laser samples, the odometry. Handlers only pick parts of a
+Snapshot; capture, encoding and stepping run on worker threads, never on the event loop.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import concurrent.futures
+import logging
+import time
+from collections import Counter
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any, Literal
+
+import numpy as np
+import numpy.typing as npt
+
+from protocol.headers import NO_RETURN, TICK_WRAP, LaserData, Odometry
+from protocol.laserscan import LaserScan
+from protocol.resources import Move
+from server import images
+from server.errors import DeviceError
+from server.sources.base import CameraSource, DriveSource, DriveState, LaserSource, StereoFrame
+
+log = logging.getLogger(__name__)
+
+View = Literal["stereo", "left", "laser", "laserimg"]
+VIEWS: tuple[View, ...] = ("stereo", "left", "laser", "laserimg")
+CAMERA_RETRY_S = (0.1, 0.2, 0.5, 1.0)
+"""Back-off between attempts to read a camera that failed."""
+
+
+class RobotStoppedError(Exception):
+    """The robot is shutting down: no more snapshots."""
+
+
+class UnavailableError(Exception):
+    """A part a reply needs is not available now (the server answers 503)."""
+
+
+@dataclass(eq=False)
+class Snapshot:
+    """Everything one reply can need from one instant."""
+
+    seq: int
+    started: float
+    """``time.monotonic()`` when the capture of this snapshot began."""
+    tick_count_ms: int
+    frame: StereoFrame | None
+    stereo_jpeg: bytes | None
+    laser: LaserData | None
+    laser_age_ms: float | None
+    laser_stale: bool
+    stereo_scan: LaserScan | None
+    stereo_laser: LaserData | None
+    drive: DriveState
+    camera_error: str | None = None
+    laser_error: str | None = None
+    _views: dict[str, asyncio.Future[bytes]] = field(default_factory=dict, repr=False)
+
+    def odometry(self) -> Odometry:
+        """The ``Server`` header's odometry at this instant."""
+        low = self.laser.min_mm if self.laser is not None else None
+        return Odometry(
+            tick_count_ms=self.tick_count_ms,
+            x_mm=self.drive.x_mm,
+            y_mm=self.drive.y_mm,
+            theta_deg=self.drive.theta_deg,
+            collisions=self.drive.collisions,
+            min_laser_mm=low if low is not None else NO_RETURN,
+        )
+
+
+@dataclass(frozen=True, slots=True)
+class LaserRig:
+    """How the laser of the replies is made: a primary source, the stereo scan, or both.
+
+    ``mode`` is ``primary`` (the LMS200 or the simulator's), ``stereo`` (the stereo scan in
+    its place), ``both`` (primary in ``Data``, stereo in ``X-Stereo-Laser``) or ``fused``
+    (per bearing the nearer valid of the two).
+    """
+
+    mode: Literal["primary", "stereo", "both", "fused"]
+    primary: LaserSource | None
+    stereo: Any = None
+    """A :class:`server.stereo.source.StereoLaser` where the mode needs one."""
+    fuse: Callable[[LaserData, LaserData], LaserData] | None = None
+
+
+class Robot:
+    """Runs the frame loop over its sources and serialises moves."""
+
+    def __init__(
+        self,
+        camera: CameraSource,
+        drive: DriveSource,
+        laser: LaserRig,
+        *,
+        jpeg_quality: int = 80,
+        laser_max_age_ms: float = 500.0,
+        move_timeout_s: float = 5.0,
+    ) -> None:
+        self.camera = camera
+        self.drive = drive
+        self.laser = laser
+        self.jpeg_quality = jpeg_quality
+        self.laser_max_age_ms = laser_max_age_ms
+        self.move_timeout_s = move_timeout_s
+        self.counters: Counter[str] = Counter()
+        self.latest: Snapshot | None = None
+        self._t0 = time.monotonic()
+        self._seq = 0
+        self._capture_pool = concurrent.futures.ThreadPoolExecutor(1, "morduc-capture")
+        self._work_pool = concurrent.futures.ThreadPoolExecutor(2, "morduc-work")
+        self._move_lock = asyncio.Lock()
+        self._next: asyncio.Future[Snapshot] | None = None
+        self._task: asyncio.Task[None] | None = None
+        self._stopped = False
+        self._camera_failures = 0
+        self._frame_times: list[float] = []
+
+    # -- life cycle ---------------------------------------------------------------------
+    async def start(self) -> None:
+        """Start the frame loop and wait for the first snapshot."""
+        loop = asyncio.get_running_loop()
+        self._next = loop.create_future()
+        self._task = asyncio.create_task(self._frame_loop(), name="morduc-frame-loop")
+        await self.wait_snapshot(timeout=10.0)
+
+    async def stop(self) -> None:
+        """End the frame loop and wake every waiter with :class:`RobotStoppedError`."""
+        self._stopped = True
+        if self._task is not None:
+            self._task.cancel()
+            try:
+                await self._task
+            except asyncio.CancelledError:
+                pass
+        if self._next is not None and not self._next.done():
+            self._next.set_exception(RobotStoppedError())
+            self._next.exception()  # mark retrieved: nobody may be waiting
+        self._capture_pool.shutdown(wait=True, cancel_futures=True)
+        self._work_pool.shutdown(wait=True, cancel_futures=True)
+
+    @property
+    def stopped(self) -> bool:
+        """True once :meth:`stop` was called."""
+        return self._stopped
+
+    def tick_count_ms(self) -> int:
+        """Milliseconds since the server started, wrapping at 2**32 like GetTickCount."""
+        return int((time.monotonic() - self._t0) * 1000.0) % TICK_WRAP
+
+    def frame_rate(self) -> float:
+        """Snapshots per second over the last few seconds."""
+        times = self._frame_times
+        if len(times) < 2 or times[-1] == times[0]:
+            return 0.0
+        return (len(times) - 1) / (times[-1] - times[0])
+
+    # -- the frame loop -----------------------------------------------------------------
+    async def _frame_loop(self) -> None:
+        loop = asyncio.get_running_loop()
+        while not self._stopped:
+            try:
+                snapshot = await loop.run_in_executor(self._capture_pool, self._capture)
+            except RuntimeError:  # the pool shut down under us: we are stopping
+                return
+            self._publish(snapshot)
+
+    def _publish(self, snapshot: Snapshot) -> None:
+        self.latest = snapshot
+        self.counters["frames"] += 1
+        self._frame_times.append(snapshot.started)
+        del self._frame_times[:-60]
+        waiter, self._next = self._next, asyncio.get_running_loop().create_future()
+        if waiter is not None and not waiter.done():
+            waiter.set_result(snapshot)
+
+    def _capture(self) -> Snapshot:
+        """Take one snapshot (worker thread): frame, laser and odometry of one instant."""
+        started = time.monotonic()
+        frame: StereoFrame | None = None
+        camera_error: str | None = None
+        jpeg: bytes | None = None
+        try:
+            frame = self.camera.read()
+            jpeg = images.encode_jpeg(frame.image, self.jpeg_quality)
+            self.counters["jpeg_encodes"] += 1
+            self._camera_failures = 0
+        except (DeviceError, ValueError, OSError) as err:
+            camera_error = str(err)
+            self.counters["camera_errors"] += 1
+            delay = CAMERA_RETRY_S[min(self._camera_failures, len(CAMERA_RETRY_S) - 1)]
+            self._camera_failures += 1
+            if self._camera_failures in (1, 10) or self._camera_failures % 100 == 0:
+                log.warning("camera %s failed (%d in a row): %s", self.camera.name,
+                            self._camera_failures, err)
+            time.sleep(delay)
+        laser, age, laser_error = self._read_primary()
+        scan: LaserScan | None = None
+        stereo: LaserData | None = None
+        rig = self.laser
+        if rig.stereo is not None and frame is not None:
+            try:
+                reading = rig.stereo.update(frame)
+                scan = rig.stereo.latest_scan()
+                stereo = reading.laser
+                self.counters["stereo_scans"] += 1
+            except (DeviceError, ValueError) as err:
+                self.counters["stereo_errors"] += 1
+                laser_error = f"stereo scan failed: {err}"
+        if rig.mode == "stereo":
+            laser, age = stereo, 0.0 if stereo is not None else None
+        elif rig.mode == "fused" and rig.fuse is not None:
+            if laser is not None and stereo is not None:
+                laser = rig.fuse(laser, stereo)
+            elif laser is None:
+                laser = stereo
+        return Snapshot(
+            seq=self._next_seq(),
+            started=started,
+            tick_count_ms=self.tick_count_ms(),
+            frame=frame,
+            stereo_jpeg=jpeg,
+            laser=laser,
+            laser_age_ms=age,
+            laser_stale=age is None or age > self.laser_max_age_ms,
+            stereo_scan=scan,
+            stereo_laser=stereo if rig.mode == "both" else None,
+            drive=self.drive.state(),
+            camera_error=camera_error,
+            laser_error=laser_error,
+        )
+
+    def _read_primary(self) -> tuple[LaserData | None, float | None, str | None]:
+        source = self.laser.primary
+        if source is None:
+            return None, None, None
+        try:
+            reading = source.read()
+        except (DeviceError, OSError) as err:
+            self.counters["laser_errors"] += 1
+            return None, None, f"laser {source.name} failed: {err}"
+        if reading is None:
+            return None, None, f"no laser scan yet from {source.name}"
+        return reading.laser, max(0.0, (time.monotonic() - reading.stamp) * 1000.0), None
+
+    def _next_seq(self) -> int:
+        self._seq += 1
+        return self._seq
+
+    # -- what handlers ask --------------------------------------------------------------
+    async def wait_snapshot(
+        self, after_seq: int | None = None, newer_than: float | None = None, timeout: float = 5.0
+    ) -> Snapshot:
+        """The latest snapshot, or the first one after ``after_seq`` / started after a time."""
+        deadline = time.monotonic() + timeout
+        while True:
+            latest = self.latest
+            if latest is not None and (after_seq is None or latest.seq > after_seq) and (
+                newer_than is None or latest.started >= newer_than
+            ):
+                return latest
+            if self._stopped or self._next is None:
+                raise RobotStoppedError()
+            remaining = deadline - time.monotonic()
+            if remaining <= 0:
+                raise UnavailableError(f"no new frame within {timeout:g} s")
+            try:
+                await asyncio.wait_for(asyncio.shield(self._next), remaining)
+            except TimeoutError:
+                continue
+
+    async def step(self, move: Move) -> Snapshot:
+        """Make one step (moves are serialised), then the first snapshot taken after it."""
+        loop = asyncio.get_running_loop()
+        async with self._move_lock:
+            await loop.run_in_executor(self._work_pool, self.drive.step, move)
+            self.counters["moves"] += 1
+            done = time.monotonic()
+        return await self.wait_snapshot(newer_than=done, timeout=self.move_timeout_s)
+
+    async def view_jpeg(self, snapshot: Snapshot, view: View) -> bytes:
+        """JPEG bytes of one view of ``snapshot``, encoded at most once per snapshot."""
+        if view == "stereo":
+            if snapshot.stereo_jpeg is None:
+                raise UnavailableError(f"camera unavailable: {snapshot.camera_error or 'no frame'}")
+            return snapshot.stereo_jpeg
+        future = snapshot._views.get(view)
+        if future is None:
+            self._check_view(snapshot, view)
+            loop = asyncio.get_running_loop()
+            future = loop.run_in_executor(self._work_pool, self._render_view, snapshot, view)
+            snapshot._views[view] = future
+        return await asyncio.shield(future)
+
+    @staticmethod
+    def _check_view(snapshot: Snapshot, view: View) -> None:
+        if view in ("left", "laserimg") and snapshot.frame is None:
+            raise UnavailableError(f"camera unavailable: {snapshot.camera_error or 'no frame'}")
+        if view in ("laser", "laserimg") and snapshot.laser is None:
+            raise UnavailableError(snapshot.laser_error or "no laser scan yet")
+
+    def _render_view(self, snapshot: Snapshot, view: View) -> bytes:
+        image: npt.NDArray[np.uint8]
+        frame, laser = snapshot.frame, snapshot.laser
+        if view == "left" and frame is not None:
+            image = images.split_eyes(frame.image)[0]
+        elif view == "laser" and laser is not None:
+            height = frame.image.shape[0] if frame is not None else 480
+            width = frame.image.shape[1] if frame is not None else 1280
+            image = images.laser_map(laser, width, height)
+        elif view == "laserimg" and frame is not None and laser is not None:
+            image = images.laserimg(frame.image, laser)
+        else:  # pragma: no cover - _check_view guards every case
+            raise UnavailableError(f"view {view} unavailable")
+        self.counters[f"jpeg_encodes_{view}"] += 1
+        return images.encode_jpeg(image, self.jpeg_quality)
+
+    def status(self) -> dict[str, Any]:
+        """The robot's part of ``/status.json``."""
+        snap = self.latest
+        laser_source = self.laser.primary
+        stats: dict[str, Any] = {}
+        if laser_source is not None and hasattr(laser_source, "stats"):
+            stats = dict(laser_source.stats())
+        return {
+            "tick_count_ms": self.tick_count_ms(),
+            "frame_rate_hz": round(self.frame_rate(), 2),
+            "sources": {
+                "camera": self.camera.name,
+                "laser": laser_source.name if laser_source is not None else None,
+                "laser_mode": self.laser.mode,
+                "drive": self.drive.name,
+            },
+            "camera_error": snap.camera_error if snap else None,
+            "laser": {
+                "age_ms": None if snap is None or snap.laser_age_ms is None
+                else round(snap.laser_age_ms, 1),
+                "stale": snap.laser_stale if snap else True,
+                "error": snap.laser_error if snap else None,
+                "min_mm": snap.laser.min_mm if snap and snap.laser else None,
+                "device": stats,
+            },
+            "odometry": snap.odometry().to_dict() if snap else None,
+            "counters": dict(self.counters),
+        }
