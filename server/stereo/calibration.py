@@ -94,7 +94,9 @@ class StereoCalibration:
     def __post_init__(self) -> None:
         width, height = (int(v) for v in self.image_size)
         if width < 1 or height < 1:
-            raise CalibrationError(f"calibration image size must be positive, got {self.image_size}")
+            raise CalibrationError(
+                f"calibration image size must be positive, got {self.image_size}"
+            )
         object.__setattr__(self, "image_size", (width, height))
         for name in ("camera_matrix_left", "camera_matrix_right", "rotation"):
             object.__setattr__(self, name, _matrix(name, getattr(self, name), (3, 3)))
@@ -159,7 +161,9 @@ def load_calibration(path: str | Path) -> StereoCalibration:
     try:
         storage = cv2.FileStorage(str(path), cv2.FILE_STORAGE_READ)
     except cv2.error as err:
-        raise CalibrationError(f"calibration file {path} is not an OpenCV FileStorage file") from err
+        raise CalibrationError(
+            f"calibration file {path} is not an OpenCV FileStorage file"
+        ) from err
     try:
         if not storage.isOpened():
             raise CalibrationError(f"cannot read calibration file {path}")
@@ -316,7 +320,7 @@ class Rectification:
         if self.identity:
             return image[rows]
         map1, map2 = self._maps[eye]
-        return cv2.remap(image, map1[rows], map2[rows], cv2.INTER_LINEAR)
+        return np.asarray(cv2.remap(image, map1[rows], map2[rows], cv2.INTER_LINEAR), np.uint8)
 
     def rectify(self, image: Image, eye: int) -> Image:
         """The whole rectified image of one eye (shape and dtype as ``image``)."""
@@ -388,10 +392,8 @@ def find_chessboard(image: Image, board: tuple[int, int]) -> npt.NDArray[np.floa
     found, corners = cv2.findChessboardCorners(image, board, flags=flags)
     if not found:
         return None
-    refined: npt.NDArray[np.float32] = cv2.cornerSubPix(
-        image, corners, (11, 11), (-1, -1), _SUBPIX_CRITERIA
-    )
-    return refined
+    refined = cv2.cornerSubPix(image, corners, (11, 11), (-1, -1), _SUBPIX_CRITERIA)
+    return np.asarray(refined, np.float32)
 
 
 def calibrate_chessboard(
@@ -466,16 +468,19 @@ def calibrate_chessboard(
     )
     calibration = StereoCalibration(
         image_size=size,
-        camera_matrix_left=k1,
-        dist_left=d1,
-        camera_matrix_right=k2,
-        dist_right=d2,
-        rotation=rotation,
-        translation=translation,
+        camera_matrix_left=np.asarray(k1, np.float64),
+        dist_left=np.asarray(d1, np.float64),
+        camera_matrix_right=np.asarray(k2, np.float64),
+        dist_right=np.asarray(d2, np.float64),
+        rotation=np.asarray(rotation, np.float64),
+        translation=np.asarray(translation, np.float64),
         rms_px=float(rms),
     )
     logger.info(
-        "calibrated %d pairs: RMS %.3f px, baseline %.3f mm", len(used), rms, calibration.baseline_mm
+        "calibrated %d pairs: RMS %.3f px, baseline %.3f mm",
+        len(used),
+        rms,
+        calibration.baseline_mm,
     )
     return ChessboardResult(
         calibration=calibration,
@@ -491,5 +496,4 @@ def _read_grey(path: str | Path) -> Image:
     image = cv2.imread(str(path), cv2.IMREAD_GRAYSCALE)
     if image is None:
         raise CalibrationError(f"cannot read image {path}")
-    grey: Image = image
-    return grey
+    return np.asarray(image, np.uint8)
