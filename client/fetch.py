@@ -1,0 +1,324 @@
+"""The request loop: ask a Morduc server for resources the way the thesis's client does.
+
+:class:`HttpFetcher` uses an aiohttp session (the live ``run``); :class:`RawFetcher` writes
+the thesis's request on a plain asyncio stream and keeps every reply's bytes exactly as they
+came off the wire (``record``). Both retry connection errors with exponential back-off; a
+reply that cannot be framed raises :class:`~protocol.errors.ReplyError` for the caller to
+count and skip.
+"""
+
+from __future__ import annotations
+
+import abc
+import asyncio
+import logging
+import time
+from collections.abc import Iterator, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from types import TracebackType
+from typing import Self
+
+import aiohttp
+from yarl import URL
+
+from protocol.errors import ProtocolError, ReplyError
+from protocol.reply import MorducReply, ReplyReader
+from protocol.resources import Extension, Move, Resource, Service, build_resource
+
+logger = logging.getLogger(__name__)
+
+USER_AGENT = "MorducTeleGuide/0.1"
+"""The thesis's client names itself so (section 4.2)."""
+NO_MOVE_WORDS = frozenset({"none", "-", "stop", "still"})
+_READ_CHUNK = 64 * 1024
+
+
+class FetchError(ConnectionError):
+    """The server could not be reached, even after every retry."""
+
+
+def parse_server_url(text: str) -> URL:
+    """The base URL of a Morduc server (``http://host:port``); ``ValueError`` if it is not."""
+    url = URL(text.strip())
+    if url.scheme != "http" or not url.host:
+        raise ValueError(f"not an http://host[:port] server URL: {text!r}")
+    return url
+
+
+def parse_moves(text: str) -> list[Move | None]:
+    """Moves from ``fow,fow,lft`` (commas, spaces or new lines; ``#`` starts a comment).
+
+    ``none`` (or ``-``) is a frame without movement.
+    """
+    moves: list[Move | None] = []
+    for line in text.splitlines():
+        for word in line.split("#", 1)[0].replace(",", " ").split():
+            lowered = word.lower()
+            if lowered in NO_MOVE_WORDS:
+                moves.append(None)
+                continue
+            try:
+                moves.append(Move(lowered))
+            except ValueError:
+                valid = ", ".join(m.value for m in Move)
+                raise ValueError(f"unknown move {word!r}: expected {valid} or none") from None
+    return moves
+
+
+def read_moves_file(path: Path) -> list[Move | None]:
+    """The moves of a moves file; ``ValueError``/``OSError`` on a bad one."""
+    return parse_moves(path.read_text(encoding="utf-8"))
+
+
+def drive_plan(
+    service: Service, moves: Sequence[Move | None], frames: int | None
+) -> Iterator[Resource]:
+    """The resources to request: one per move, then still frames up to ``frames``.
+
+    Without ``frames`` the plan is the moves, or endless still frames when there are none.
+    """
+    extension = Extension.JPG
+    count = 0
+    while frames is None or count < frames:
+        if count < len(moves):
+            move = moves[count]
+        elif frames is None and moves:
+            return
+        else:
+            move = None
+        yield Resource(service, move, extension)
+        count += 1
+
+
+def thesis_request(resource: Resource, host: str) -> bytes:
+    """The client's request exactly as the thesis prints it (PROTOCOL.md section 2)."""
+    path = build_resource(resource)
+    return (f"GET {path} HTTP/1.1\r\nHost: {host}\r\nUser-agent: {USER_AGENT}\r\n\r\n").encode(
+        "ascii"
+    )
+
+
+@dataclass(frozen=True, slots=True)
+class RetryPolicy:
+    """How connection errors are retried: ``retries`` more tries, delays doubling."""
+
+    retries: int = 5
+    backoff_s: float = 0.2
+    backoff_max_s: float = 5.0
+    timeout_s: float = 10.0
+
+    def delay(self, attempt: int) -> float:
+        """The pause before retry number ``attempt`` (1-based)."""
+        return float(min(self.backoff_max_s, self.backoff_s * 2 ** (attempt - 1)))
+
+
+@dataclass(frozen=True, slots=True)
+class Fetched:
+    """One reply and how it was fetched."""
+
+    resource: Resource
+    reply: MorducReply
+    raw: bytes | None
+    """The reply's bytes as received (``RawFetcher`` only)."""
+    elapsed_s: float
+    attempts: int
+
+
+class _Fetcher(abc.ABC):
+    """The retry loop shared by both fetchers."""
+
+    def __init__(self, base_url: URL | str, policy: RetryPolicy | None = None) -> None:
+        self.base_url = base_url if isinstance(base_url, URL) else parse_server_url(base_url)
+        self.policy = policy or RetryPolicy()
+        self.retried = 0
+        """Connection errors retried so far."""
+
+    @property
+    def host_header(self) -> str:
+        """The ``Host`` header value: ``host[:port]``."""
+        url = self.base_url
+        host = url.raw_host or ""
+        return host if url.explicit_port is None else f"{host}:{url.port}"
+
+    def url_of(self, resource: Resource) -> URL:
+        """The full URL of ``resource`` on this server."""
+        return self.base_url.with_path(
+            self.base_url.path.rstrip("/") + build_resource(resource), encoded=False
+        )
+
+    @abc.abstractmethod
+    async def _attempt(self, resource: Resource) -> tuple[MorducReply, bytes | None]:
+        """One try: send the request, return the reply (and its raw bytes when kept)."""
+
+    async def _drop_connection(self) -> None:  # noqa: B027 - a pooled session keeps none
+        """Forget a connection after an error (nothing for a pooled session)."""
+
+    async def fetch(self, resource: Resource) -> Fetched:
+        """Request ``resource``, retrying connection errors with back-off.
+
+        Raises :class:`FetchError` when every try failed, :class:`ReplyError` for a reply
+        that cannot be framed (the caller counts and skips it).
+        """
+        started = time.perf_counter()
+        attempt = 0
+        while True:
+            attempt += 1
+            try:
+                async with asyncio.timeout(self.policy.timeout_s):
+                    reply, raw = await self._attempt(resource)
+            except (OSError, TimeoutError, aiohttp.ClientConnectionError) as err:
+                await self._drop_connection()
+                reason = _reason(err)
+                if attempt > self.policy.retries:
+                    raise FetchError(
+                        f"cannot fetch {self.url_of(resource)} after {attempt} tries: {reason}"
+                    ) from err
+                delay = self.policy.delay(attempt)
+                self.retried += 1
+                logger.warning(
+                    "%s: %s; retry %d of %d in %.2f s",
+                    resource.name,
+                    reason,
+                    attempt,
+                    self.policy.retries,
+                    delay,
+                )
+                await asyncio.sleep(delay)
+                continue
+            except ProtocolError:
+                await self._drop_connection()
+                raise
+            return Fetched(resource, reply, raw, time.perf_counter() - started, attempt)
+
+
+def _reason(err: BaseException) -> str:
+    if isinstance(err, TimeoutError):
+        return "timed out"
+    text = str(err) or type(err).__name__
+    return text.splitlines()[0]
+
+
+class HttpFetcher(_Fetcher):
+    """Fetch with an aiohttp client session, sending the thesis's request headers."""
+
+    def __init__(self, base_url: URL | str, policy: RetryPolicy | None = None) -> None:
+        super().__init__(base_url, policy)
+        self._session: aiohttp.ClientSession | None = None
+
+    async def __aenter__(self) -> Self:
+        self._session = aiohttp.ClientSession(
+            headers={"User-agent": USER_AGENT},
+            skip_auto_headers=("Accept", "Accept-Encoding", "User-Agent"),
+            auto_decompress=False,
+        )
+        return self
+
+    async def __aexit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        tb: TracebackType | None,
+    ) -> None:
+        await self.close()
+
+    async def close(self) -> None:
+        """Close the session; idempotent."""
+        if self._session is not None:
+            await self._session.close()
+            self._session = None
+
+    async def _attempt(self, resource: Resource) -> tuple[MorducReply, bytes | None]:
+        if self._session is None:
+            raise RuntimeError("HttpFetcher used outside 'async with'")
+        try:
+            async with self._session.get(self.url_of(resource), allow_redirects=False) as response:
+                body = await response.read()
+                headers = tuple(
+                    (name.decode("latin-1"), value.decode("latin-1"))
+                    for name, value in response.raw_headers
+                )
+                http = response.version
+                version = f"{http.major}.{http.minor}" if http is not None else "1.1"
+                reply = MorducReply(response.status, response.reason or "", headers, body, version)
+        except aiohttp.ClientPayloadError as err:
+            raise ReplyError(f"{resource.name}: body cut short: {_reason(err)}") from err
+        except aiohttp.ClientResponseError as err:
+            raise ReplyError(f"{resource.name}: not an HTTP reply: {err.message}") from err
+        return reply, None
+
+
+class RawFetcher(_Fetcher):
+    """Fetch over a plain asyncio stream, keeping each reply's bytes as received.
+
+    The connection is kept open between requests (HTTP/1.1) and reopened when the server
+    closes it.
+    """
+
+    def __init__(self, base_url: URL | str, policy: RetryPolicy | None = None) -> None:
+        super().__init__(base_url, policy)
+        self._reader: asyncio.StreamReader | None = None
+        self._writer: asyncio.StreamWriter | None = None
+
+    async def __aenter__(self) -> Self:
+        return self
+
+    async def __aexit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        tb: TracebackType | None,
+    ) -> None:
+        await self.close()
+
+    async def close(self) -> None:
+        """Close the connection; idempotent."""
+        await self._drop_connection()
+
+    async def _drop_connection(self) -> None:
+        writer, self._writer, self._reader = self._writer, None, None
+        if writer is not None:
+            writer.close()
+            try:
+                await writer.wait_closed()
+            except OSError:
+                logger.debug("connection closed with an error", exc_info=True)
+
+    async def _attempt(self, resource: Resource) -> tuple[MorducReply, bytes | None]:
+        if self._writer is None or self._writer.is_closing():
+            host = self.base_url.host or "127.0.0.1"
+            self._reader, self._writer = await asyncio.open_connection(host, self.base_url.port)
+        reader, writer = self._reader, self._writer
+        assert reader is not None
+        writer.write(thesis_request(resource, self.host_header))
+        await writer.drain()
+        parser = ReplyReader()
+        received = bytearray()
+        while True:
+            reply = parser.next_reply()
+            if reply is not None:
+                break
+            chunk = await reader.read(_READ_CHUNK)
+            if not chunk:
+                if not received:
+                    raise ConnectionResetError("server closed the connection before replying")
+                parser.feed_eof()
+                reply = parser.next_reply()
+                if reply is None:
+                    raise ReplyError(f"{resource.name}: connection closed mid-reply")
+                break
+            received += chunk
+            parser.feed(chunk)
+        raw = bytes(received[: len(received) - len(parser.trailing)])
+        if parser.trailing:
+            raise ReplyError(
+                f"{resource.name}: {len(parser.trailing)} unexpected bytes after the reply"
+            )
+        if _closes(reply) or reader.at_eof():
+            await self._drop_connection()
+        return reply, raw
+
+
+def _closes(reply: MorducReply) -> bool:
+    connection = (reply.header("connection") or "").lower()
+    return reply.http_version == "1.0" or "close" in connection

@@ -1,0 +1,104 @@
+"""One frame's work after the fetch: check the reply, decode, fuse, encode.
+
+Shared by the live ``run`` and the offline ``replay`` so both produce the same images.
+Blocking (OpenCV) work: call it from a worker thread when an event loop is running.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from typing import Any
+
+import cv2
+import numpy as np
+
+from client.fusion import Eye, FusionOptions, fuse_stereo, split_stereo
+from protocol.errors import ProtocolError, ReplyError
+from protocol.reply import MorducReply
+from protocol.resources import Resource, Service
+
+DEFAULT_JPEG_QUALITY = 85
+
+
+@dataclass(frozen=True, slots=True)
+class AugmentedFrame:
+    """An encoded output frame and its frames.jsonl record (without the index)."""
+
+    jpeg: bytes
+    record: dict[str, Any]
+
+
+def _ms(seconds: float) -> float:
+    return round(seconds * 1000.0, 2)
+
+
+def decode_jpeg(body: bytes, what: str) -> np.ndarray[Any, np.dtype[np.uint8]]:
+    """Decode a JPEG body to BGR; :class:`ReplyError` if it does not decode."""
+    image = cv2.imdecode(np.frombuffer(body, dtype=np.uint8), cv2.IMREAD_COLOR)
+    if image is None:
+        raise ReplyError(f"{what}: body of {len(body)} bytes does not decode as a JPEG")
+    return np.asarray(image, dtype=np.uint8)
+
+
+def process_reply(
+    reply: MorducReply,
+    resource: Resource,
+    options: FusionOptions,
+    jpeg_quality: int = DEFAULT_JPEG_QUALITY,
+    fetch_s: float | None = None,
+) -> AugmentedFrame:
+    """Fuse one reply into an augmented JPEG.
+
+    A ``datilaserandimg`` reply is fused; a ``stereo`` reply (no laser) gives the chosen
+    eye as it is; other image services are passed on as decoded. Raises
+    :class:`ProtocolError` (a :class:`ReplyError`) for a reply to count and skip.
+    """
+    name = resource.name
+    reply.check(resource)
+    if reply.image is None:
+        raise ReplyError(f"{name}: not an image resource; the client fuses image replies")
+    try:
+        odometry = reply.odometry
+        laser = reply.laser
+    except ProtocolError as err:
+        raise ReplyError(f"{name}: {err}") from err
+    started = time.perf_counter()
+    image = decode_jpeg(reply.image, name)
+    decoded = time.perf_counter()
+    groups: list[dict[str, Any]] = []
+    try:
+        if laser is not None:
+            fused = fuse_stereo(image, laser.samples, options)
+            output = fused.image
+            for eye_index, eye in enumerate(fused.eyes):
+                groups += [{"eye": eye_index, **group.to_dict()} for group in eye.groups]
+        elif resource.service is Service.STEREO:
+            left, right = split_stereo(image)
+            output = {Eye.LEFT: left, Eye.RIGHT: right, Eye.BOTH: image}[options.eye]
+        else:
+            output = image
+    except ValueError as err:
+        raise ReplyError(f"{name}: {err}") from err
+    fused_at = time.perf_counter()
+    ok, encoded = cv2.imencode(".jpg", output, [cv2.IMWRITE_JPEG_QUALITY, jpeg_quality])
+    if not ok:
+        raise ReplyError(f"{name}: the augmented image did not encode")
+    done = time.perf_counter()
+    timings = {
+        "decode_ms": _ms(decoded - started),
+        "fusion_ms": _ms(fused_at - decoded),
+        "encode_ms": _ms(done - fused_at),
+    }
+    if fetch_s is not None:
+        timings = {"fetch_ms": _ms(fetch_s), **timings}
+    record: dict[str, Any] = {
+        "resource": name,
+        "odometry": odometry.to_dict() if odometry is not None else None,
+        "laser": laser.summary() if laser is not None else None,
+        "augmented": laser is not None,
+        "size": [int(output.shape[1]), int(output.shape[0])],
+        "obstacles": groups,
+        "timings": timings,
+    }
+    return AugmentedFrame(encoded.tobytes(), record)
