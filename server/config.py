@@ -51,6 +51,10 @@ class ServerSettings(BaseSettings):
     safety_stop_mm: float = Field(
         300.0, ge=0, description="refuse a forward step with an obstacle this near in the path"
     )
+    robot_width_mm: float = Field(500.0, gt=0, description="the robot's width, for safety")
+    path_margin_mm: float = Field(
+        100.0, ge=0, description="margin each side of the robot's path for the safety stop"
+    )
     allow_move: str = Field(
         "127.0.0.0/8,::1", description="clients allowed to move the robot: CIDR,CIDR,..."
     )

@@ -1,0 +1,348 @@
+"""The aiohttp application: Morduc resources -> handlers -> protocol-built replies.
+
+Routes: every ``/<service>[.<move>].<ext>`` resource (GET and HEAD), ``/scan.json``,
+``/stream.mjpg``, ``/status.json`` and ``/``. Anything else is a 404 with a text body naming
+the problem and the valid forms; other methods are 405. The robot and its sources live on
+the app under typed keys and are opened and closed in ``cleanup_ctx``.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import logging
+import math
+import time
+from collections import Counter
+from collections.abc import AsyncIterator, Awaitable, Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+from aiohttp import web
+
+from protocol.errors import ResourceError
+from protocol.headers import build_data_header
+from protocol.laserscan import LaserScan, to_json
+from protocol.reply import STEREO_LASER_HEADER, morduc_headers
+from protocol.resources import VALID_FORMS, Extension, Move, Resource, Service, parse_resource
+from server.config import ServerSettings
+from server.robot import VIEWS, Robot, RobotStoppedError, Snapshot, UnavailableError, View
+from server.safety import MotionGate, MotionVerdict
+
+log = logging.getLogger(__name__)
+
+RESOURCE_HEADER = "X-Morduc-Resource"
+MOTION_HEADER = "X-Morduc-Motion"
+LASER_AGE_HEADER = "X-Laser-Age-Ms"
+BOUNDARY = "morducframe"
+
+
+@dataclass
+class ServerState:
+    """What the handlers share: the robot, the motion gate, counters, open streams."""
+
+    settings: ServerSettings
+    robot: Robot
+    gate: MotionGate
+    counters: Counter[str] = field(default_factory=Counter)
+    streams: set[web.StreamResponse] = field(default_factory=set)
+    started: float = field(default_factory=time.monotonic)
+
+
+STATE = web.AppKey("state", ServerState)
+RobotFactory = Callable[[ServerSettings], Awaitable[Robot]]
+
+
+def text(status: int, body: str, **headers: str) -> web.Response:
+    """A short text/plain reply."""
+    return web.Response(
+        status=status, text=body.rstrip("\n") + "\n", content_type="text/plain", headers=headers
+    )
+
+
+@web.middleware
+async def plain_errors(
+    request: web.Request, handler: Callable[[web.Request], Awaitable[web.StreamResponse]]
+) -> web.StreamResponse:
+    """Every error reply is text/plain naming the problem; never a traceback."""
+    state = request.app[STATE]
+    state.counters["requests"] += 1
+    try:
+        return await handler(request)
+    except web.HTTPNotFound:
+        state.counters["404"] += 1
+        return text(404, f"no such resource {request.path!r}; {VALID_FORMS}")
+    except web.HTTPMethodNotAllowed as err:
+        state.counters["405"] += 1
+        allowed = ", ".join(sorted(err.allowed_methods))
+        return text(405, f"method {request.method} not allowed here; use {allowed}",
+                    Allow=allowed)
+    except web.HTTPException as err:
+        if err.status >= 400:
+            state.counters[str(err.status)] += 1
+            return text(err.status, err.text or err.reason, **{
+                k: v for k, v in err.headers.items() if k.lower() in ("allow", "retry-after")
+            })
+        raise
+    except (RobotStoppedError, ConnectionResetError):
+        return text(503, "the robot server is shutting down")
+    except asyncio.CancelledError:
+        raise
+    except Exception:
+        state.counters["500"] += 1
+        log.exception("internal error answering %s %s", request.method, request.path)
+        return text(500, "internal server error (logged on the server)")
+
+
+async def morduc_resource(request: web.Request) -> web.StreamResponse:
+    """A Morduc service, with its move applied first when it names one."""
+    state = request.app[STATE]
+    try:
+        resource = parse_resource(request.path)
+    except ResourceError as err:
+        state.counters["404"] += 1
+        return text(404, str(err))
+    robot = state.robot
+    verdict: MotionVerdict | None = None
+    try:
+        if resource.move is not None:
+            snapshot, verdict = await move(request, state, resource.move)
+        else:
+            snapshot = await robot.wait_snapshot()
+        return await reply(state, resource, snapshot, verdict)
+    except UnavailableError as err:
+        state.counters["503"] += 1
+        return text(503, f"{resource.name}: {err}", **{"Retry-After": "1"})
+
+
+async def move(
+    request: web.Request, state: ServerState, move_: Move
+) -> tuple[Snapshot, MotionVerdict]:
+    """Apply one move if the client may and it is safe; the snapshot after it."""
+    gate = state.gate
+    refusal = gate.authorise(request, move_)
+    if refusal is not None:
+        state.counters[str(refusal.status)] += 1
+        raise refusal
+    robot = state.robot
+    latest = await robot.wait_snapshot()
+    verdict = gate.safe(move_, latest)
+    if not verdict.allowed:
+        state.counters["moves_refused"] += 1
+        return await robot.wait_snapshot(after_seq=latest.seq - 1), verdict
+    return await robot.step(move_), verdict
+
+
+async def reply(
+    state: ServerState, resource: Resource, snapshot: Snapshot, verdict: MotionVerdict | None
+) -> web.Response:
+    """The Morduc reply to ``resource`` from one snapshot."""
+    robot = state.robot
+    parts = resource.parts
+    laser = snapshot.stereo_laser if resource.service is Service.STEREOLASER else snapshot.laser
+    if parts.laser_data and laser is None:
+        if resource.service is Service.STEREOLASER:
+            raise UnavailableError(
+                "no stereo scan: start the server with --laser both (or stereo, fused)"
+            )
+        raise UnavailableError(snapshot.laser_error or "no laser scan yet")
+    if resource.extension is Extension.TXT:
+        assert laser is not None
+        body = build_data_header(laser).encode("ascii")
+    elif resource.service is Service.LASER:
+        body = await robot.view_jpeg(snapshot, "laser")
+    elif resource.service is Service.LASERIMG:
+        body = await robot.view_jpeg(snapshot, "laserimg")
+    else:
+        body = await robot.view_jpeg(snapshot, "stereo")
+    headers = morduc_headers(resource, snapshot.odometry(), laser)
+    extra: dict[str, str] = {RESOURCE_HEADER: resource.name}
+    if parts.laser_data or parts.laser_map:
+        if snapshot.laser_age_ms is not None:
+            extra[LASER_AGE_HEADER] = str(round(snapshot.laser_age_ms))
+        if snapshot.laser_stale:
+            extra["X-Laser-Stale"] = "1"
+    if snapshot.stereo_laser is not None and parts.laser_data:
+        extra[STEREO_LASER_HEADER] = build_data_header(snapshot.stereo_laser)
+    if verdict is not None:
+        extra[MOTION_HEADER] = verdict.header()
+    response = web.Response(body=body, headers={**dict(headers), **extra})
+    state.counters["replies"] += 1
+    return response
+
+
+async def scan_json(request: web.Request) -> web.Response:
+    """``/scan.json?source=laser|stereo``: sensor_msgs/LaserScan fields, metres and radians."""
+    state = request.app[STATE]
+    source = request.query.get("source", "laser")
+    if source not in ("laser", "stereo"):
+        return text(400, f"unknown scan source {source!r}; use source=laser or source=stereo")
+    snapshot = await state.robot.wait_snapshot()
+    scan: LaserScan | None
+    if source == "stereo":
+        scan = snapshot.stereo_scan
+        if scan is None:
+            return text(
+                503, "no stereo scan: start the server with --laser stereo, both or fused"
+            )
+    else:
+        if snapshot.laser is None:
+            return text(503, snapshot.laser_error or "no laser scan yet")
+        scan = LaserScan.from_laser_data(snapshot.laser)
+    return web.Response(text=to_json(scan), content_type="application/json")
+
+
+async def stream_mjpg(request: web.Request) -> web.StreamResponse:
+    """``/stream.mjpg?view=...``: multipart/x-mixed-replace; slow viewers drop frames."""
+    state = request.app[STATE]
+    view = request.query.get("view", "stereo")
+    if view not in VIEWS:
+        return text(400, f"unknown view {view!r}; use one of {', '.join(VIEWS)}")
+    chosen: View = view
+    robot = state.robot
+    first = await robot.wait_snapshot()
+    await robot.view_jpeg(first, chosen)  # a 503 now rather than a broken stream
+    response = web.StreamResponse(
+        headers={
+            "Content-Type": f"multipart/x-mixed-replace; boundary={BOUNDARY}",
+            "Cache-Control": "no-cache, no-store",
+            "Pragma": "no-cache",
+        }
+    )
+    await response.prepare(request)
+    state.streams.add(response)
+    state.counters["streams"] += 1
+    boundary = f"--{BOUNDARY}\r\n".encode()
+    try:
+        await response.write(boundary)
+        seq: int | None = None
+        while not robot.stopped:
+            snapshot = await robot.wait_snapshot(after_seq=seq, timeout=30.0)
+            seq = snapshot.seq
+            try:
+                jpeg = await robot.view_jpeg(snapshot, chosen)
+            except UnavailableError:
+                continue
+            head = f"Content-Type: image/jpeg\r\nContent-Length: {len(jpeg)}\r\n\r\n".encode()
+            # the next boundary right after the frame, so a browser shows it at once
+            await response.write(head + jpeg + b"\r\n" + boundary)
+            state.counters["stream_frames"] += 1
+    except (RobotStoppedError, UnavailableError, ConnectionResetError):
+        pass
+    finally:
+        state.streams.discard(response)
+    return response
+
+
+async def status_json(request: web.Request) -> web.Response:
+    """``/status.json``: sources, frame rate, laser age, counters."""
+    state = request.app[STATE]
+    body = {
+        "uptime_s": round(time.monotonic() - state.started, 1),
+        "robot": state.robot.status(),
+        "http": dict(state.counters),
+        "streams": len(state.streams),
+        "settings": state.settings.model_dump(mode="json", exclude={"move_token"}),
+    }
+    return web.Response(text=json.dumps(body, allow_nan=False, default=_json_default),
+                        content_type="application/json")
+
+
+def _json_default(value: object) -> Any:
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    return str(value)
+
+
+INDEX_TEMPLATE = """<!doctype html>
+<html><head><meta charset="utf-8"><title>Morduc robot server</title></head>
+<body><h1>Morduc robot server</h1>
+<p>Camera {camera}, laser {laser}. Moves: append .fow .bak .lft .rgh before the extension.</p>
+<h2>Services</h2><ul>{services}</ul>
+<h2>Beyond the thesis</h2><ul>{extras}</ul>
+<p><img src="/stream.mjpg?view=stereo" alt="live stereo stream" width="640"></p>
+</body></html>
+"""
+
+
+async def index(request: web.Request) -> web.Response:
+    """``/``: a short page linking every resource."""
+    state = request.app[STATE]
+    names = [f"{s.value}.{e.value}" for s, e in _resource_pairs()]
+    services = "".join(f'<li><a href="/{n}">{n}</a></li>' for n in names)
+    extras = "".join(
+        f'<li><a href="{u}">{u}</a></li>'
+        for u in (
+            "/scan.json?source=laser",
+            "/scan.json?source=stereo",
+            *(f"/stream.mjpg?view={v}" for v in VIEWS),
+            "/status.json",
+        )
+    )
+    robot = state.robot
+    page = INDEX_TEMPLATE.format(
+        camera=robot.camera.name, laser=robot.laser.mode, services=services, extras=extras
+    )
+    return web.Response(text=page, content_type="text/html")
+
+
+def _resource_pairs() -> list[tuple[Service, Extension]]:
+    from protocol.resources import all_resources
+
+    seen: list[tuple[Service, Extension]] = []
+    for r in all_resources():
+        if (r.service, r.extension) not in seen:
+            seen.append((r.service, r.extension))
+    return seen
+
+
+async def _end_streams(app: web.Application) -> None:
+    state = app[STATE]
+    await state.robot.stop()
+    for response in list(state.streams):
+        try:
+            await response.write_eof()
+        except (ConnectionResetError, RuntimeError):
+            pass
+
+
+def make_app(
+    settings: ServerSettings, robot_factory: RobotFactory | None = None
+) -> web.Application:
+    """The aiohttp application for ``settings`` (sources opened in ``cleanup_ctx``)."""
+    from server.sources.registry import open_robot
+
+    factory = robot_factory or open_robot
+    app = web.Application(middlewares=[plain_errors])
+
+    async def robot_ctx(app: web.Application) -> AsyncIterator[None]:
+        robot = await factory(settings)
+        try:
+            await robot.start()
+            app[STATE] = ServerState(settings=settings, robot=robot, gate=MotionGate(settings))
+            yield
+        finally:
+            if not robot.stopped:
+                await robot.stop()
+            await asyncio.to_thread(_close_sources, robot)
+
+    app.cleanup_ctx.append(robot_ctx)
+    app.on_shutdown.append(_end_streams)
+    app.router.add_get("/", index)
+    app.router.add_get("/status.json", status_json)
+    app.router.add_get("/scan.json", scan_json)
+    app.router.add_get("/stream.mjpg", stream_mjpg)
+    app.router.add_get("/{name}", morduc_resource)
+    return app
+
+
+def _close_sources(robot: Robot) -> None:
+    closed: set[int] = set()
+    sources: list[Any] = [robot.camera, robot.drive, robot.laser.primary, robot.laser.stereo]
+    for source in sources:
+        if source is not None and id(source) not in closed:
+            closed.add(id(source))
+            try:
+                source.close()
+            except Exception:  # closing must go on for the others
+                log.exception("closing %s failed", getattr(source, "name", source))
