@@ -7,7 +7,7 @@ import logging
 import sys
 from collections.abc import Sequence
 
-from client import decode
+from client import commands, decode
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -19,6 +19,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     parser.add_argument("-v", "--verbose", action="count", default=0, help="more log output")
     subparsers = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    commands.add_parsers(subparsers)
     decode.add_parser(subparsers)
     return parser
 
