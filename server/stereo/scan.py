@@ -28,6 +28,7 @@ the uniqueness and texture thresholds, the matcher's left-right consistency chec
 from __future__ import annotations
 
 import logging
+import math
 import threading
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -99,6 +100,12 @@ class ScanConfig:
         StereoBM: minimum texture in the block (0 = off).
     lr_max_diff : int
         Left-right consistency tolerance in pixels (-1 = off).
+    consensus_px : float
+        A window value farther than this from the window's median disparity is not
+        plausible (``inf`` = off, the paper's behaviour).
+    min_support : int
+        A bearing needs at least this many plausible rows of its window, else it is
+        invalid (1 = any, the paper's behaviour; the default 5 is a majority of 9).
     angle_min, angle_max, angle_increment : float
         The wanted window, radians (default the paper's); rays out of the camera's view
         are cut off.
@@ -113,9 +120,11 @@ class ScanConfig:
     num_disparities: int = 64
     search_range: int = 9
     subpixel: bool = True
-    uniqueness_ratio: int = 10
+    uniqueness_ratio: int = 15
     texture_threshold: int = 10
     lr_max_diff: int = 1
+    consensus_px: float = 1.0
+    min_support: int = 5
     angle_min: float = PAPER_ANGLE_MIN
     angle_max: float = PAPER_ANGLE_MAX
     angle_increment: float = PAPER_ANGLE_INCREMENT
@@ -139,6 +148,11 @@ class ScanConfig:
             raise StereoScanError(f"scan row must be >= 0, got {self.scan_row}")
         if not 0 <= self.uniqueness_ratio <= 100 or self.texture_threshold < 0:
             raise StereoScanError("uniqueness ratio must be 0..100 and texture threshold >= 0")
+        if not self.consensus_px >= 0 or not 1 <= self.min_support <= self.search_range:
+            raise StereoScanError(
+                f"need consensus_px >= 0 and 1 <= min_support <= search_range, got "
+                f"{self.consensus_px}, {self.min_support}"
+            )
         if not 0 <= self.range_min < self.range_max:
             raise StereoScanError(
                 f"need 0 <= range_min < range_max, got {self.range_min}, {self.range_max}"
@@ -147,6 +161,18 @@ class ScanConfig:
             ray_count(self.angle_min, self.angle_max, self.angle_increment)
         except ValueError as err:
             raise StereoScanError(f"bad scan window: {err}") from err
+
+    @classmethod
+    def paper(cls, **changes: Any) -> ScanConfig:
+        """The paper's method: OpenCV's StereoBM defaults, no left-right check, no consensus."""
+        fields: dict[str, Any] = {
+            "uniqueness_ratio": 15,
+            "texture_threshold": 10,
+            "lr_max_diff": -1,
+            "consensus_px": math.inf,
+            "min_support": 1,
+        }
+        return cls(**(fields | changes))
 
 
 def column_yaw(columns: npt.ArrayLike, focal_px: float, cx: float) -> FloatArray:
@@ -219,11 +245,11 @@ def disparity_to_range(
         disparity is NaN.
     """
     d = np.asarray(disparity, dtype=np.float64) + doffs
-    cos_yaw = np.cos(np.asarray(yaw, dtype=np.float64))
+    cos_yaw = np.broadcast_to(np.cos(np.asarray(yaw, dtype=np.float64)), d.shape)
     out = np.full(d.shape, np.inf)
     out[np.isnan(d)] = np.nan
     positive = d > 0
-    out[positive] = (focal_px * baseline_m / d / cos_yaw)[positive]
+    out[positive] = focal_px * baseline_m / d[positive] / cos_yaw[positive]
     return out
 
 
@@ -272,6 +298,36 @@ def reduce_window(values: npt.ArrayLike, method: Reducer) -> FloatArray:
     else:
         raise StereoScanError(f"scan method {method!r} is not one of {REDUCERS}")
     return out
+
+
+def consensus_window(
+    disparities: npt.ArrayLike, consensus_px: float, min_support: int
+) -> FloatArray:
+    """Keep the window values that agree with their column's median.
+
+    Parameters
+    ----------
+    disparities : array_like, shape (R, N)
+        A vertical window of disparities, NaN where none.
+    consensus_px : float
+        Values farther than this from the column's median disparity become NaN.
+    min_support : int
+        Columns left with fewer values become all NaN.
+
+    Returns
+    -------
+    ndarray, shape (R, N)
+        A copy with the outliers and the unsupported columns as NaN.
+    """
+    d = np.array(disparities, dtype=np.float64)
+    if math.isinf(consensus_px) and min_support <= 1:
+        return d
+    median = reduce_window(d, "median")
+    with np.errstate(invalid="ignore"):
+        keep = np.abs(d - median) <= consensus_px
+    d[~keep] = np.nan
+    d[:, keep.sum(axis=0) < min_support] = np.nan
+    return d
 
 
 def classify_ranges(
@@ -499,8 +555,9 @@ class StereoScanner:
     def ranges_from_disparities(self, disparities: npt.ArrayLike) -> FloatArray:
         """REP 117 ranges of shape (N,) from window disparities of shape (search_range, N)."""
         rect, cfg = self.rectification, self.config
+        agreed = consensus_window(disparities, cfg.consensus_px, cfg.min_support)
         candidates = disparity_to_range(
-            disparities, rect.focal_px, self.baseline_m, rect.doffs, self._yaw
+            agreed, rect.focal_px, self.baseline_m, rect.doffs, self._yaw
         )
         return classify_ranges(candidates, cfg.range_min, cfg.range_max, cfg.method)
 
@@ -561,4 +618,3 @@ def full_frame_disparity(scanner: StereoScanner, left: Image, right: Image) -> F
     return scanner.match(
         _grey(rect.rectify_rows(left, 0, every)), _grey(rect.rectify_rows(right, 1, every))
     )
-
