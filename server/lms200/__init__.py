@@ -1,0 +1,1 @@
+"""The SICK LMS200 on a serial line: driver, laser source, emulator and command-line tools."""
