@@ -50,6 +50,8 @@ EXIT_FAILED = 1
 EXIT_USAGE = 2
 EXIT_INTERRUPTED = 130
 RECORD_INDEX = "record.jsonl"
+IMAGE_SERVICES = (Service.DATILASERANDIMG, Service.STEREO, Service.LASERIMG, Service.LASER)
+"""The services ``run`` can turn into frames (``datilaserandimg`` is the fused one)."""
 
 
 class UsageError(ValueError):
@@ -499,13 +501,13 @@ def _add_common(parser: argparse.ArgumentParser) -> None:
     )
 
 
-def _add_fetching(parser: argparse.ArgumentParser) -> None:
+def _add_fetching(parser: argparse.ArgumentParser, services: Sequence[Service]) -> None:
     parser.add_argument(
         "--url", metavar="URL", help="the Morduc server, e.g. http://127.0.0.1:8080"
     )
     parser.add_argument(
         "--service",
-        choices=[s.value for s in Service],
+        choices=[s.value for s in services],
         help="the service to request (default datilaserandimg)",
     )
     moves = parser.add_mutually_exclusive_group()
@@ -518,6 +520,13 @@ def _add_fetching(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--retries", type=int, metavar="N", help="retries of a connection error")
     parser.add_argument("--backoff", type=float, metavar="S", help="first retry delay, doubling")
     parser.add_argument("--timeout", type=float, metavar="S", help="seconds to wait for a reply")
+
+
+def _metavar(name: str, annotation: Any) -> str:
+    for unit in ("mm", "px", "deg"):
+        if name.endswith("_" + unit):
+            return unit.upper()
+    return "N" if annotation is int else "X"
 
 
 def _add_fusion(parser: argparse.ArgumentParser) -> None:
@@ -540,9 +549,7 @@ def _add_fusion(parser: argparse.ArgumentParser) -> None:
             flag,
             dest=f"fusion_{name}",
             type=flag_type,
-            metavar=name.rsplit("_", 1)[-1].upper()
-            if name.endswith(("_mm", "_px", "_deg"))
-            else "X",
+            metavar=_metavar(name, annotation),
             help=f"{info.description} (default {info.default})",
         )
 
@@ -556,7 +563,7 @@ def add_parsers(subparsers: argparse._SubParsersAction[argparse.ArgumentParser])
         "(thesis 4.3-4.5) and write DIR/frame_000001.jpg, ... and DIR/frames.jsonl. "
         "Without --frames or --duration: one frame per move, or until Ctrl-C.",
     )
-    _add_fetching(run)
+    _add_fetching(run, IMAGE_SERVICES)
     _add_common(run)
     run.add_argument(
         "--mjpeg-port",
@@ -595,6 +602,6 @@ def add_parsers(subparsers: argparse._SubParsersAction[argparse.ArgumentParser])
         "received (status line, headers, blank line, body) as DIR/000001_<resource>.http, "
         "with DIR/record.jsonl listing them.",
     )
-    _add_fetching(record)
+    _add_fetching(record, list(Service))
     _add_common(record)
     record.set_defaults(func=_command("record", lambda config, args: run_record(config)))

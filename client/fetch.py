@@ -76,9 +76,13 @@ def drive_plan(
 ) -> Iterator[Resource]:
     """The resources to request: one per move, then still frames up to ``frames``.
 
+    The image (``.jpg``) form of ``service`` where it has one, else its ``.txt`` form.
     Without ``frames`` the plan is the moves, or endless still frames when there are none.
     """
-    extension = Extension.JPG
+    try:
+        extension = Resource(service, None, Extension.JPG).extension
+    except ProtocolError:
+        extension = Extension.TXT
     count = 0
     while frames is None or count < frames:
         if count < len(moves):
