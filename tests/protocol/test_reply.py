@@ -170,7 +170,7 @@ def test_check_names_the_missing_part() -> None:
     no_data = parse_reply(
         build_reply(JPEG, [("Server", r"Morduc/1\0\0\0\0\0"), ("Content-Type", "image/jpeg")])
     )
-    with pytest.raises(ReplyError, match="no 'Data: Laser/...' header"):
+    with pytest.raises(ReplyError, match=r"no 'Data: Laser/\.\.\.' header"):
         no_data.check(resource)
     not_jpeg = parse_reply(thesis_reply(body=b"GIF89a...."))
     with pytest.raises(ReplyError, match="not a JPEG"):

@@ -23,7 +23,8 @@ Client = TestClient[Any, web.Application]
 async def fetch(client: Client, path: str) -> MorducReply:
     response = await client.get(path)
     body = await response.read()
-    return MorducReply(response.status, response.reason or "", tuple(response.headers.items()), body)
+    headers = tuple(response.headers.items())
+    return MorducReply(response.status, response.reason or "", headers, body)
 
 
 @pytest.fixture
