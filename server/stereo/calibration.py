@@ -114,14 +114,20 @@ class StereoCalibration:
         return float(np.linalg.norm(self.translation))
 
     @classmethod
-    def from_camera_model(cls, model: CameraModel) -> StereoCalibration:
-        """An ideal rectified head (the simulator's): no distortion, R = I, T = (-B, 0, 0)."""
+    def from_camera_model(cls, model: CameraModel, doffs: float = 0.0) -> StereoCalibration:
+        """An ideal rectified head (the simulator's): no distortion, R = I, T = (-B, 0, 0).
+
+        ``doffs`` shifts the right eye's principal point by that many pixels (Middlebury's
+        ``doffs``, the x-difference of the principal points of rectified images).
+        """
         k = np.array([[model.fx, 0.0, model.cx], [0.0, model.fy, model.cy], [0.0, 0.0, 1.0]])
+        k_right = k.copy()
+        k_right[0, 2] += doffs
         return cls(
             image_size=(model.width, model.height),
             camera_matrix_left=k,
             dist_left=np.zeros(5),
-            camera_matrix_right=k,
+            camera_matrix_right=k_right,
             dist_right=np.zeros(5),
             rotation=np.eye(3),
             translation=np.array([-model.baseline_mm, 0.0, 0.0]),
@@ -217,7 +223,8 @@ class Rectification:
         ``(x, y, w, h)`` of the left rectified image where both eyes have pixels.
     identity : bool
         True when the head is already rectified (no distortion, R = I, T along x, equal
-        intrinsics): the images are used as they are, no remap.
+        intrinsics but perhaps for the principal point's x, which gives ``doffs``): the
+        images are used as they are, no remap.
     """
 
     calibration: StereoCalibration
@@ -251,7 +258,7 @@ class Rectification:
                 focal_px=float(k[0, 0]),
                 cx=float(k[0, 2]),
                 cy=float(k[1, 2]),
-                doffs=0.0,
+                doffs=float(c.camera_matrix_right[0, 2] - k[0, 2]),
                 baseline_mm=c.baseline_mm,
                 valid_roi=(0, 0, width, height),
                 identity=True,
@@ -328,12 +335,15 @@ class Rectification:
 
 
 def _is_rectified(c: StereoCalibration) -> bool:
+    """Already rectified: no distortion, R = I, T along -x, intrinsics equal but for cx."""
     t = c.translation
+    k_right = c.camera_matrix_right.copy()
+    k_right[0, 2] = c.camera_matrix_left[0, 2]
     return bool(
         np.allclose(c.rotation, np.eye(3), atol=_IDENTITY_TOLERANCE)
         and not np.any(c.dist_left)
         and not np.any(c.dist_right)
-        and np.allclose(c.camera_matrix_left, c.camera_matrix_right, atol=_IDENTITY_TOLERANCE)
+        and np.allclose(c.camera_matrix_left, k_right, atol=_IDENTITY_TOLERANCE)
         and abs(t[1]) <= _IDENTITY_TOLERANCE
         and abs(t[2]) <= _IDENTITY_TOLERANCE
         and t[0] < 0

@@ -467,10 +467,13 @@ class StereoScanner:
 
     @classmethod
     def from_camera_model(
-        cls, model: CameraModel, config: ScanConfig | None = None
+        cls, model: CameraModel, config: ScanConfig | None = None, *, doffs: float = 0.0
     ) -> StereoScanner:
-        """A scanner for an already rectified head such as the simulator's."""
-        calibration = StereoCalibration.from_camera_model(model)
+        """A scanner for an already rectified head such as the simulator's.
+
+        ``doffs`` is the x-difference of the eyes' principal points in pixels (Middlebury).
+        """
+        calibration = StereoCalibration.from_camera_model(model, doffs=doffs)
         return cls(calibration.rectify(), config or ScanConfig())
 
     @classmethod
