@@ -151,6 +151,7 @@ class _Pending:
     expect: int
     acked: bool = False
     nak: bool = False
+    damaged: bool = False
     reply: Telegram | None = None
 
 
@@ -215,6 +216,7 @@ class LMS200Driver:
         self._control_thread: threading.Thread | None = None
         self._closed = False
         self._fail_fast = False
+        self._last_telegram = -1e9
 
     # --- life cycle ----------------------------------------------------------------------
 
@@ -241,8 +243,10 @@ class LMS200Driver:
         if wait:
             if not self._first_attempt.wait(timeout_s):
                 self.close()
+                last = self._counters.last_error
                 raise DeviceTimeoutError(
-                    f"LMS200 start-up on {self.config.url} took longer than {timeout_s} s"
+                    f"LMS200 start-up on {self.config.url} took longer than {timeout_s:g} s"
+                    + (f" (last error: {last})" if last else "")
                 )
             if self._first_error is not None:
                 error = self._first_error
@@ -288,7 +292,7 @@ class LMS200Driver:
                 mode_request(OperatingMode.ON_REQUEST),
                 Reply.MODE,
                 "stop continuous output (0x20 0x25)",
-                retries=1,
+                retries=2,
                 abortable=False,
             )
             if self._changed_baud and self._port_baud != POWER_UP_BAUD:
@@ -455,8 +459,20 @@ class LMS200Driver:
                 self._dispatch(data)
 
     def _dispatch(self, data: bytes) -> None:
-        for event in self._reader.feed(data):
+        reader = self._reader
+        rejected = reader.bad_crc + reader.bad_length
+        events = reader.feed(data)
+        if reader.bad_crc + reader.bad_length > rejected:
+            with self._cond:
+                pending = self._pending
+                # A damaged frame after the ACK of a poll is most likely its scan: ask again
+                # now rather than after the reply timeout.
+                if pending is not None and pending.acked and pending.expect == Reply.VALUES:
+                    pending.damaged = True
+                    self._cond.notify_all()
+        for event in events:
             if isinstance(event, Telegram):
+                self._last_telegram = time.monotonic()
                 if event.command == Reply.VALUES:
                     self._on_values(event)
                 with self._cond:
@@ -500,8 +516,9 @@ class LMS200Driver:
     # --- commands ------------------------------------------------------------------------
 
     def _timeouts(self) -> tuple[float, float]:
-        # A telegram already on its way (continuous output) delays the ACK and the reply.
-        in_the_way = wire_time_s(_MAX_FRAME, self._port_baud)
+        # While the scanner streams, a telegram already on its way delays the ACK and reply.
+        streaming = time.monotonic() - self._last_telegram < 0.5
+        in_the_way = wire_time_s(_MAX_FRAME, self._port_baud) if streaming else 0.0
         return self.config.ack_timeout_s + in_the_way, self.config.reply_timeout_s + in_the_way
 
     def _command(
@@ -512,6 +529,7 @@ class LMS200Driver:
         *,
         retries: int | None = None,
         abortable: bool = True,
+        reply_bytes: int | None = None,
     ) -> Telegram:
         """Send ``request``, wait for ACK and the ``expect`` reply; resend after NAK."""
         frame = request.build()
@@ -520,6 +538,9 @@ class LMS200Driver:
         with self._command_lock:
             for attempt in range(attempts):
                 ack_timeout, reply_timeout = self._timeouts()
+                if reply_bytes is not None:
+                    # The reply's size is known: a lost byte shows as a late reply.
+                    reply_timeout = 0.05 + 2 * wire_time_s(reply_bytes, self._port_baud)
                 pending = _Pending(expect)
                 with self._cond:
                     self._pending = pending
@@ -539,6 +560,9 @@ class LMS200Driver:
                     self._counters.naks += 1
                     logger.debug("LMS200 NAK for %s (attempt %d)", name, attempt + 1)
                     time.sleep(_NAK_PAUSE_S)
+                    continue
+                if outcome == "damaged":
+                    logger.debug("LMS200 reply to %s damaged (attempt %d)", name, attempt + 1)
                     continue
                 if outcome == "lost":
                     raise LMS200PortError(f"LMS200 port {self.config.url} lost during {name}")
@@ -562,6 +586,8 @@ class LMS200Driver:
                     return "reply"
                 if pending.nak:
                     return "nak"
+                if pending.damaged:
+                    return "damaged"
                 if self._lost.is_set():
                     return "lost"
                 if abortable and self._stop.is_set():
@@ -700,7 +726,8 @@ class LMS200Driver:
                     values_request(),
                     Reply.VALUES,
                     "request measured values (0x30 0x01)",
-                    retries=1,
+                    retries=2,
+                    reply_bytes=HEADER_SIZE + 4 + 2 * self._variant.count + 2,
                 )
                 failures = 0
             except DeviceTimeoutError as err:

@@ -1,0 +1,200 @@
+"""``morduc-lms200``: run an emulated LMS200 on a pty, or probe a real or emulated one.
+
+    morduc-lms200 emulate --link /tmp/lms200 [--scene lab] [--baud 9600] [faults...]
+    morduc-lms200 probe /dev/ttyUSB0 [--baud 38400] [--target-baud 500000]
+
+``probe`` is the first thing to run with real hardware: it finds the scanner's line rate,
+prints its status and one scan, and leaves it at rest (values on request). Errors are one
+line on stderr; exit 2 when the port cannot be opened or the options are wrong, 3 when the
+scanner does not answer, 1 for any other device error.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import json
+import logging
+import signal
+import sys
+import threading
+from collections.abc import Sequence
+from types import FrameType
+
+from protocol.headers import LaserData, build_data_header
+from protocol.lms200 import BAUD_MODES, OperatingMode, Units
+from server.errors import DeviceError, DeviceTimeoutError, SourceSpecError
+from server.lms200.driver import LMS200Config, LMS200Driver, LMS200PortError
+from server.lms200.emulator import Faults, LMS200Emulator, ScanProvider, room_scan
+
+logger = logging.getLogger(__name__)
+
+EXIT_DEVICE = 1
+EXIT_USAGE = 2
+EXIT_NO_ANSWER = 3
+BUILTIN_ROOM = "room"
+
+
+def _rate(text: str) -> float:
+    value = float(text)
+    if not 0.0 <= value <= 1.0:
+        raise argparse.ArgumentTypeError(f"a rate is within 0..1, got {text}")
+    return value
+
+
+def _baud(text: str) -> int:
+    value = int(text)
+    if value not in BAUD_MODES:
+        raise argparse.ArgumentTypeError(f"{value} is not one of {sorted(BAUD_MODES)}")
+    return value
+
+
+def _parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="morduc-lms200", description=__doc__.split("\n")[0])
+    parser.add_argument("-v", "--verbose", action="store_true", help="log debug details")
+    commands = parser.add_subparsers(dest="command", required=True)
+
+    emulate = commands.add_parser("emulate", help="an LMS200 on a pseudo-terminal")
+    emulate.add_argument("--link", required=True, help="symlink to create for the pty")
+    emulate.add_argument(
+        "--scene",
+        default=BUILTIN_ROOM,
+        help=f"simulator scene the scans come from ('{BUILTIN_ROOM}': an empty room)",
+    )
+    emulate.add_argument("--baud", type=_baud, default=9600, help="line rate at power-up")
+    emulate.add_argument("--units", choices=("mm", "cm"), default="mm")
+    emulate.add_argument(
+        "--continuous", action="store_true", help="start streaming, as after a crashed host"
+    )
+    emulate.add_argument("--garbage-rate", type=_rate, default=0.0, help="bursts per telegram")
+    emulate.add_argument("--corrupt-rate", type=_rate, default=0.0, help="bad CRCs per telegram")
+    emulate.add_argument("--drop-rate", type=_rate, default=0.0, help="lost bytes per telegram")
+    emulate.add_argument("--disconnect-every", type=float, metavar="S", help="vanish every S s")
+    emulate.add_argument("--disconnect-for", type=float, default=1.0, metavar="S")
+    emulate.add_argument("--power-cycle-on-return", action="store_true")
+    emulate.add_argument("--seed", type=int, default=0)
+
+    probe = commands.add_parser("probe", help="print a scanner's status and one scan")
+    probe.add_argument("url", help="serial URL: /dev/ttyUSB0, socket://host:port, a pty path")
+    probe.add_argument("--baud", type=_baud, default=None, help="rate to try first")
+    probe.add_argument("--target-baud", type=_baud, default=None, help="switch to this rate")
+    probe.add_argument("--timeout", type=float, default=10.0, help="give up after S seconds")
+    probe.add_argument("--json", action="store_true", help="print one JSON object")
+    return parser
+
+
+def scan_provider(scene: str) -> ScanProvider:
+    """The scans for ``scene``: the simulator's robot in that scene, or the built-in room."""
+    if scene == BUILTIN_ROOM:
+        return room_scan
+    try:
+        robot_module = importlib.import_module("server.sim.robot")
+    except ImportError as err:
+        raise SourceSpecError(
+            f"scene {scene!r} needs the simulator (server.sim.robot), not available: {err}"
+        ) from err
+    robot = robot_module.SimRobot.from_scene(scene)
+
+    def provider() -> LaserData:
+        laser = robot.laser_scan()
+        if not isinstance(laser, LaserData):
+            raise TypeError(f"the simulator gave {type(laser).__name__}, not LaserData")
+        return laser
+
+    return provider
+
+
+def _emulate(args: argparse.Namespace) -> int:
+    faults = Faults(
+        garbage_rate=args.garbage_rate,
+        corrupt_rate=args.corrupt_rate,
+        drop_rate=args.drop_rate,
+        disconnect_every_s=args.disconnect_every,
+        disconnect_for_s=args.disconnect_for,
+        seed=args.seed,
+    )
+    emulator = LMS200Emulator(
+        scan_provider(args.scene),
+        args.link,
+        baud=args.baud,
+        units=Units.MM if args.units == "mm" else Units.CM,
+        mode=OperatingMode.CONTINUOUS if args.continuous else OperatingMode.ON_REQUEST,
+        faults=faults,
+        power_cycle_on_return=args.power_cycle_on_return,
+    )
+    stop = threading.Event()
+
+    def _on_signal(signum: int, frame: FrameType | None) -> None:
+        stop.set()
+
+    signal.signal(signal.SIGTERM, _on_signal)
+    signal.signal(signal.SIGINT, _on_signal)
+    with emulator:
+        print(f"LMS200 emulator on {emulator.path} at {args.baud} baud; Ctrl-C to stop", flush=True)
+        while not stop.wait(1.0):
+            pass
+        logger.info("emulator counters: %s", emulator.stats())
+    return 0
+
+
+def _probe(args: argparse.Namespace) -> int:
+    options: dict[str, object] = {"mode": "poll"}
+    if args.baud is not None:
+        options["baud"] = args.baud
+    if args.target_baud is not None:
+        options["target_baud"] = args.target_baud
+    config = LMS200Config.from_url(args.url, **options)
+    with LMS200Driver(config).start(wait=True, timeout_s=args.timeout) as driver:
+        status = driver.status()
+        reading = driver.wait_for_scan(args.timeout)
+        if reading is None:
+            raise DeviceTimeoutError(f"LMS200 on {args.url} sent no scan in {args.timeout:g} s")
+        summary = {
+            "url": args.url,
+            "status": status.summary(),
+            "scan": reading.laser.summary(),
+            "laser": list(reading.laser.samples),
+        }
+        if args.json:
+            print(json.dumps(summary))
+        else:
+            print(f"LMS200 on {args.url} at {driver.stats()['baud']} baud")
+            for key, value in status.summary().items():
+                print(f"  {key}: {value}")
+            scan = reading.laser.summary()
+            print(
+                f"scan: {scan['count']} samples, nearest {scan['min_mm']} mm, "
+                f"{scan['no_return']} without return"
+            )
+            print("Data: " + build_data_header(reading.laser))
+    return 0
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of ``morduc-lms200``."""
+    args = _parser().parse_args(argv)
+    level = (
+        logging.DEBUG
+        if args.verbose
+        else (logging.INFO if args.command == "emulate" else logging.CRITICAL)
+    )
+    logging.basicConfig(level=level, format="%(levelname)s %(name)s: %(message)s")
+    try:
+        if args.command == "emulate":
+            return _emulate(args)
+        return _probe(args)
+    except DeviceTimeoutError as err:  # before OSError: it is a TimeoutError too
+        print(f"morduc-lms200: error: {err}", file=sys.stderr)
+        return EXIT_NO_ANSWER
+    except (LMS200PortError, SourceSpecError, ValueError, OSError) as err:
+        print(f"morduc-lms200: error: {err}", file=sys.stderr)
+        return EXIT_USAGE
+    except DeviceError as err:
+        print(f"morduc-lms200: error: {err}", file=sys.stderr)
+        return EXIT_DEVICE
+    except KeyboardInterrupt:
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())
