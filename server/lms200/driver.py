@@ -84,6 +84,8 @@ class LMS200Config:
     ack_timeout_s: float = 0.1
     reply_timeout_s: float = 0.3
     retries: int = 3
+    startup_attempts: int = 2
+    """``start(wait=True)`` gives up after this many failed start-ups (at once if no port)."""
     detect_baud: bool = True
     reconnect_min_s: float = 0.1
     reconnect_max_s: float = 2.0
@@ -617,6 +619,7 @@ class LMS200Driver:
 
     def _control_loop(self) -> None:
         backoff = self.config.reconnect_min_s
+        failed_startups = 0
         while not self._stop.is_set():
             try:
                 if self._port is None:
@@ -627,11 +630,14 @@ class LMS200Driver:
             except DeviceError as err:
                 self._counters.last_error = str(err)
                 logger.warning("LMS200 start-up on %s failed: %s", self.config.url, err)
-                if not self._first_attempt.is_set():
+                failed_startups += 1
+                if self._fail_fast and not self._first_attempt.is_set() and (
+                    isinstance(err, LMS200PortError)
+                    or failed_startups >= self.config.startup_attempts
+                ):
                     self._first_error = err
                     self._first_attempt.set()
-                    if self._fail_fast:
-                        return
+                    return
                 self._stop.wait(backoff)
                 backoff = min(backoff * 2, self.config.reconnect_max_s)
                 continue
@@ -704,7 +710,7 @@ class LMS200Driver:
                     mode_request(OperatingMode.ON_REQUEST),
                     Reply.MODE,
                     name,
-                    retries=2 if len(tried) == 1 else 1,
+                    retries=None if len(tried) == 1 else 1,
                 )
             except DeviceTimeoutError as err:
                 logger.debug("LMS200 not at %s baud: %s", rate, err)
