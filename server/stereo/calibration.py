@@ -166,7 +166,7 @@ def load_calibration(path: str | Path) -> StereoCalibration:
         raise CalibrationError(f"calibration file {path} does not exist")
     try:
         storage = cv2.FileStorage(str(path), cv2.FILE_STORAGE_READ)
-    except cv2.error as err:
+    except (cv2.error, SystemError) as err:  # the YAML parser raises either
         raise CalibrationError(
             f"calibration file {path} is not an OpenCV FileStorage file"
         ) from err
