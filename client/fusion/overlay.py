@@ -124,8 +124,9 @@ def obstacle_bases(
     if region.shape[0] == 0:
         empty = np.zeros(edges.shape[1], dtype=bool)
         return np.full(edges.shape[1], -1, dtype=np.int64), empty
-    found = region.any(axis=0)
-    base_row = (height - 1) - region.argmax(axis=0).astype(np.int64)
+    first = region.argmax(axis=0)
+    found = region[first, np.arange(region.shape[1])]
+    base_row = (height - 1) - first.astype(np.int64)
     base_row[~found] = -1
     return base_row, found
 
@@ -145,17 +146,17 @@ def colour_mask(
     -------
     mask : (H, W) bool
     """
-    height = edges.shape[0]
-    rows = np.arange(height, dtype=np.int64)[:, None]
-    in_map = rows >= options.map_top_px
-    edge_pixels = (edges != 0) & in_map
-    surface = (
-        (rows <= base_row)
-        & (rows > base_row - options.surface_height_px)
-        & in_map
-        & (base_row >= 0)
-    )
-    mask: npt.NDArray[np.bool_] = (edge_pixels | surface) & colour_map.valid
+    height, width = edges.shape
+    top = min(options.map_top_px, height)
+    mask = np.zeros((height, width), dtype=bool)
+    region = mask[top:]
+    np.not_equal(edges[top:], 0, out=region)
+    rows = np.arange(top, height, dtype=np.int32)[:, None]
+    base = base_row.astype(np.int32)  # -1 (no base) is above every row: no surface
+    surface = rows <= base
+    surface &= rows > base - options.surface_height_px
+    region |= surface
+    region &= colour_map.valid
     return mask
 
 
@@ -295,47 +296,61 @@ def line_pixels(
     return rows, cols, which
 
 
-def draw_lines(image: Image, lines: list[ObstacleLine], strips: int) -> Image:
+def draw_lines(image: Image, lines: list[ObstacleLine]) -> Image:
     """Draw the lines opaque in their obstacles' colours; returns a new image.
 
     Where lines cross, the nearer obstacle's (redder) line wins, then the higher strip.
     """
-    out = image.copy()
-    height, width = image.shape[:2]
+    out = np.array(check_image(image, "image"), copy=True, order="C")
+    _paint_lines(out, lines)
+    return out
+
+
+def _paint_lines(out: Image, lines: list[ObstacleLine]) -> None:
+    height, width = out.shape[:2]
     rows, cols, which = line_pixels(lines, height, width)
     if which.size == 0:
-        return out
+        return
     reds = np.array([line.red for line in lines], dtype=np.int64)
     greens = np.array([line.green for line in lines], dtype=np.uint8)
-    line_strips = np.array([line.strip for line in lines], dtype=np.int64)
-    priority = np.full(height * width, -1, dtype=np.int64)
-    np.maximum.at(priority, rows * width + cols, (reds * strips + line_strips)[which])
-    hit = np.flatnonzero(priority >= 0)
-    winner = priority[hit]
-    # Map each winning (red, strip) key back to its line's colour.
-    order = np.argsort(reds * strips + line_strips)
-    keys = (reds * strips + line_strips)[order]
-    index = order[np.searchsorted(keys, winner)]
+    # Sort the points by pixel, then by priority (red, then line order = strip order), and
+    # keep each pixel's last point: the winner.
+    priority = reds * len(lines) + np.arange(len(lines), dtype=np.int64)
+    span = int(priority.max()) + 1
+    ordered = np.sort((rows * width + cols) * span + priority[which])
+    pixel = ordered // span
+    last = np.flatnonzero(np.append(pixel[1:] != pixel[:-1], True))
+    winner = (ordered[last] % span) % len(lines)
     flat = out.reshape(-1, 3)
-    flat[hit, 0] = 0
-    flat[hit, 1] = greens[index]
-    flat[hit, 2] = reds[index].astype(np.uint8)
-    return out
+    target = pixel[last]
+    flat[target, 0] = 0
+    flat[target, 1] = greens[winner]
+    flat[target, 2] = reds[winner].astype(np.uint8)
 
 
 def draw_labels(image: Image, groups: tuple[ObstacleGroup, ...]) -> Image:
-    """Write each group's distance at its end: black outline, the group's colour inside."""
-    out = image.copy()
+    """Write each group's distance at its end; returns a new image."""
+    out = np.array(check_image(image, "image"), copy=True, order="C")
+    _write_labels(out, groups)
+    return out
+
+
+def _write_labels(out: Image, groups: tuple[ObstacleGroup, ...]) -> None:
+    """Black outline, the colour of the group's nearest line inside."""
     for group in groups:
         nearest = max(group.lines, key=lambda line: line.red)
         colour = (0, nearest.green, nearest.red)
-        cv2.putText(
-            out, group.label, group.label_origin, LABEL_FONT, LABEL_SCALE, (0, 0, 0), 3, cv2.LINE_AA
-        )
-        cv2.putText(
-            out, group.label, group.label_origin, LABEL_FONT, LABEL_SCALE, colour, 1, cv2.LINE_AA
-        )
-    return out
+        for ink, thickness in (((0, 0, 0), 3), (colour, 1)):
+            cv2.putText(
+                out,
+                group.label,
+                group.label_origin,
+                LABEL_FONT,
+                LABEL_SCALE,
+                ink,
+                thickness,
+                cv2.LINE_AA,
+            )
 
 
 def fuse_eye(
@@ -376,16 +391,16 @@ def fuse_eye(
             raise ValueError(f"edges has shape {edges.shape}, expected {(height, width)}")
     colour_map = laser_colour_map(samples, width, options)
     base_row, found = obstacle_bases(edges, options.map_top_px)
-    image = np.ascontiguousarray(eye)
     if options.mode.colors:
         mask = colour_mask(edges, base_row, colour_map, options)
-        image = add_colours(image, mask, colour_map, options.alpha)
+        image = add_colours(eye, mask, colour_map, options.alpha)
+    else:
+        image = np.array(eye, copy=True, order="C")
     lines = obstacle_lines(base_row, found, colour_map, options)
     groups = group_lines(lines, (height, width), options)
     if options.mode.lines:
-        image = draw_labels(draw_lines(image, lines, options.kept_bearings), groups)
-    elif image is eye:
-        image = eye.copy()
+        _paint_lines(image, lines)
+        _write_labels(image, groups)
     return FusedEye(image, edges, colour_map, groups)
 
 

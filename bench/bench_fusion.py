@@ -1,0 +1,159 @@
+"""Benchmark: one 640x480 augmented frame, decode + Canny + fusion + encode, on one core.
+
+The input is a stereo JPEG of two 640x480 eyes (as the Morduc server sends it); the left
+eye is augmented in colors+lines mode and encoded. Beside it, the slow per-pixel reference
+of the tests does the same work on a few frames, in the same run. Targets: median <= 10 ms,
+>= 50x faster than the reference.
+
+    .venv/bin/python bench/bench_fusion.py [--frames N] [--reference-frames N]
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib.util
+import statistics
+import sys
+import time
+from collections.abc import Callable
+from pathlib import Path
+from types import ModuleType
+
+import cv2
+import numpy as np
+
+from client.fusion import FusionOptions, fuse_eye, split_stereo
+
+ROOT = Path(__file__).resolve().parent.parent
+EYE_W, EYE_H = 640, 480
+TARGET_MS = 10.0
+TARGET_RATIO = 50.0
+
+
+def load_reference() -> ModuleType:
+    path = ROOT / "tests" / "client" / "fusion_reference.py"
+    spec = importlib.util.spec_from_file_location("fusion_reference", path)
+    if spec is None or spec.loader is None:
+        raise SystemExit(f"bench_fusion: cannot load the reference {path}")
+    module = importlib.util.module_from_spec(spec)
+    sys.modules["fusion_reference"] = module
+    spec.loader.exec_module(module)
+    return module
+
+
+def synthetic_stereo_jpeg(seed: int) -> tuple[bytes, list[int]]:
+    """A textured floor with boxes in both eyes, and a laser scan with near and far objects."""
+    rng = np.random.default_rng(seed)
+    eyes = []
+    for shift in (0, 12):
+        eye = rng.integers(40, 70, (EYE_H, EYE_W, 3), dtype=np.uint8)
+        for box in range(8):
+            x = int((box * 83 + seed * 17) % (EYE_W - 90)) - shift
+            y = int(150 + (box * 37) % 220)
+            colour = tuple(int(c) for c in rng.integers(90, 230, 3))
+            cv2.rectangle(eye, (x, y), (x + 70, y + 90), colour, -1)
+        eyes.append(cv2.GaussianBlur(eye, (5, 5), 0))
+    ok, data = cv2.imencode(".jpg", np.hstack(eyes), [cv2.IMWRITE_JPEG_QUALITY, 85])
+    if not ok:
+        raise SystemExit("bench_fusion: JPEG encode failed")
+    samples = [int(v) for v in np.repeat(rng.integers(300, 4500, 19), 10)[:181]]
+    samples += [8191] * (181 - len(samples))
+    samples[70:75] = [8183] * 5
+    return data.tobytes(), samples
+
+
+def vectorised_frame(
+    jpeg: bytes, laser: list[int], options: FusionOptions, stages: dict[str, list[float]]
+) -> bytes:
+    t0 = time.perf_counter()
+    stereo = cv2.imdecode(np.frombuffer(jpeg, np.uint8), cv2.IMREAD_COLOR)
+    t1 = time.perf_counter()
+    left, _ = split_stereo(stereo)
+    fused = fuse_eye(left, laser, options)
+    t2 = time.perf_counter()
+    ok, out = cv2.imencode(".jpg", fused.image, [cv2.IMWRITE_JPEG_QUALITY, 85])
+    t3 = time.perf_counter()
+    assert ok
+    for name, ms in (("decode", t1 - t0), ("canny+fusion", t2 - t1), ("encode", t3 - t2)):
+        stages.setdefault(name, []).append(ms * 1000.0)
+    return bytes(out.tobytes())
+
+
+def reference_frame(
+    reference: ModuleType,
+    jpeg: bytes,
+    laser: list[int],
+    options: FusionOptions,
+    stages: dict[str, list[float]],
+) -> bytes:
+    stereo = cv2.imdecode(np.frombuffer(jpeg, np.uint8), cv2.IMREAD_COLOR)
+    left = np.ascontiguousarray(stereo[:, :EYE_W])
+    t1 = time.perf_counter()
+    image, _ = reference.reference_fuse(left, laser, options)
+    stages.setdefault("canny+fusion", []).append((time.perf_counter() - t1) * 1000.0)
+    ok, out = cv2.imencode(".jpg", image, [cv2.IMWRITE_JPEG_QUALITY, 85])
+    assert ok
+    return bytes(out.tobytes())
+
+
+def timed_ms(func: Callable[..., bytes], *args: object) -> tuple[float, bytes]:
+    started = time.perf_counter()
+    result = func(*args)
+    return (time.perf_counter() - started) * 1000.0, result
+
+
+def verdict(ok: bool) -> str:
+    return "met" if ok else "NOT met"
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=(__doc__ or "").splitlines()[0])
+    parser.add_argument("--frames", type=int, default=60, help="vectorised frames timed")
+    parser.add_argument("--reference-frames", type=int, default=2, help="reference frames")
+    args = parser.parse_args()
+    cv2.setNumThreads(1)
+    options = FusionOptions(max_line_dist_mm=4000)
+    reference = load_reference()
+    inputs = [synthetic_stereo_jpeg(seed) for seed in range(8)]
+
+    warm: dict[str, list[float]] = {}
+    for jpeg, laser in inputs[:2]:
+        vectorised_frame(jpeg, laser, options, warm)
+    fast_stages: dict[str, list[float]] = {}
+    fast = [
+        timed_ms(vectorised_frame, *inputs[i % len(inputs)], options, fast_stages)[0]
+        for i in range(args.frames)
+    ]
+    slow_stages: dict[str, list[float]] = {}
+    slow = []
+    for i in range(args.reference_frames):
+        jpeg, laser = inputs[i % len(inputs)]
+        slow_ms, slow_jpeg = timed_ms(reference_frame, reference, jpeg, laser, options, slow_stages)
+        if slow_jpeg != vectorised_frame(jpeg, laser, options, warm):
+            print("bench_fusion: the vectorised frame differs from the reference", file=sys.stderr)
+            return 1
+        slow.append(slow_ms)
+
+    fast_median = statistics.median(fast)
+    slow_median = statistics.median(slow)
+    ratio = slow_median / fast_median
+    stage = {name: statistics.median(values) for name, values in fast_stages.items()}
+    stage_ratio = statistics.median(slow_stages["canny+fusion"]) / stage["canny+fusion"]
+    print(
+        "fusion per 640x480 frame (decode the 1280x480 stereo JPEG + Canny + fusion + encode, "
+        f"1 thread): median {fast_median:.2f} ms, p90 {statistics.quantiles(fast, n=10)[-1]:.2f}"
+        f" ms over {len(fast)} frames; target <= {TARGET_MS:g} ms "
+        f"{verdict(fast_median <= TARGET_MS)}"
+    )
+    print("  stages (median ms): " + ", ".join(f"{k} {v:.2f}" for k, v in stage.items()))
+    print(
+        f"per-pixel reference: median {slow_median:.0f} ms a frame over {len(slow)} frames "
+        f"(outputs identical); vectorised {ratio:.0f}x faster per frame, target >= "
+        f"{TARGET_RATIO:g}x {verdict(ratio >= TARGET_RATIO)}; {stage_ratio:.0f}x on the "
+        "canny+fusion stage alone (the JPEG codec is common to both)"
+    )
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
