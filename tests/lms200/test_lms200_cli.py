@@ -1,0 +1,89 @@
+"""``morduc-lms200``: probe against the emulator, clear one-line errors, emulate as a process."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from server.lms200.cli import main
+from server.lms200.emulator import LMS200Emulator
+
+pytestmark = pytest.mark.timeout(60)
+
+
+def test_probe_prints_status_and_one_scan(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    link = tmp_path / "lms200"
+    with LMS200Emulator(link=link, baud=38400):
+        assert main(["probe", str(link), "--baud", "38400"]) == 0
+    out = capsys.readouterr().out
+    assert "at 38400 baud" in out
+    assert "operating_mode: on_request" in out
+    assert "scan: 181 samples" in out
+    assert out.strip().splitlines()[-1].startswith("Data: Laser/")
+
+
+def test_probe_missing_port_is_one_line_exit_2(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    assert main(["probe", str(tmp_path / "ttyUSB9")]) == 2
+    captured = capsys.readouterr()
+    assert captured.out == ""
+    lines = captured.err.strip().splitlines()
+    assert len(lines) == 1
+    assert lines[0].startswith("morduc-lms200: error: cannot open LMS200 port")
+
+
+def test_probe_silent_line_is_exit_3(capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["probe", "loop://", "--timeout", "5"]) == 3
+    err = capsys.readouterr().err
+    assert "did not answer stop continuous output (0x20 0x25)" in err
+    assert "Traceback" not in err
+
+
+def test_emulate_process_then_probe(tmp_path: Path) -> None:
+    link = tmp_path / "lms200"
+    process = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "server.lms200.cli",
+            "emulate",
+            "--link",
+            str(link),
+            "--baud",
+            "19200",
+            "--garbage-rate",
+            "0.2",
+            "--seed",
+            "7",
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    try:
+        deadline = time.monotonic() + 10
+        while not link.exists() and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert link.exists()
+        probe = subprocess.run(
+            [sys.executable, "-m", "server.lms200.cli", "probe", str(link), "--json"],
+            capture_output=True,
+            text=True,
+            timeout=30,
+            check=False,
+        )
+        assert probe.returncode == 0, probe.stderr
+        assert '"baud": 19200' in probe.stdout
+    finally:
+        process.terminate()
+        out, err = process.communicate(timeout=10)
+    assert process.returncode == 0, err
+    assert "LMS200 emulator on" in out
+    assert not link.exists()
