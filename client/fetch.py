@@ -32,6 +32,8 @@ USER_AGENT = "MorducTeleGuide/0.1"
 """The thesis's client names itself so (section 4.2)."""
 NO_MOVE_WORDS = frozenset({"none", "-", "stop", "still"})
 _READ_CHUNK = 64 * 1024
+RETRY_STATUSES = frozenset({429, 503})
+"""Statuses that mean "not now" (rate limit, no sensor data yet): retried with back-off."""
 
 
 class FetchError(ConnectionError):
@@ -159,7 +161,7 @@ class _Fetcher(abc.ABC):
         """Forget a connection after an error (nothing for a pooled session)."""
 
     async def fetch(self, resource: Resource) -> Fetched:
-        """Request ``resource``, retrying connection errors with back-off.
+        """Request ``resource``, retrying connection errors (and 429/503) with back-off.
 
         Raises :class:`FetchError` when every try failed, :class:`ReplyError` for a reply
         that cannot be framed (the caller counts and skips it).
@@ -193,6 +195,20 @@ class _Fetcher(abc.ABC):
             except ProtocolError:
                 await self._drop_connection()
                 raise
+            if reply.status in RETRY_STATUSES and attempt <= self.policy.retries:
+                delay = self.policy.delay(attempt)
+                self.retried += 1
+                logger.warning(
+                    "%s: status %d %s; retry %d of %d in %.2f s",
+                    resource.name,
+                    reply.status,
+                    reply.reason,
+                    attempt,
+                    self.policy.retries,
+                    delay,
+                )
+                await asyncio.sleep(delay)
+                continue
             return Fetched(resource, reply, raw, time.perf_counter() - started, attempt)
 
 

@@ -159,3 +159,17 @@ async def test_garbage_is_a_reply_error_not_a_crash() -> None:
                 await fetcher.fetch(FOW)
             fetched = await fetcher.fetch(FOW)
         fetched.reply.check(FOW)
+
+
+async def test_busy_statuses_are_retried_then_passed_on() -> None:
+    busy = b"HTTP/1.1 503 Service Unavailable\r\nRetry-After: 1\r\nContent-Length: 0\r\n\r\n"
+    with fakes.ScriptedServer([busy]) as server:
+        async with RawFetcher(server.url, FAST) as fetcher:
+            fetched = await fetcher.fetch(FOW)
+        assert fetched.attempts == 2 and fetched.reply.status == 200
+    with fakes.ScriptedServer([], default=busy) as server:
+        async with RawFetcher(server.url, FAST) as fetcher:
+            fetched = await fetcher.fetch(FOW)
+        assert fetched.reply.status == 503 and fetched.attempts == FAST.retries + 1
+        with pytest.raises(ReplyError, match="status 503"):
+            fetched.reply.check(FOW)
