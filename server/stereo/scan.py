@@ -64,8 +64,9 @@ MATCHERS: tuple[Matcher, ...] = get_args(Matcher)
 FloatArray = npt.NDArray[np.float64]
 IntArray = npt.NDArray[np.int64]
 
-_PREFILTER_SIZE = 9
-"""StereoBM's default pre-filter window: its reach sets the band's extra margin."""
+_PREFILTER_REACH = 1
+"""Rows StereoBM's default pre-filter (a 3x3 x-Sobel) reaches beyond a block: the band's
+extra margin, so the band's disparities equal the full frame's."""
 _FIXED_POINT = 16.0
 """OpenCV matchers return disparities in 1/16 pixel."""
 
@@ -417,7 +418,7 @@ class StereoScanner:
         width, height = rect.image_size
         self.scan_row = round(rect.cy) if cfg.scan_row is None else cfg.scan_row
         half_window = cfg.search_range // 2
-        margin = cfg.block_size // 2 + (_PREFILTER_SIZE // 2 if cfg.matcher == "bm" else 0)
+        margin = cfg.block_size // 2 + _PREFILTER_REACH
         lowest, highest = cfg.block_size // 2 + half_window, height - 1 - cfg.block_size // 2
         if not lowest <= self.scan_row <= highest - half_window:
             raise StereoScanError(
