@@ -1,0 +1,95 @@
+"""End to end: the client against the simulated Morduc server on 127.0.0.1."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import cv2
+import pytest
+
+from client.cli import main
+from client.demo import SimulatedServer
+from client.output import INDEX_NAME
+
+pytestmark = pytest.mark.slow
+
+
+@pytest.fixture(scope="module")
+def simulated_server(tmp_path_factory: pytest.TempPathFactory) -> SimulatedServer:
+    log = tmp_path_factory.mktemp("server") / "server.log"
+    server = SimulatedServer("lab", log_path=log)
+    server.start()
+    yield server  # type: ignore[misc]
+    server.stop()
+
+
+def test_run_fuses_the_simulated_robot_s_frames(
+    simulated_server: SimulatedServer, tmp_path: Path
+) -> None:
+    out = tmp_path / "run"
+    code = main(
+        [
+            "run",
+            "--url",
+            simulated_server.url,
+            "--moves",
+            "fow,fow,lft,none,rgh",
+            "--rate",
+            "5",
+            "--out",
+            str(out),
+            "--eye",
+            "both",
+        ]
+    )
+    assert code == 0
+    records = [json.loads(line) for line in (out / INDEX_NAME).read_text().splitlines()]
+    assert [r["resource"] for r in records] == [
+        "datilaserandimg.fow.jpg",
+        "datilaserandimg.fow.jpg",
+        "datilaserandimg.lft.jpg",
+        "datilaserandimg.jpg",
+        "datilaserandimg.rgh.jpg",
+    ]
+    assert all(r["augmented"] and r["laser"]["count"] == 181 for r in records)
+    xs = [r["odometry"]["x_mm"] for r in records]
+    assert xs[1] > xs[0] > -1  # the robot drove forward
+    image = cv2.imread(str(out / "frame_000001.jpg"))
+    width, height = records[0]["size"]
+    assert image.shape == (height, width, 3)
+    # Something in the lab is near enough to be fused.
+    assert any(r["obstacles"] for r in records)
+    for record in records:
+        for obstacle in record["obstacles"]:
+            assert abs(obstacle["distance_mm"] - obstacle["laser_min_mm"]) <= 3800 / 510 + 0.5
+
+
+def test_record_then_replay_gives_the_same_frames(
+    simulated_server: SimulatedServer, tmp_path: Path
+) -> None:
+    recorded = tmp_path / "rec"
+    assert (
+        main(
+            [
+                "record",
+                "--url",
+                simulated_server.url,
+                "--frames",
+                "3",
+                "--rate",
+                "5",
+                "--out",
+                str(recorded),
+            ]
+        )
+        == 0
+    )
+    files = sorted(recorded.glob("*.http"))
+    assert len(files) == 3
+    assert all(f.read_bytes().startswith(b"HTTP/1.1 200 OK\r\n") for f in files)
+    assert main(["replay", str(recorded), "--out", str(tmp_path / "replay")]) == 0
+    records = [
+        json.loads(line) for line in (tmp_path / "replay" / INDEX_NAME).read_text().splitlines()
+    ]
+    assert len(records) == 3 and all(r["augmented"] for r in records)
