@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from collections.abc import Iterator
 from pathlib import Path
 
 import cv2
@@ -16,11 +17,11 @@ pytestmark = pytest.mark.slow
 
 
 @pytest.fixture(scope="module")
-def simulated_server(tmp_path_factory: pytest.TempPathFactory) -> SimulatedServer:
+def simulated_server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[SimulatedServer]:
     log = tmp_path_factory.mktemp("server") / "server.log"
     server = SimulatedServer("lab", log_path=log)
     server.start()
-    yield server  # type: ignore[misc]
+    yield server
     server.stop()
 
 
