@@ -400,6 +400,9 @@ class StereoScanner:
         The image column of each ray of the output scan.
     angles : ndarray, shape (N,)
         The output scan's ray angles, radians.
+    range_min : float
+        The scan's ``range_min``: the configured one, or the range of the largest searchable
+        disparity where that is farther (``f * B / (num_disparities - 1 + doffs)``).
     """
 
     rectification: Rectification
@@ -408,6 +411,7 @@ class StereoScanner:
     rows: slice = field(init=False)
     columns: IntArray = field(init=False, repr=False)
     angles: FloatArray = field(init=False, repr=False)
+    range_min: float = field(init=False)
     _yaw: FloatArray = field(init=False, repr=False)
     _window: slice = field(init=False, repr=False)
     _matcher: cv2.StereoMatcher = field(init=False, repr=False)
@@ -453,6 +457,15 @@ class StereoScanner:
         self.columns = lut[keep]
         self.angles = wanted[keep]
         self._yaw = column_yaw(self.columns, rect.focal_px, rect.cx)
+        # nearer than the largest searchable disparity, nothing can be matched
+        largest = cfg.num_disparities - 1 + rect.doffs
+        nearest = rect.focal_px * self.baseline_m / largest if largest > 0 else math.inf
+        self.range_min = max(cfg.range_min, nearest)
+        if self.range_min >= cfg.range_max:
+            raise StereoScanError(
+                f"with {cfg.num_disparities} disparities nothing nearer than "
+                f"{nearest:.3f} m can be matched, beyond range_max {cfg.range_max} m"
+            )
         self._matcher = self._make_matcher()
         logger.info(
             "stereo scanner: row %d, band %d..%d, %d rays %.4f..%.4f rad, columns %d..%d",
@@ -563,7 +576,7 @@ class StereoScanner:
         candidates = disparity_to_range(
             agreed, rect.focal_px, self.baseline_m, rect.doffs, self._yaw
         )
-        return classify_ranges(candidates, cfg.range_min, cfg.range_max, cfg.method)
+        return classify_ranges(candidates, self.range_min, cfg.range_max, cfg.method)
 
     def to_disparity(self, scan: LaserScan) -> FloatArray:
         """The disparity (px) each ray's range implies at its column, shape (N,)."""
@@ -583,7 +596,7 @@ class StereoScanner:
             angle_max=float(self.angles[-1]),
             time_increment=0.0,
             scan_time=scan_time,
-            range_min=cfg.range_min,
+            range_min=self.range_min,
             range_max=cfg.range_max,
         )
 

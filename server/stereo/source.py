@@ -13,8 +13,8 @@ from pathlib import Path
 
 import numpy as np
 
-from protocol.headers import LaserData
-from protocol.laserscan import LaserScan, to_laser_data
+from protocol.headers import BEYOND_MAX, LASER_SAMPLES, NO_RETURN, LaserData
+from protocol.laserscan import READ_ERROR, LaserScan, to_laser_data
 from server.sources.base import CameraModel, LaserReading, LaserSource, StereoFrame
 from server.stereo.scan import ScanConfig, StereoScanner
 
@@ -27,28 +27,43 @@ class StereoLaser(LaserSource):
     Nothing is captured here: the robot's frame loop calls :meth:`update` with each frame
     (from a worker thread; a scan takes about a millisecond), and :meth:`read` returns the
     latest result in the Morduc form, :meth:`latest_scan` as a :class:`LaserScan`.
+
+    The :class:`LaserScan` is in the left eye's frame. ``offset_mm`` is where that eye sits in
+    the robot's laser frame (x ahead, y to the left, mm; the simulator's head: 100 mm ahead,
+    half the baseline to the left): the Morduc form is then re-projected into the laser's
+    frame (:func:`reframe`), so ``stereo`` and ``fused`` modes measure from the same point as
+    the LMS200. ``(0, 0)`` resamples by nearest ray (:func:`protocol.laserscan.to_laser_data`).
     """
 
     name = "stereo"
 
-    def __init__(self, scanner: StereoScanner) -> None:
+    def __init__(self, scanner: StereoScanner, offset_mm: tuple[float, float] = (0.0, 0.0)) -> None:
         self.scanner = scanner
+        self.offset_mm = (float(offset_mm[0]), float(offset_mm[1]))
         self._lock = threading.Lock()
         self._reading: LaserReading | None = None
         self._scan: LaserScan | None = None
         self._closed = False
 
     @classmethod
-    def from_camera_model(cls, model: CameraModel, config: ScanConfig | None = None) -> StereoLaser:
+    def from_camera_model(
+        cls,
+        model: CameraModel,
+        config: ScanConfig | None = None,
+        offset_mm: tuple[float, float] = (0.0, 0.0),
+    ) -> StereoLaser:
         """For an already rectified head such as the simulator's."""
-        return cls(StereoScanner.from_camera_model(model, config))
+        return cls(StereoScanner.from_camera_model(model, config), offset_mm)
 
     @classmethod
     def from_calibration_file(
-        cls, path: str | Path, config: ScanConfig | None = None
+        cls,
+        path: str | Path,
+        config: ScanConfig | None = None,
+        offset_mm: tuple[float, float] = (0.0, 0.0),
     ) -> StereoLaser:
         """For a real head calibrated by ``morduc-stereo calibrate``."""
-        return cls(StereoScanner.from_calibration_file(path, config))
+        return cls(StereoScanner.from_calibration_file(path, config), offset_mm)
 
     def update(self, frame: StereoFrame) -> LaserReading:
         """Scan one side-by-side frame; it becomes the latest reading (stamped as the frame).
@@ -59,7 +74,10 @@ class StereoLaser(LaserSource):
             previous = self._reading
         scan_time = max(0.0, frame.stamp - previous.stamp) if previous is not None else 0.0
         scan = self.scanner.scan(frame, scan_time=scan_time)
-        reading = LaserReading(laser=to_laser_data(scan), stamp=frame.stamp)
+        laser = (
+            to_laser_data(scan) if self.offset_mm == (0.0, 0.0) else reframe(scan, self.offset_mm)
+        )
+        reading = LaserReading(laser=laser, stamp=frame.stamp)
         with self._lock:
             self._scan, self._reading = scan, reading
         return reading
@@ -94,3 +112,37 @@ def fuse_nearest(a: LaserData, b: LaserData) -> LaserData:
     take_b = valid_b & (~valid_a | (raw_b < raw_a))
     fused = np.where(take_b, raw_b, raw_a)
     return LaserData(tuple(int(v) for v in fused))
+
+
+def reframe(scan: LaserScan, offset_mm: tuple[float, float]) -> LaserData:
+    """A scan taken at ``offset_mm`` (x ahead, y left of the laser) in the laser's Morduc form.
+
+    Each finite ray becomes a point, moved by the offset, binned to its nearest one-degree
+    bearing; a bearing keeps its nearest point. Bearings without a point take the code of
+    the rays pointing their way: 8191 for ``+inf`` or no ray at all, 8186 for ``NaN``
+    (``-inf`` rays give ``range_min`` along their own direction, as a point).
+
+    Parameters
+    ----------
+    scan : LaserScan
+        In the sensor's own frame (angle 0 ahead, counter-clockwise positive).
+    offset_mm : tuple of float
+        The sensor's position in the laser's frame, mm.
+    """
+    angles = scan.angles()
+    ranges_mm = scan.array() * 1000.0
+    ranges_mm[np.isneginf(ranges_mm)] = scan.range_min * 1000.0
+    finite = np.isfinite(ranges_mm)
+    x = ranges_mm[finite] * np.cos(angles[finite]) + offset_mm[0]
+    y = ranges_mm[finite] * np.sin(angles[finite]) + offset_mm[1]
+    out = np.full(LASER_SAMPLES, np.inf)
+    index = np.rint(np.degrees(np.arctan2(y, x))).astype(np.int64) + 90
+    inside = (index >= 0) & (index < LASER_SAMPLES)
+    np.minimum.at(out, index[inside], np.hypot(x, y)[inside])
+    direction = np.rint(np.degrees(angles[~finite])).astype(np.int64) + 90
+    codes = np.where(np.isnan(ranges_mm[~finite]), READ_ERROR, NO_RETURN)
+    seen = (direction >= 0) & (direction < LASER_SAMPLES)
+    fallback = np.full(LASER_SAMPLES, NO_RETURN)
+    fallback[direction[seen]] = codes[seen]
+    samples = np.where(np.isfinite(out), np.clip(np.rint(out), 0, BEYOND_MAX), fallback)
+    return LaserData(tuple(int(v) for v in samples))

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 
 import cv2
@@ -12,6 +13,7 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from protocol.headers import LASER_SAMPLES, NO_RETURN, LaserData
+from protocol.laserscan import READ_ERROR, to_laser_data
 from server.sources.base import CameraModel, LaserSource, StereoFrame
 from server.stereo.scan import StereoScanError
 from server.stereo.source import StereoLaser, fuse_nearest
@@ -73,3 +75,25 @@ def test_fuse_nearest_properties(a: LaserData, b: LaserData) -> None:
     either = a.valid() | b.valid()  # symmetric wherever one of them returned
     ab, ba = fuse_nearest(a, b).array(), fuse_nearest(b, a).array()
     assert (ab[either] == ba[either]).all()
+
+
+def test_reframe_moves_points_into_the_laser_frame() -> None:
+    from protocol.laserscan import LaserScan
+    from server.stereo.source import reframe
+
+    ranges = [math.inf] * 181
+    ranges[90] = 1.0  # straight ahead of the camera
+    ranges[10] = math.nan
+    scan = LaserScan.from_ranges(ranges, angle_min=-math.pi / 2, angle_increment=math.pi / 180)
+    assert reframe(scan, (0.0, 0.0)) == to_laser_data(scan)
+    ahead = reframe(scan, (100.0, 0.0)).samples
+    assert ahead[90] == 1100 and ahead[0] == NO_RETURN and ahead[10] == READ_ERROR
+    aside = reframe(scan, (0.0, 500.0)).samples
+    assert aside[90 + round(math.degrees(math.atan2(500, 1000)))] == round(math.hypot(500, 1000))
+    assert aside[90] == NO_RETURN
+
+
+def test_offset_laser(camera: CameraModel, make_pair: PairMaker) -> None:
+    laser = StereoLaser.from_camera_model(camera, offset_mm=(100.0, 0.0))
+    reading = laser.update(frame(make_pair, 20.0, stamp=1.0))
+    assert abs(reading.laser.samples[90] - 3100) < 25
