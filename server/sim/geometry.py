@@ -240,8 +240,8 @@ def disc_sweep(
     rate = normal @ motion
     with np.errstate(divide="ignore", invalid="ignore"):
         lam = (np.sign(side0) * radius - side0) / rate
-    along = np.einsum("nk,nk->n", rel + lam[:, None] * motion[None, :], tangent)
-    ok = (~touching) & (side0 * rate < 0) & (lam >= 0) & (along >= 0) & (along <= seg_len)
+        along = np.einsum("nk,nk->n", rel + lam[:, None] * motion[None, :], tangent)
+        ok = (~touching) & (side0 * rate < 0) & (lam >= 0) & (along >= 0) & (along <= seg_len)
     candidates.append(lam[ok])
     # The rim meets an end point: |centre + lam * motion - end| = radius.
     for ends in (seg_start, seg_end):

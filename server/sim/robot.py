@@ -74,6 +74,8 @@ class RobotSpec:
                 raise ValueError(f"{name} must be positive, got {getattr(self, name)}")
         if self.pulses_per_turn < 1:
             raise ValueError(f"pulses_per_turn must be positive, got {self.pulses_per_turn}")
+        if self.step_mm <= 0 or self.step_deg <= 0:
+            raise ValueError(f"steps must be positive, got {self.step_mm} mm, {self.step_deg} deg")
         if self.slip_sigma < 0:
             raise ValueError(f"slip_sigma must not be negative, got {self.slip_sigma}")
 
@@ -144,6 +146,11 @@ class SimRobot:
             "simulated robot in scene %s at (%.0f, %.0f, %.1f deg)",
             self.scene.name, self._pose.x_mm, self._pose.y_mm, self._pose.theta_deg,
         )
+
+    @classmethod
+    def from_scene(cls, scene: Scene | str | Path = DEFAULT_SCENE, seed: int = 0) -> SimRobot:
+        """A robot with default dimensions and sensors in ``scene`` (name, path or Scene)."""
+        return cls(scene, seed=seed)
 
     # -- placement --------------------------------------------------------------------------
 

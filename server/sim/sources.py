@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import threading
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from types import TracebackType
 from typing import Self
@@ -172,6 +172,11 @@ def open_sim(
     robot: RobotSpec | None = None,
     camera: CameraSpec | None = None,
     laser: LaserSpec | None = None,
+    width: int | None = None,
+    height: int | None = None,
+    baseline_mm: float | None = None,
+    step_mm: float | None = None,
+    step_deg: float | None = None,
 ) -> SimRig:
     """A simulated robot in ``scene`` (a built-in name, a ``.toml`` path or a Scene).
 
@@ -184,8 +189,25 @@ def open_sim(
     fps
         The camera's frame rate for ``read``; ``None`` for unpaced.
     robot, camera, laser
-        Base, stereo head and scanner parameters (step sizes live in ``robot``).
+        Base, stereo head and scanner parameters.
+    width, height, baseline_mm
+        Override the camera spec's image size per eye and baseline.
+    step_mm, step_deg
+        Override the robot spec's step sizes.
     """
     world = scene if isinstance(scene, Scene) else load_scene(scene)
+    camera = camera or CameraSpec()
+    camera = replace(
+        camera,
+        width=camera.width if width is None else width,
+        height=camera.height if height is None else height,
+        baseline_mm=camera.baseline_mm if baseline_mm is None else baseline_mm,
+    )
+    robot = robot or RobotSpec()
+    robot = replace(
+        robot,
+        step_mm=robot.step_mm if step_mm is None else step_mm,
+        step_deg=robot.step_deg if step_deg is None else step_deg,
+    )
     sim = SimRobot(world, seed=seed, spec=robot, camera=camera, laser=laser)
     return SimRig(robot=sim, camera=SimCamera(sim, fps), laser=SimLaser(sim), drive=SimDrive(sim))
