@@ -12,7 +12,6 @@ scanner does not answer, 1 for any other device error.
 from __future__ import annotations
 
 import argparse
-import importlib
 import json
 import logging
 import signal
@@ -21,7 +20,7 @@ import threading
 from collections.abc import Sequence
 from types import FrameType
 
-from protocol.headers import LaserData, build_data_header
+from protocol.headers import build_data_header
 from protocol.lms200 import BAUD_MODES, OperatingMode, Units
 from server.errors import DeviceError, DeviceTimeoutError, SourceSpecError
 from server.lms200.driver import LMS200Config, LMS200Driver, LMS200PortError
@@ -58,8 +57,8 @@ def _parser() -> argparse.ArgumentParser:
     emulate.add_argument("--link", required=True, help="symlink to create for the pty")
     emulate.add_argument(
         "--scene",
-        default=BUILTIN_ROOM,
-        help=f"simulator scene the scans come from ('{BUILTIN_ROOM}': an empty room)",
+        default="lab",
+        help=f"simulator scene the scans come from ('{BUILTIN_ROOM}': a built-in empty room)",
     )
     emulate.add_argument("--baud", type=_baud, default=9600, help="line rate at power-up")
     emulate.add_argument("--units", choices=("mm", "cm"), default="mm")
@@ -84,24 +83,23 @@ def _parser() -> argparse.ArgumentParser:
 
 
 def scan_provider(scene: str) -> ScanProvider:
-    """The scans for ``scene``: the simulator's robot in that scene, or the built-in room."""
+    """The scans for ``scene``: the simulator's robot standing at the scene's start pose.
+
+    ``room`` is a built-in empty room that needs no simulator.
+    """
     if scene == BUILTIN_ROOM:
         return room_scan
     try:
-        robot_module = importlib.import_module("server.sim.robot")
+        from server.sim.robot import SimRobot
+        from server.sim.scene import SceneError
     except ImportError as err:
-        raise SourceSpecError(
-            f"scene {scene!r} needs the simulator (server.sim.robot), not available: {err}"
-        ) from err
-    robot = robot_module.SimRobot.from_scene(scene)
+        raise SourceSpecError(f"scene {scene!r} needs the simulator (server.sim): {err}") from err
+    try:
+        robot = SimRobot.from_scene(scene)
+    except SceneError as err:
+        raise SourceSpecError(f"cannot emulate scene {scene!r}: {err}") from err
 
-    def provider() -> LaserData:
-        laser = robot.laser_scan()
-        if not isinstance(laser, LaserData):
-            raise TypeError(f"the simulator gave {type(laser).__name__}, not LaserData")
-        return laser
-
-    return provider
+    return robot.laser_scan
 
 
 def _emulate(args: argparse.Namespace) -> int:

@@ -631,9 +631,13 @@ class LMS200Driver:
                 self._counters.last_error = str(err)
                 logger.warning("LMS200 start-up on %s failed: %s", self.config.url, err)
                 failed_startups += 1
-                if self._fail_fast and not self._first_attempt.is_set() and (
-                    isinstance(err, LMS200PortError)
-                    or failed_startups >= self.config.startup_attempts
+                if (
+                    self._fail_fast
+                    and not self._first_attempt.is_set()
+                    and (
+                        isinstance(err, LMS200PortError)
+                        or failed_startups >= self.config.startup_attempts
+                    )
                 ):
                     self._first_error = err
                     self._first_attempt.set()

@@ -60,7 +60,7 @@ _BAUD_BY_MODE = {mode: baud for baud, mode in BAUD_MODES.items()}
 _TERMIOS_RATES = {
     getattr(termios, f"B{rate}"): rate for rate in BAUD_MODES if hasattr(termios, f"B{rate}")
 }
-_PACING_QUANTUM_S = 0.002
+_PACING_QUANTUM_S = 0.005
 _IDLE_WAIT_S = 0.05
 
 

@@ -7,6 +7,7 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from server.lms200.cli import main
@@ -87,3 +88,20 @@ def test_emulate_process_then_probe(tmp_path: Path) -> None:
     assert process.returncode == 0, err
     assert "LMS200 emulator on" in out
     assert not link.exists()
+
+
+def test_scene_scans_come_from_the_simulator(tmp_path: Path) -> None:
+    from server.lms200.cli import scan_provider
+    from server.lms200.driver import LMS200Driver
+    from server.sim.robot import SimRobot
+
+    truth = SimRobot.from_scene("lab").true_ranges_mm()
+    link = tmp_path / "lms200"
+    with LMS200Emulator(scan_provider("lab"), link, baud=500000):
+        with LMS200Driver(f"{link}?baud=500000&mode=poll") as driver:
+            reading = driver.wait_for_scan(3.0)
+    assert reading is not None
+    ranges = reading.laser.ranges_mm()
+    hit = (truth < 8000) & np.isfinite(ranges)
+    assert hit.sum() > 90
+    assert abs(ranges[hit] - truth[hit]).max() < 200

@@ -129,15 +129,28 @@ def test_reconnects_after_the_device_disappears_and_returns(link: Path) -> None:
 
 
 def test_reconnects_to_a_power_cycled_scanner(link: Path) -> None:
-    faults = Faults(disconnect_every_s=0.6, disconnect_for_s=0.3)
-    with LMS200Emulator(link=link, faults=faults, power_cycle_on_return=True) as emulator:
+    with LMS200Emulator(link=link, power_cycle_on_return=True) as emulator:
         with LMS200Driver(f"{link}?target_baud=38400&mode=continuous") as driver:
+            assert emulator.baud == 38400
+            emulator.disconnect(0.3)
             assert _wait_until(lambda: driver.stats()["reconnects"] >= 1, 5.0)
-            assert _wait_until(lambda: driver.connected, 5.0)
+            assert _wait_until(lambda: driver.connected, 5.0), driver.stats()
             before = driver.stats()["scans"]
             assert _wait_until(lambda: driver.stats()["scans"] > before, 3.0)
+            # It came back at 9600 in request mode; the driver found it and set it up again.
             assert emulator.baud == 38400
-            assert emulator.stats()["disconnects"] >= 1
+            assert emulator.mode is OperatingMode.CONTINUOUS
+        assert emulator.baud == 9600
+
+
+def test_periodic_disconnect_fault(link: Path) -> None:
+    faults = Faults(disconnect_every_s=1.0, disconnect_for_s=0.2)
+    with LMS200Emulator(link=link, baud=500000, faults=faults) as emulator:
+        with LMS200Driver(f"{link}?baud=500000&mode=continuous") as driver:
+            assert _wait_until(lambda: driver.stats()["reconnects"] >= 1, 5.0)
+            before = driver.stats()["scans"]
+            assert _wait_until(lambda: driver.stats()["scans"] > before + 10, 3.0)
+        assert emulator.stats()["disconnects"] >= 1
 
 
 def test_loop_url_times_out_naming_the_command() -> None:

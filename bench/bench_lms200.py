@@ -1,0 +1,104 @@
+"""LMS200: telegrams parsed per second by the stream reader, scans per second from the driver.
+
+Prints each figure beside its target: parsing under 1% of a core at 75 scans/s, and the
+driver delivering at least 95% of the line's own limit (bytes per telegram x 10 bits / baud;
+in continuous mode the mirror's 75 Hz caps it too). Runs in about 30 s.
+"""
+
+from __future__ import annotations
+
+import argparse
+import random
+import time
+
+from protocol.headers import LaserData
+from protocol.lms200 import (
+    MIRROR_PERIOD_S,
+    MeasuredValues,
+    StreamReader,
+    Telegram,
+    wire_time_s,
+)
+from server.lms200.driver import LMS200Driver
+from server.lms200.emulator import LMS200Emulator
+
+SCANS_PER_S = 75.0
+
+
+def _scan(rng: random.Random) -> LaserData:
+    return LaserData(tuple(rng.randint(100, 8000) for _ in range(181)))
+
+
+def bench_reader(count: int) -> None:
+    rng = random.Random(1)
+    telegrams = [MeasuredValues.from_laser_data(_scan(rng)).to_telegram() for _ in range(50)]
+    stream = b"".join(telegrams[i % 50].build() for i in range(count))
+    reader = StreamReader()
+    started = time.process_time()
+    delivered: list[Telegram] = []
+    for offset in range(0, len(stream), 4096):
+        delivered += [
+            e for e in reader.feed(stream[offset : offset + 4096]) if isinstance(e, Telegram)
+        ]
+    framing_s = time.process_time() - started
+    assert len(delivered) == count
+    started = time.process_time()
+    for telegram in delivered:
+        MeasuredValues.from_telegram(telegram).to_laser_data()
+    decoding_s = time.process_time() - started
+    framed_rate = count / framing_s
+    full_rate = count / (framing_s + decoding_s)
+    print(f"stream reader: {framed_rate:,.0f} telegrams/s framed + CRC-checked")
+    print(f"  with decoding to the 181-sample LaserData: {full_rate:,.0f} scans/s")
+    share = SCANS_PER_S / full_rate * 100
+    print(
+        f"  CPU at {SCANS_PER_S:g} scans/s: {share:.2f}% of a core (target < 1%)"
+        f" {'OK' if share < 1 else 'MISSED'}"
+    )
+
+
+def bench_driver(baud: int, mode: str, seconds: float) -> None:
+    link = f"/tmp/bench-lms200-{baud}-{mode}"
+    frame_bytes = MeasuredValues.from_laser_data(_scan(random.Random(2))).to_telegram().size
+    wire_limit = 1 / wire_time_s(frame_bytes, baud)
+    if mode == "poll":
+        # Each scan also costs the ACK byte before the reply. (The host's 8-byte request
+        # travels the other way; a pty does not delay it, so it is not counted.)
+        limit = 1 / wire_time_s(frame_bytes + 1, baud)
+        what = "ACK + reply on the wire"
+    else:
+        limit = min(wire_limit, 1 / MIRROR_PERIOD_S)
+        what = "wire" if wire_limit < 1 / MIRROR_PERIOD_S else "mirror (75 Hz)"
+    with (
+        LMS200Emulator(link=link, baud=9600),
+        LMS200Driver(f"{link}?target_baud={baud}&mode={mode}") as driver,
+    ):
+        driver.wait_for_scan(2.0)
+        time.sleep(0.5)
+        first = driver.stats()["scans"]
+        started = time.monotonic()
+        cpu = time.process_time()
+        time.sleep(seconds)
+        rate = (driver.stats()["scans"] - first) / (time.monotonic() - started)
+        cpu_share = (time.process_time() - cpu) / seconds * 100
+    ratio = rate / limit * 100
+    print(
+        f"driver {mode} at {baud} baud: {rate:.2f} scans/s; wire limit "
+        f"{wire_limit:.2f}/s ({frame_bytes} B x 10 bit / {baud}); limit here: {what} "
+        f"{limit:.2f}/s -> {ratio:.1f}% (target >= 95%) {'OK' if ratio >= 95 else 'MISSED'}"
+    )
+    print(f"  process CPU (driver + emulator): {cpu_share:.1f}% of a core")
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--seconds", type=float, default=5.0, help="per driver run")
+    parser.add_argument("--telegrams", type=int, default=5000)
+    args = parser.parse_args()
+    bench_reader(args.telegrams)
+    for baud, mode in ((38400, "continuous"), (500000, "continuous"), (500000, "poll")):
+        bench_driver(baud, mode, args.seconds)
+
+
+if __name__ == "__main__":
+    main()
