@@ -59,8 +59,14 @@ def detect_edges(
     high_threshold: float = 150.0,
     aperture: int = 3,
     dilation: int = 1,
+    *,
+    blur: int = 5,
 ) -> Image:
     """The thesis's black-and-white edge image: Canny on the grey eye, then dilated.
+
+    Canny as the thesis describes it (2.2.2): Gaussian smoothing, Sobel gradients,
+    non-maximum suppression and hysteresis; the smoothing is done here because OpenCV's
+    ``cv2.Canny`` leaves it out.
 
     Parameters
     ----------
@@ -72,6 +78,8 @@ def detect_edges(
         Canny's Sobel aperture.
     dilation : int
         Number of 3x3 dilations thickening the edges; 0 keeps Canny's thin edges.
+    blur : int
+        Width of the Gaussian smoothing mask (odd); 0 or 1 smooths nothing.
 
     Returns
     -------
@@ -86,6 +94,10 @@ def detect_edges(
         raise ValueError(f"aperture must be 3, 5 or 7, got {aperture}")
     if dilation < 0:
         raise ValueError(f"dilation must be >= 0, got {dilation}")
+    if blur > 1:
+        if blur % 2 == 0:
+            raise ValueError(f"blur must be odd, got {blur}")
+        grey = np.asarray(cv2.GaussianBlur(grey, (blur, blur), 0), dtype=np.uint8)
     edges = cv2.Canny(grey, low_threshold, high_threshold, apertureSize=aperture)
     if dilation:
         edges = cv2.dilate(edges, _DILATION_KERNEL, iterations=dilation)

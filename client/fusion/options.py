@@ -50,7 +50,14 @@ class FusionOptions(BaseModel):
 
     model_config = ConfigDict(frozen=True, extra="forbid")
 
-    # Edge Detection Options (thesis 4.3, 5.7): OpenCV's Canny, then a dilation.
+    # Edge Detection Options (thesis 4.3, 5.7): Canny (which first smooths the image with a
+    # Gaussian mask, thesis 2.2.2; OpenCV's cv2.Canny does not), then a dilation.
+    canny_blur_px: int = Field(
+        5,
+        ge=0,
+        le=31,
+        description="Gaussian mask width smoothing the image before Canny (odd; 0 or 1: none)",
+    )
     canny_low_threshold: float = Field(
         50.0, ge=0, description="Canny hysteresis: the gradient an edge may fall to (threshold1)"
     )
@@ -104,6 +111,8 @@ class FusionOptions(BaseModel):
 
     @model_validator(mode="after")
     def _check_ranges(self) -> Self:
+        if self.canny_blur_px > 1 and self.canny_blur_px % 2 == 0:
+            raise ValueError(f"canny_blur_px must be odd, got {self.canny_blur_px}")
         if self.canny_aperture not in (3, 5, 7):
             raise ValueError(f"canny_aperture must be 3, 5 or 7, got {self.canny_aperture}")
         if self.canny_low_threshold > self.canny_high_threshold:

@@ -384,6 +384,7 @@ def fuse_eye(
             options.canny_high_threshold,
             options.canny_aperture,
             options.edge_dilation,
+            blur=options.canny_blur_px,
         )
     else:
         check_image(edges, "edges", channels=None)

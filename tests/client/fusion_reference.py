@@ -42,6 +42,8 @@ class RefGroup:
 
 def reference_edges(eye: np.ndarray, o: Any) -> np.ndarray:
     grey = cv2.cvtColor(eye, cv2.COLOR_BGR2GRAY)
+    if o.canny_blur_px > 1:
+        grey = cv2.GaussianBlur(grey, (o.canny_blur_px, o.canny_blur_px), 0)
     edges = cv2.Canny(
         grey, o.canny_low_threshold, o.canny_high_threshold, apertureSize=o.canny_aperture
     )

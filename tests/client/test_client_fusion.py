@@ -371,6 +371,7 @@ def test_matches_the_per_pixel_reference_in_each_mode(mode: Mode, seed: int) -> 
     height=st.integers(0, 60),
     threshold=st.integers(1, 1500),
     dilation=st.integers(0, 2),
+    blur=st.sampled_from([0, 1, 3, 5, 9]),
     mode=st.sampled_from(list(Mode)),
 )
 def test_matches_the_reference_for_any_options(
@@ -384,6 +385,7 @@ def test_matches_the_reference_for_any_options(
     height: int,
     threshold: int,
     dilation: int,
+    blur: int,
     mode: Mode,
 ) -> None:
     options = FusionOptions(
@@ -395,6 +397,7 @@ def test_matches_the_reference_for_any_options(
         surface_height_px=height,
         object_threshold_mm=threshold,
         edge_dilation=dilation,
+        canny_blur_px=blur,
         max_line_dist_mm=3000,
         mode=mode,
     )
@@ -407,13 +410,18 @@ def test_matches_the_reference_for_any_options(
 def test_edges_are_cannys_dilated() -> None:
     image = scene(7)
     options = FusionOptions(edge_dilation=2, canny_aperture=5, canny_low_threshold=30)
-    edges = detect_edges(image, 30, 150, 5, 2)
+    edges = detect_edges(image, 30, 150, 5, 2, blur=5)
     assert np.array_equal(edges, reference.reference_edges(image, options))
-    thin = detect_edges(image, 30, 150, 5, 0)
+    thin = detect_edges(image, 30, 150, 5, 0, blur=5)
     assert edges.sum() > thin.sum() and set(np.unique(edges).tolist()) <= {0, 255}
     assert np.array_equal(
-        detect_edges(cv2.cvtColor(image, cv2.COLOR_BGR2GRAY), 30, 150, 5, 2), edges
+        detect_edges(cv2.cvtColor(image, cv2.COLOR_BGR2GRAY), 30, 150, 5, 2, blur=5), edges
     )
+    # Smoothing first (thesis 2.2.2) keeps fewer texture edges than OpenCV's bare Canny.
+    noisy = np.random.default_rng(3).integers(0, 255, (60, 80, 3), dtype=np.uint8)
+    assert detect_edges(noisy, blur=9).sum() < detect_edges(noisy, blur=0).sum()
+    with pytest.raises(ValueError, match="blur"):
+        detect_edges(image, blur=4)
 
 
 # Eyes, purity and bad input.
@@ -476,6 +484,8 @@ def test_bad_input_names_the_argument() -> None:
 def test_options_keep_the_thesis_constraints() -> None:
     with pytest.raises(ValidationError, match="canny_aperture"):
         FusionOptions(canny_aperture=4)
+    with pytest.raises(ValidationError, match="canny_blur_px"):
+        FusionOptions(canny_blur_px=6)
     with pytest.raises(ValidationError, match="min_laser_dist_mm"):
         FusionOptions(min_laser_dist_mm=5000, max_laser_dist_mm=4000)
     with pytest.raises(ValidationError, match="laser_disparity"):
