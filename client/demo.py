@@ -25,6 +25,9 @@ from typing import IO
 from client import cli
 from client.fusion import Mode
 
+DEMO_CONFIG = Path(__file__).with_name("demo.toml")
+"""The fusion options tuned for the simulated lab."""
+
 DRIVE = (
     ["fow"] * 12
     + ["lft"] * 3
@@ -182,6 +185,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--frames", type=int, default=len(DRIVE), help="frames per mode")
     parser.add_argument("--scene", default="lab", help="the simulator scene")
     parser.add_argument("--rate", type=float, default=8.0, help="requests per second")
+    parser.add_argument(
+        "--config", type=Path, default=DEMO_CONFIG, help="client options (TOML, as for run)"
+    )
     parser.add_argument(
         "--mode", action="append", choices=[m.value for m in Mode], help="modes (default all)"
     )

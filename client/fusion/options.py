@@ -81,11 +81,12 @@ class FusionOptions(BaseModel):
     )
 
     # Laser Map Alignment (thesis 5.6): the bearings the camera sees, and the map's alpha.
+    # The defaults fit the Morduc camera, HFOV = 2 atan(3.33 mm / 4 mm), about 80 degrees.
     laser_left_deg: int = Field(
-        30, ge=0, le=AHEAD_BEARING, description="Lft Laser: degrees kept left of bearing 90"
+        40, ge=0, le=AHEAD_BEARING, description="Lft Laser: degrees kept left of bearing 90"
     )
     laser_right_deg: int = Field(
-        30, ge=0, le=AHEAD_BEARING, description="Rgt Laser: degrees kept right of bearing 90"
+        40, ge=0, le=AHEAD_BEARING, description="Rgt Laser: degrees kept right of bearing 90"
     )
     alpha: float = Field(
         1.0, ge=0, le=1, description="Alpha of the laser colour map added onto the pixels"

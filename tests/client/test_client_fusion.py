@@ -496,4 +496,4 @@ def test_options_keep_the_thesis_constraints() -> None:
         FusionOptions(unknown_option=1)  # type: ignore[call-arg]
     options = FusionOptions(mode="lines", eye="both")  # type: ignore[arg-type]
     assert options.mode is Mode.LINES and options.eye is Eye.BOTH
-    assert options.kept_bearings == 61 and options.leftmost_bearing == 120
+    assert options.kept_bearings == 81 and options.leftmost_bearing == 130
