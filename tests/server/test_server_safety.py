@@ -52,7 +52,7 @@ def test_obstacle_ahead_refuses_forward_with_its_distance() -> None:
 
 def test_obstacle_beside_the_path_does_not_refuse() -> None:
     samples = list(CLEAR)
-    samples[10] = 250  # 10 degrees right of the robot's right: far outside the corridor
+    samples[10] = 2000  # x = 1970 mm to the right, y = 347 mm ahead: beside the path
     samples[90] = 1000
     assert GATE.safe(Move.FORWARD, snapshot(samples)).allowed
 
