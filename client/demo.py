@@ -213,6 +213,8 @@ def main(argv: Sequence[str] | None = None) -> int:
                         str(out),
                         "--mode",
                         mode,
+                        "--config",
+                        str(args.config),
                     ]
                 )
         except ServerError as err:
