@@ -1,7 +1,8 @@
 """Benchmark: one 640x480 augmented frame, decode + Canny + fusion + encode, on one core.
 
-The input is a stereo JPEG of two 640x480 eyes (as the Morduc server sends it); the left
-eye is augmented in colors+lines mode and encoded. Beside it, the slow per-pixel reference
+The input is stereo JPEGs of two 640x480 eyes fetched from the simulated server driving
+through the lab (``--synthetic``: drawn boxes instead); the left eye is augmented in
+colors+lines mode and encoded. Beside it, the slow per-pixel reference
 of the tests does the same work on a few frames, in the same run. Targets: median <= 10 ms,
 >= 50x faster than the reference.
 
@@ -15,6 +16,8 @@ import importlib.util
 import statistics
 import sys
 import time
+import tomllib
+import urllib.request
 from collections.abc import Callable
 from pathlib import Path
 from types import ModuleType
@@ -106,15 +109,46 @@ def verdict(ok: bool) -> str:
     return "met" if ok else "NOT met"
 
 
+def simulated_inputs(count: int) -> list[tuple[bytes, list[int]]]:
+    """Frames of the simulated robot driving through the lab (server started and stopped)."""
+    from client.demo import SimulatedServer
+    from protocol.reply import parse_reply
+
+    inputs = []
+    with SimulatedServer("lab") as server:
+        for index in range(count):
+            path = "/datilaserandimg.fow.jpg" if index % 2 else "/datilaserandimg.lft.jpg"
+            with urllib.request.urlopen(server.url + path, timeout=10) as response:
+                head = f"HTTP/1.1 {response.status} {response.reason}\r\n"
+                head += "".join(f"{k}: {v}\r\n" for k, v in response.getheaders())
+                reply = parse_reply(head.encode("latin-1") + b"\r\n" + response.read())
+            laser = reply.laser
+            if reply.image is None or laser is None:
+                raise SystemExit(f"bench_fusion: {path}: no image or laser in the reply")
+            inputs.append((reply.image, list(laser.samples)))
+            time.sleep(0.15)  # under the server's move rate limit
+    return inputs
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=(__doc__ or "").splitlines()[0])
     parser.add_argument("--frames", type=int, default=60, help="vectorised frames timed")
     parser.add_argument("--reference-frames", type=int, default=2, help="reference frames")
+    parser.add_argument(
+        "--synthetic", action="store_true", help="synthetic boxes instead of the simulated lab"
+    )
     args = parser.parse_args()
     cv2.setNumThreads(1)
-    options = FusionOptions(max_line_dist_mm=4000)
     reference = load_reference()
-    inputs = [synthetic_stereo_jpeg(seed) for seed in range(8)]
+    if args.synthetic:
+        source = "synthetic boxes, default options"
+        options = FusionOptions(max_line_dist_mm=4000)
+        inputs = [synthetic_stereo_jpeg(seed) for seed in range(8)]
+    else:
+        source = "the simulated lab, the demo's options"
+        demo = tomllib.loads((ROOT / "client" / "demo.toml").read_text(encoding="utf-8"))
+        options = FusionOptions(**demo["fusion"])
+        inputs = simulated_inputs(8)
 
     warm: dict[str, list[float]] = {}
     for jpeg, laser in inputs[:2]:
@@ -139,6 +173,7 @@ def main() -> int:
     ratio = slow_median / fast_median
     stage = {name: statistics.median(values) for name, values in fast_stages.items()}
     stage_ratio = statistics.median(slow_stages["canny+fusion"]) / stage["canny+fusion"]
+    print(f"input: 8 stereo frames of two 640x480 eyes from {source}")
     print(
         "fusion per 640x480 frame (decode the 1280x480 stereo JPEG + Canny + fusion + encode, "
         f"1 thread): median {fast_median:.2f} ms, p90 {statistics.quantiles(fast, n=10)[-1]:.2f}"
