@@ -17,7 +17,6 @@ agrees within 0.1 % at 640x480), principal point at the image centre.
 from __future__ import annotations
 
 import math
-import threading
 from dataclasses import dataclass
 
 import cv2
@@ -124,7 +123,7 @@ class StereoRenderer:
 
     Notes
     -----
-    ``render`` is thread-safe (one render at a time: it reuses buffers).
+    Rendering keeps no state between calls: any thread may render any pose.
     """
 
     def __init__(
@@ -142,7 +141,6 @@ class StereoRenderer:
         )
         self.atlas: TextureAtlas = build_atlas(scene)
         self.geometry = WorldGeometry.from_scene(scene)
-        self._lock = threading.Lock()
         m = self.model
         width, height = m.width, m.height
         self._columns = 2 * width
@@ -359,14 +357,59 @@ class StereoRenderer:
                 np.full(int(right.sum()), float(columns)),
             )
         )
-        diff: Array = np.bincount(markers, weights=weights, minlength=rows * columns).astype(
-            np.float64
+        diff = np.bincount(markers, weights=weights, minlength=rows * columns).astype(
+            np.float32
         )
         diff[0] += bands * columns
         diff[1:columns] += 1.0
-        summed = cv2.integral(diff.reshape(rows, columns).astype(np.float32), sdepth=cv2.CV_32F)
+        summed = cv2.integral(diff.reshape(rows, columns), sdepth=cv2.CV_32F)
         index: npt.NDArray[np.intp] = summed[1:, 1:].astype(np.intp)
         return index
+
+    def column_bands(self, pose: Pose) -> tuple[Array, npt.NDArray[np.float32]]:
+        """The per-column stage on its own: band tops (S, 2W) and coefficients (5, S, 2W).
+
+        Band s of column c covers rows ``tops[s-1, c] > v >= tops[s, c]``; there the atlas
+        is sampled at X = a + b/y, Y = c + d/y + e*y with y = (v - cy) / fy.
+        """
+        tops, table, _ = self._bands(pose, with_depth=False)
+        return tops, table
+
+    def row_terms(self) -> tuple[npt.NDArray[np.float32], npt.NDArray[np.float32]]:
+        """The per-row factors y and 1/y, each (H, 1) float32."""
+        return self._y_row, self._w_row
+
+    def sampling_maps(
+        self, pose: Pose
+    ) -> tuple[npt.NDArray[np.float32], npt.NDArray[np.float32]]:
+        """The atlas coordinates of every pixel of the frame, two (H, 2W) float32 maps."""
+        tops, table, _ = self._bands(pose, with_depth=False)
+        index = self._band_index(tops)
+        flat = table.reshape(COEFFS, -1)
+        map_x = np.take(flat[1], index)
+        map_x *= self._w_row
+        map_x += np.take(flat[0], index)
+        map_y = np.take(flat[3], index)
+        map_y *= self._w_row
+        map_y += np.take(flat[2], index)
+        rise = np.take(flat[4], index)
+        rise *= self._y_row
+        map_y += rise
+        return map_x, map_y
+
+    def sample(
+        self, map_x: npt.NDArray[np.float32], map_y: npt.NDArray[np.float32]
+    ) -> npt.NDArray[np.uint8]:
+        """Bilinear samples of the atlas at (H, 2W) maps: the (H, 2W, 3) BGR frame."""
+        fixed_xy, fixed_frac = cv2.convertMaps(map_x, map_y, cv2.CV_16SC2)
+        image = cv2.remap(
+            self.atlas.image,
+            fixed_xy,
+            fixed_frac,
+            cv2.INTER_LINEAR,
+            borderMode=cv2.BORDER_REPLICATE,
+        )
+        return np.asarray(image, np.uint8)
 
     def render(self, pose: Pose) -> npt.NDArray[np.uint8]:
         """The stereo frame seen from robot pose ``pose``.
@@ -376,39 +419,17 @@ class StereoRenderer:
         (H, 2W, 3) uint8
             Left eye in columns ``0..W-1``, right eye in ``W..2W-1``, BGR.
         """
-        with self._lock:
-            tops, table, _ = self._bands(pose, with_depth=False)
-            index = self._band_index(tops)
-            flat = table.reshape(COEFFS, -1)
-            map_x = np.take(flat[1], index)
-            map_x *= self._w_row
-            map_x += np.take(flat[0], index)
-            map_y = np.take(flat[3], index)
-            map_y *= self._w_row
-            map_y += np.take(flat[2], index)
-            rise = np.take(flat[4], index)
-            rise *= self._y_row
-            map_y += rise
-            fixed_xy, fixed_frac = cv2.convertMaps(map_x, map_y, cv2.CV_16SC2)
-            image = cv2.remap(
-                self.atlas.image,
-                fixed_xy,
-                fixed_frac,
-                cv2.INTER_LINEAR,
-                borderMode=cv2.BORDER_REPLICATE,
-            )
-        return np.asarray(image, np.uint8)
-
+        return self.sample(*self.sampling_maps(pose))
     def depth_left(self, pose: Pose) -> npt.NDArray[np.float32]:
         """Truth: depth along the left eye's optical axis in mm, shape (H, W), ``inf`` at
         the backdrop."""
-        with self._lock:
-            tops, _, depth = self._bands(pose, with_depth=True)
-            assert depth is not None
-            index = self._band_index(tops)
-            flat = depth.reshape(2, -1)
-            z = np.take(flat[1], index) * self._w_row
-            z += np.take(flat[0], index)
+        tops, _, depth = self._bands(pose, with_depth=True)
+        if depth is None:
+            raise RuntimeError("the band stage returned no depth table")
+        index = self._band_index(tops)
+        flat = depth.reshape(2, -1)
+        z = np.take(flat[1], index) * self._w_row
+        z += np.take(flat[0], index)
         left: npt.NDArray[np.float32] = np.ascontiguousarray(z[:, : self.model.width])
         return left
 
