@@ -3,7 +3,8 @@
 The input is stereo JPEGs of two 640x480 eyes fetched from the simulated server driving
 through the lab (``--synthetic``: drawn boxes instead); the left eye is augmented in
 colors+lines mode and encoded. Beside it, the slow per-pixel reference
-of the tests does the same work on a few frames, in the same run. Targets: median <= 10 ms,
+of the tests (which builds the thesis's full-size colour map and scans the edge image one
+pixel at a time) does the same work on a few frames, in the same run. Targets: median <= 10 ms,
 >= 50x faster than the reference.
 
     .venv/bin/python bench/bench_fusion.py [--frames N] [--reference-frames N]

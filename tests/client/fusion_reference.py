@@ -74,37 +74,36 @@ def reference_fuse(
     strips = o.laser_left_deg + o.laser_right_deg + 1
     top = o.map_top_px
 
-    # The colour map: strip k of the image from its left edge is bearing 90 + Lft - k.
-    column_strip, column_bearing, column_valid, column_red, column_green = [], [], [], [], []
-    for x in range(width):
-        k = x * strips // width
-        bearing = 90 + o.laser_left_deg - k
-        valid, red, green = reference_colour(int(laser[bearing]), o)
-        column_strip.append(k)
-        column_bearing.append(bearing)
-        column_valid.append(valid)
-        column_red.append(red)
-        column_green.append(green)
+    # 4.4: the colour map is an image as large as the camera's; every pixel takes the colour
+    # of its strip, and strip k from the image's left edge is bearing 90 + Lft - k.
+    colour_map = [[(0, 0, False, 0, 0)] * width for _ in range(height)]
+    for y in range(height):
+        for x in range(width):
+            k = x * strips // width
+            bearing = 90 + o.laser_left_deg - k
+            valid, red, green = reference_colour(int(laser[bearing]), o)
+            colour_map[y][x] = (k, bearing, valid, red, green)
 
-    # Scan each column from the bottom for its first edge pixel: the obstacle's base.
+    # 4.5: scan the edge image from the bottom; the first white pixel met in a column is the
+    # base of the obstacle that column sees.
     base = [-1] * width
-    for x in range(width):
-        for y in range(height - 1, top - 1, -1):
-            if edges[y, x]:
+    for y in range(height - 1, top - 1, -1):
+        for x in range(width):
+            if edges[y, x] and base[x] < 0:
                 base[x] = y
-                break
 
     out = eye.copy()
     if o.mode != "lines":
         for y in range(height):
             for x in range(width):
-                if not column_valid[x] or y < top:
+                _, _, valid, red, green = colour_map[y][x]
+                if not valid or y < top:
                     continue
                 on_edge = edges[y, x] != 0
                 on_surface = base[x] >= 0 and base[x] - o.surface_height_px < y <= base[x]
                 if on_edge or on_surface:
-                    add_red = math.floor(column_red[x] * o.alpha + 0.5)
-                    add_green = math.floor(column_green[x] * o.alpha + 0.5)
+                    add_red = math.floor(red * o.alpha + 0.5)
+                    add_green = math.floor(green * o.alpha + 0.5)
                     out[y, x, 2] = min(255, int(out[y, x, 2]) + add_red)
                     out[y, x, 1] = min(255, int(out[y, x, 1]) + add_green)
 
@@ -113,27 +112,19 @@ def reference_fuse(
     for k in range(strips):
         best = None
         for x in range(width):
-            if column_strip[x] != k or not column_valid[x] or base[x] < 0:
+            strip, _, valid, _, _ = colour_map[height - 1][x]
+            if strip != k or not valid or base[x] < 0:
                 continue
             if best is None or base[x] > base[best]:
                 best = x
         if best is None:
             continue
-        red = column_red[best]
+        _, bearing, _, red, green = colour_map[base[best]][best]
         distance = o.max_laser_dist_mm - red * (o.max_laser_dist_mm - o.min_laser_dist_mm) / 255.0
         if distance > o.max_line_dist_mm:
             continue
         lines.append(
-            RefLine(
-                k,
-                column_bearing[best],
-                best,
-                base[best],
-                red,
-                column_green[best],
-                int(laser[column_bearing[best]]),
-                distance,
-            )
+            RefLine(k, bearing, best, base[best], red, green, int(laser[bearing]), distance)
         )
 
     # Objects: neighbouring strips closer than the threshold.
