@@ -48,18 +48,23 @@ def main() -> None:
         base = f"http://127.0.0.1:{port}"
         warm = asyncio.run(load([base + p for p in READ_ONLY], args.clients, 2.0))
         start_mb = rss_mb(server.pid)
-        baseline = asyncio.run(load([base + p for p in READ_ONLY], args.clients,
-                                    args.baseline_seconds))
+        baseline = asyncio.run(
+            load([base + p for p in READ_ONLY], args.clients, args.baseline_seconds)
+        )
         mixed = asyncio.run(load([base + p for p in MIXED], args.clients, args.seconds))
         end_mb = rss_mb(server.pid)
         print(f"warm-up: {warm.requests} requests")
         print(f"{'run':<22} {'rps':>7} {'p50 ms':>7} {'p99 ms':>7} {'max ms':>7} {'errors':>6}")
         for name, result in (("read-only (baseline)", baseline), ("mixed with moves", mixed)):
-            print(f"{name:<22} {result.rps:>7.0f} {result.p50:>7.1f} {result.pct(0.99):>7.1f} "
-                  f"{max(result.latencies_ms):>7.1f} {result.errors:>6}")
+            print(
+                f"{name:<22} {result.rps:>7.0f} {result.p50:>7.1f} {result.pct(0.99):>7.1f} "
+                f"{max(result.latencies_ms):>7.1f} {result.errors:>6}"
+            )
         print(f"ratio mixed/read-only rps: {mixed.rps / baseline.rps:.2f}")
-        print(f"server RSS: start {start_mb:.1f} MB, end {end_mb:.1f} MB, "
-              f"growth {end_mb - start_mb:+.1f} MB (target < 20 MB)")
+        print(
+            f"server RSS: start {start_mb:.1f} MB, end {end_mb:.1f} MB, "
+            f"growth {end_mb - start_mb:+.1f} MB (target < 20 MB)"
+        )
     finally:
         stop(server)
 

@@ -29,29 +29,40 @@ def main() -> None:
     server = start(["-m", "server.cli", "--port", str(port)], port)
     bare_port = free_port()
     bare = start(
-        ["bench/_bare_server.py", "--port", str(bare_port),
-         "--copy-from", f"http://127.0.0.1:{port}/datilaserandimg.jpg"],
+        [
+            "bench/_bare_server.py",
+            "--port",
+            str(bare_port),
+            "--copy-from",
+            f"http://127.0.0.1:{port}/datilaserandimg.jpg",
+        ],
         bare_port,
     )
     try:
-        print(f"{'clients':>7} {'morduc rps':>11} {'bare rps':>9} {'ratio':>6} "
-              f"{'p50 ms':>7} {'p99 ms':>7} {'bare p50':>8} {'bare p99':>8} {'errors':>6} "
-              f"{'encodes/s':>9} {'camera Hz':>9}")
+        print(
+            f"{'clients':>7} {'morduc rps':>11} {'bare rps':>9} {'ratio':>6} "
+            f"{'p50 ms':>7} {'p99 ms':>7} {'bare p50':>8} {'bare p99':>8} {'errors':>6} "
+            f"{'encodes/s':>9} {'camera Hz':>9}"
+        )
         for clients in (1, 8, 32):
             before = status(port)
-            ours = asyncio.run(load([f"http://127.0.0.1:{port}/datilaserandimg.jpg"],
-                                    clients, args.seconds))
+            ours = asyncio.run(
+                load([f"http://127.0.0.1:{port}/datilaserandimg.jpg"], clients, args.seconds)
+            )
             after = status(port)
-            ceiling = asyncio.run(load([f"http://127.0.0.1:{bare_port}/datilaserandimg.jpg"],
-                                       clients, args.seconds))
+            ceiling = asyncio.run(
+                load([f"http://127.0.0.1:{bare_port}/datilaserandimg.jpg"], clients, args.seconds)
+            )
             robot_b = before["robot"]
             robot_a = after["robot"]
             assert isinstance(robot_a, dict) and isinstance(robot_b, dict)
             encodes = robot_a["counters"]["jpeg_encodes"] - robot_b["counters"]["jpeg_encodes"]
-            print(f"{clients:>7} {ours.rps:>11.0f} {ceiling.rps:>9.0f} "
-                  f"{ours.rps / ceiling.rps:>6.2f} {ours.p50:>7.2f} {ours.pct(0.99):>7.2f} "
-                  f"{ceiling.p50:>8.2f} {ceiling.pct(0.99):>8.2f} {ours.errors:>6} "
-                  f"{encodes / ours.seconds:>9.1f} {robot_a['frame_rate_hz']:>9.1f}")
+            print(
+                f"{clients:>7} {ours.rps:>11.0f} {ceiling.rps:>9.0f} "
+                f"{ours.rps / ceiling.rps:>6.2f} {ours.p50:>7.2f} {ours.pct(0.99):>7.2f} "
+                f"{ceiling.p50:>8.2f} {ceiling.pct(0.99):>8.2f} {ours.errors:>6} "
+                f"{encodes / ours.seconds:>9.1f} {robot_a['frame_rate_hz']:>9.1f}"
+            )
     finally:
         stop(server)
         stop(bare)

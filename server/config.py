@@ -47,6 +47,15 @@ class ServerSettings(BaseSettings):
     )
     scan_row: int | None = Field(None, ge=0, description="image row of the stereo scan")
     scan_method: ScanMethod = Field("median", description="stereo scan reducer")
+    stereo_disparities: int = Field(
+        96, ge=16, le=512, multiple_of=16,
+        description="stereo scan disparity search range in px (96 sees down to ~0.5 m)",
+    )
+    stereo_offset_mm: str | None = Field(
+        None,
+        description="where the left eye sits from the laser, 'AHEAD,LEFT' in mm "
+        "(default: the simulator's mounting, else 0,0)",
+    )
     calib: Path | None = Field(None, description="stereo calibration file for real cameras")
     safety_stop_mm: float = Field(
         300.0, ge=0, description="refuse a forward step with an obstacle this near in the path"
@@ -69,6 +78,16 @@ class ServerSettings(BaseSettings):
         for part in value.split(","):
             if part.strip():
                 ipaddress.ip_network(part.strip(), strict=False)
+        return value
+
+    @field_validator("stereo_offset_mm")
+    @classmethod
+    def _offset(cls, value: str | None) -> str | None:
+        if value is not None:
+            parts = value.split(",")
+            if len(parts) != 2:
+                raise ValueError("expected AHEAD,LEFT in mm, e.g. 100,60")
+            [float(p) for p in parts]
         return value
 
     def allowed_networks(self) -> list[ipaddress.IPv4Network | ipaddress.IPv6Network]:

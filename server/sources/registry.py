@@ -94,21 +94,38 @@ def open_drive(spec: str, settings: ServerSettings, holder: dict[str, Any]) -> D
     raise SourceSpecError(f"unknown drive {spec!r}; use {DRIVE_FORMS}")
 
 
-def open_stereo(settings: ServerSettings, camera: CameraSource) -> Any:
+def _stereo_offset(settings: ServerSettings, holder: dict[str, Any]) -> tuple[float, float]:
+    """Where the left eye sits from the laser (ahead, left), mm: the scan is moved there."""
+    if settings.stereo_offset_mm is not None:
+        ahead, left = (float(p) for p in settings.stereo_offset_mm.split(","))
+        return ahead, left
+    if "sim" in holder and settings.camera == "sim":
+        robot = holder["sim"].robot
+        camera, laser = robot.renderer.spec, robot.scanner.spec
+        return camera.forward_mm - laser.forward_mm, camera.baseline_mm / 2.0
+    return 0.0, 0.0
+
+
+def open_stereo(settings: ServerSettings, camera: CameraSource, holder: dict[str, Any]) -> Any:
     """The stereo-derived scan for ``camera``: its own model, or ``--calib``."""
     from server.stereo.scan import ScanConfig
     from server.stereo.source import StereoLaser
 
-    config = ScanConfig(scan_row=settings.scan_row, method=settings.scan_method)
+    config = ScanConfig(
+        scan_row=settings.scan_row,
+        method=settings.scan_method,
+        num_disparities=settings.stereo_disparities,
+    )
+    offset = _stereo_offset(settings, holder)
     model: CameraModel | None = camera.model
     if settings.calib is not None:
-        return StereoLaser.from_calibration_file(settings.calib, config)
+        return StereoLaser.from_calibration_file(settings.calib, config, offset)
     if model is None:
         raise SourceSpecError(
             f"the stereo scan needs the camera's calibration: {camera.name} has none, "
             "give --calib FILE"
         )
-    return StereoLaser.from_camera_model(model, config)
+    return StereoLaser.from_camera_model(model, config, offset)
 
 
 def open_laser(
@@ -120,10 +137,10 @@ def open_laser(
         primary = open_primary_laser(primary_spec or "sim", settings, holder)
         from server.stereo.source import fuse_nearest
 
-        stereo = open_stereo(settings, camera)
+        stereo = open_stereo(settings, camera, holder)
         return LaserRig("both" if mode == "both" else "fused", primary, stereo, fuse_nearest)
     if spec == "stereo":
-        return LaserRig("stereo", None, open_stereo(settings, camera))
+        return LaserRig("stereo", None, open_stereo(settings, camera, holder))
     return LaserRig("primary", open_primary_laser(spec, settings, holder))
 
 
