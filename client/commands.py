@@ -18,7 +18,7 @@ import signal
 import sys
 import time
 import tomllib
-from collections.abc import Iterator, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -469,11 +469,16 @@ def run_record(config: ClientConfig) -> int:
 # The command line.
 
 
-def _command(name: str, func: Any) -> Any:
+Command = Callable[[ClientConfig, argparse.Namespace], int]
+
+
+def _command(name: str, func: Command) -> Callable[[argparse.Namespace], int]:
+    """Wrap a subcommand: merge its options, turn bad input into one line and exit code 2."""
+
     def handler(args: argparse.Namespace) -> int:
         try:
             config = load_config(args)
-            return int(func(config, args))
+            return func(config, args)
         except UsageError as err:
             print(f"morduc-client {name}: {err}", file=sys.stderr)
             return EXIT_USAGE

@@ -160,11 +160,14 @@ class MjpegServer:
         try:
             listener.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
             listener.bind((self.host, self.port))
-        except OSError:
+        except OSError as err:
             listener.close()
             await self._runner.cleanup()
             self._runner = None
-            raise
+            raise OSError(
+                err.errno,
+                f"MJPEG stream: cannot listen on {self.host}:{self.port}: {err.strerror}",
+            ) from err
         self.port = int(listener.getsockname()[1])
         await web.SockSite(self._runner, listener).start()
         logger.info("MJPEG stream on %s", self.url)
