@@ -9,6 +9,9 @@ function of a per-row term (``1/y`` for horizontal planes, ``y`` for vertical fa
 per-pixel band index (one integral image) and a few gathers give the sampling maps, and one
 ``cv2.remap`` of the texture atlas gives the side-by-side frame.
 
+The floor is drawn out to where each ray leaves the floor rectangle; past it (and above
+the walls where there is no ceiling) lies the backdrop, at infinity in both eyes.
+
 The focal length follows the thesis's HFOV = 2 atan(3.33 / f) with f in mm: tan(HFOV/2) =
 3.33 / f, fx = (W/2) / tan(HFOV/2), square pixels (fy = fx; the thesis's VFOV = 2 atan(2.5/f)
 agrees within 0.1 % at 640x480), principal point at the image centre.

@@ -20,7 +20,8 @@ random fraction more or less than the ground it covers, so odometry drifts from 
 
 A move is one step: ``fow``/``bak`` drive ``step_mm`` along the heading, ``lft``/``rgh``
 turn ``step_deg`` in place. A drive that would hit an obstacle stops where the disc touches
-it; turning in place is always free for a round base.
+it (every wall and box stops the base, whatever its height); turning in place is always
+free for a round base.
 """
 
 from __future__ import annotations

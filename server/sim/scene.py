@@ -4,7 +4,32 @@ A scene is a floor (a rectangle at height 0), an optional ceiling, walls (vertic
 with a height), boxes (an oriented rectangle standing on the floor, with a height) and a
 start pose. Every surface carries a seeded procedural texture spec. Units are millimetres
 and degrees; the world frame has x east, y north and headings counter-clockwise from +x.
-Built-in scenes live in ``server/sim/scenes/*.toml``.
+Built-in scenes live in ``server/sim/scenes/*.toml``; a scene file looks like::
+
+    description = "one crate in front of a wall"
+    texel_mm = 5.0                       # wall and box texels
+    [start]
+    x_mm = 0.0
+    y_mm = 0.0
+    theta_deg = 0.0
+    [floor]                              # optional: bounds default to the geometry + 1 m
+    min_mm = [-1000.0, -2000.0]
+    max_mm = [4000.0, 2000.0]
+    [ceiling]                            # optional
+    height_mm = 2500.0
+    [[walls]]
+    start_mm = [3000.0, -2000.0]
+    end_mm = [3000.0, 2000.0]
+    height_mm = 2500.0
+    texture = { seed = 1, colour_rgb = [180, 170, 150], contrast = 55.0, feature_mm = 300.0 }
+    [[boxes]]
+    centre_mm = [1500.0, 0.0]
+    size_mm = [600.0, 400.0]
+    yaw_deg = 20.0
+    height_mm = 600.0
+    [rig]                                # optional: sensor heights for this scene
+    camera_height_mm = 150.0
+    laser_height_mm = 150.0
 """
 
 from __future__ import annotations

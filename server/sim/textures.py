@@ -184,7 +184,7 @@ def _pad(patch: _Patch) -> ColourImage:
     return np.ascontiguousarray(padded)
 
 
-@functools.lru_cache(maxsize=8)
+@functools.lru_cache(maxsize=4)
 def build_atlas(scene: Scene) -> TextureAtlas:
     """Generate every surface texture of ``scene`` and pack them into one atlas (cached)."""
     patches = sorted(_patches(scene), key=lambda p: -p.texture.shape[0])

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 
 import cv2
 import numpy as np
@@ -11,7 +12,7 @@ import pytest
 from server.sim import Box, CameraSpec, Pose, Scene, SimRobot, TextureSpec, Wall, load_scene
 from server.sim.render import StereoRenderer
 
-from .conftest import SceneFactory
+SceneFactory = Callable[..., Scene]
 
 
 def test_intrinsics_follow_the_thesis_hfov_formula() -> None:

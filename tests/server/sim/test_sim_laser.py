@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 
 import numpy as np
 import pytest
@@ -11,7 +12,7 @@ from protocol.headers import BEYOND_MAX, NO_RETURN
 from server.sim import Box, LaserSpec, Pose, Scene, SimRobot, Wall, load_scene
 from server.sim.laser import LaserScanner
 
-from .conftest import SceneFactory
+SceneFactory = Callable[..., Scene]
 
 
 def test_wall_at_two_metres_ahead_reads_2000_at_sample_90(wall_ahead: SceneFactory) -> None:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 
 import numpy as np
 import pytest
@@ -10,7 +11,7 @@ import pytest
 from protocol.resources import Move
 from server.sim import Box, PlacementError, Pose, RobotSpec, Scene, SimRobot, Wall
 
-from .conftest import SceneFactory
+SceneFactory = Callable[..., Scene]
 
 F, B, L, R = Move.FORWARD, Move.BACKWARD, Move.LEFT, Move.RIGHT
 
