@@ -9,6 +9,7 @@ the app under typed keys and are opened and closed in ``cleanup_ctx``.
 from __future__ import annotations
 
 import asyncio
+import functools
 import json
 import logging
 import math
@@ -94,11 +95,16 @@ async def plain_errors(
         return text(500, "internal server error (logged on the server)")
 
 
+@functools.lru_cache(maxsize=512)
+def _parse_cached(path: str) -> Resource:
+    return parse_resource(path)
+
+
 async def morduc_resource(request: web.Request) -> web.StreamResponse:
     """A Morduc service, with its move applied first when it names one."""
     state = request.app[STATE]
     try:
-        resource = parse_resource(request.path)
+        resource = _parse_cached(request.path)
     except ResourceError as err:
         state.counters["404"] += 1
         return text(404, str(err))
@@ -136,7 +142,20 @@ async def move(
 async def reply(
     state: ServerState, resource: Resource, snapshot: Snapshot, verdict: MotionVerdict | None
 ) -> web.Response:
-    """The Morduc reply to ``resource`` from one snapshot."""
+    """The Morduc reply to ``resource`` from one snapshot (built once per snapshot)."""
+    cached = snapshot.replies.get(resource.name)
+    if cached is None:
+        cached = snapshot.replies[resource.name] = await _build_reply(state, resource, snapshot)
+    body, headers = cached
+    if verdict is not None:
+        headers = {**headers, MOTION_HEADER: verdict.header()}
+    state.counters["replies"] += 1
+    return web.Response(body=body, headers=headers)
+
+
+async def _build_reply(
+    state: ServerState, resource: Resource, snapshot: Snapshot
+) -> tuple[bytes, dict[str, str]]:
     robot = state.robot
     parts = resource.parts
     laser = snapshot.stereo_laser if resource.service is Service.STEREOLASER else snapshot.laser
@@ -155,20 +174,16 @@ async def reply(
         body = await robot.view_jpeg(snapshot, "laserimg")
     else:
         body = await robot.view_jpeg(snapshot, "stereo")
-    headers = morduc_headers(resource, snapshot.odometry(), laser)
-    extra: dict[str, str] = {RESOURCE_HEADER: resource.name}
+    headers = dict(morduc_headers(resource, snapshot.odometry(), laser))
+    headers[RESOURCE_HEADER] = resource.name
     if parts.laser_data or parts.laser_map:
         if snapshot.laser_age_ms is not None:
-            extra[LASER_AGE_HEADER] = str(round(snapshot.laser_age_ms))
+            headers[LASER_AGE_HEADER] = str(round(snapshot.laser_age_ms))
         if snapshot.laser_stale:
-            extra["X-Laser-Stale"] = "1"
+            headers["X-Laser-Stale"] = "1"
     if snapshot.stereo_laser is not None and parts.laser_data:
-        extra[STEREO_LASER_HEADER] = build_data_header(snapshot.stereo_laser)
-    if verdict is not None:
-        extra[MOTION_HEADER] = verdict.header()
-    response = web.Response(body=body, headers={**dict(headers), **extra})
-    state.counters["replies"] += 1
-    return response
+        headers[STEREO_LASER_HEADER] = build_data_header(snapshot.stereo_laser)
+    return body, headers
 
 
 async def scan_json(request: web.Request) -> web.Response:

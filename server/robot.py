@@ -62,11 +62,16 @@ class Snapshot:
     camera_error: str | None = None
     laser_error: str | None = None
     _views: dict[str, asyncio.Future[bytes]] = field(default_factory=dict, repr=False)
+    replies: dict[str, tuple[bytes, dict[str, str]]] = field(default_factory=dict, repr=False)
+    """Body and headers per resource name, built once per snapshot by the handlers."""
+    _odometry: Odometry | None = field(default=None, repr=False)
 
     def odometry(self) -> Odometry:
-        """The ``Server`` header's odometry at this instant."""
+        """The ``Server`` header's odometry at this instant (built once)."""
+        if self._odometry is not None:
+            return self._odometry
         low = self.laser.min_mm if self.laser is not None else None
-        return Odometry(
+        self._odometry = Odometry(
             tick_count_ms=self.tick_count_ms,
             x_mm=self.drive.x_mm,
             y_mm=self.drive.y_mm,
@@ -74,6 +79,7 @@ class Snapshot:
             collisions=self.drive.collisions,
             min_laser_mm=low if low is not None else NO_RETURN,
         )
+        return self._odometry
 
 
 @dataclass(frozen=True, slots=True)
