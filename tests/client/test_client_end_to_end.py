@@ -3,14 +3,17 @@
 from __future__ import annotations
 
 import json
+import tomllib
 from collections.abc import Iterator
 from pathlib import Path
 
 import cv2
 import pytest
 
+from client import demo
 from client.cli import main
-from client.demo import SimulatedServer
+from client.demo import DEMO_CONFIG, DRIVE, SimulatedServer, drive_moves
+from client.fusion import FusionOptions
 from client.output import INDEX_NAME
 
 pytestmark = pytest.mark.slow
@@ -94,3 +97,18 @@ def test_record_then_replay_gives_the_same_frames(
         json.loads(line) for line in (tmp_path / "replay" / INDEX_NAME).read_text().splitlines()
     ]
     assert len(records) == 3 and all(r["augmented"] for r in records)
+
+
+def test_demo_options_are_valid_and_the_drive_is_about_60_frames() -> None:
+    config = tomllib.loads(DEMO_CONFIG.read_text(encoding="utf-8"))
+    FusionOptions(**config["fusion"])
+    assert 55 <= len(DRIVE) <= 65
+    assert drive_moves(3) == "fow,fow,fow"
+    assert drive_moves(len(DRIVE) + 2).endswith("none,none")
+
+
+def test_demo_writes_every_mode(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    assert demo.main(["--out", str(tmp_path), "--frames", "3", "--rate", "5"]) == 0
+    for mode in ("colors+lines", "lines", "colors"):
+        assert len(list((tmp_path / mode).glob("frame_*.jpg"))) == 3
+    assert "the augmented images are in" in capsys.readouterr().out
