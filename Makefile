@@ -1,6 +1,6 @@
 # make demo: simulated robot server + teleguide client, augmented JPEGs under out/demo
 # make test: ruff, mypy and pytest
-PYTHON ?= python3
+PYTHON ?= $(shell command -v python3.12 || command -v python3.11 || echo python3)
 VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
