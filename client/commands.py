@@ -71,6 +71,9 @@ class ClientConfig(BaseModel):
     service: Service = Field(Service.DATILASERANDIMG, description="the service to request")
     moves: str | list[str] | None = Field(None, description="moves, e.g. fow,fow,lft")
     moves_file: Path | None = Field(None, description="a file of moves")
+    resources: str | list[str] | None = Field(
+        None, description="record: the exact resources to request, e.g. laser.fow.txt,stereo.jpg"
+    )
     frames: int | None = Field(None, gt=0, description="frames to fetch")
     duration: float | None = Field(None, gt=0, description="seconds to run")
     rate: float | None = Field(None, gt=0, description="at most this many requests a second")
@@ -104,12 +107,30 @@ class ClientConfig(BaseModel):
         except ValueError as err:
             raise UsageError(str(err)) from err
 
+    def resource_list(self) -> list[Resource] | None:
+        """The resources of ``resources`` (any service, move and extension), else ``None``."""
+        if self.resources is None:
+            return None
+        for option in ("moves", "moves_file", "frames", "service"):
+            if option in self.model_fields_set:
+                flag = "--" + option.replace("_", "-")
+                raise UsageError(f"give --resources or {flag}, not both")
+        words = self.resources if isinstance(self.resources, list) else [self.resources]
+        names = [name for word in words for name in word.replace(",", " ").split()]
+        if not names:
+            raise UsageError("--resources names no resource")
+        try:
+            return [parse_resource(name) for name in names]
+        except ProtocolError as err:
+            raise UsageError(str(err)) from err
+
 
 _RUN_KEYS = (
     "url",
     "service",
     "moves",
     "moves_file",
+    "resources",
     "frames",
     "duration",
     "rate",
@@ -281,6 +302,9 @@ def _plan(config: ClientConfig) -> tuple[Iterator[Resource], int | None]:
         parse_server_url(config.url)
     except ValueError as err:
         raise UsageError(str(err)) from err
+    resources = config.resource_list()
+    if resources is not None:
+        return iter(resources), len(resources)
     moves = config.move_list()
     if config.frames is not None and config.duration is not None:
         raise UsageError("give --frames or --duration, not both")
@@ -318,12 +342,15 @@ def run_live(config: ClientConfig) -> int:
 
 
 def replay_files(inputs: Sequence[str]) -> list[Path]:
-    """The ``.http`` files named, directories expanded (sorted); :class:`UsageError` if none."""
+    """The ``.http`` files named, directories expanded with their subdirectories (sorted).
+
+    Raises :class:`UsageError` if there are none.
+    """
     files: list[Path] = []
     for name in inputs:
         path = Path(name)
         if path.is_dir():
-            files += sorted(path.glob("*.http"))
+            files += sorted(path.rglob("*.http"))
         elif path.is_file():
             files.append(path)
         else:
@@ -357,6 +384,12 @@ def run_replay(config: ClientConfig, inputs: Sequence[str], override: Resource |
                 try:
                     reply = parse_reply(path.read_bytes())
                     resource = _replayed_resource(reply, path, override)
+                    if resource.extension is Extension.TXT:
+                        # laser.txt has nothing to fuse: checked, counted, not written.
+                        reply.check(resource)
+                        stats.without_image += 1
+                        logger.info("%s: %s has no image to fuse", path, resource.name)
+                        continue
                     frame = process_reply(reply, resource, config.fusion, config.jpeg_quality)
                 except (OSError, ProtocolError) as err:
                     reason = err.strerror if isinstance(err, OSError) and err.strerror else err
@@ -608,5 +641,11 @@ def add_parsers(subparsers: argparse._SubParsersAction[argparse.ArgumentParser])
         "with DIR/record.jsonl listing them.",
     )
     _add_fetching(record, list(Service))
+    record.add_argument(
+        "--resources",
+        metavar="R,R,...",
+        help="the exact resources to request in order, any service, move and extension "
+        "(e.g. laser.txt,laser.fow.txt,stereo.lft.jpg); instead of --service/--moves/--frames",
+    )
     _add_common(record)
     record.set_defaults(func=_command("record", lambda config, args: run_record(config)))

@@ -77,6 +77,8 @@ class RunStats:
     frames: int = 0
     malformed: int = 0
     retries: int = 0
+    without_image: int = 0
+    """Well-formed text replies (``laser.txt``) that have no image to fuse."""
     started: float = field(default_factory=time.perf_counter)
     interrupted: bool = False
 
@@ -94,10 +96,11 @@ class RunStats:
     def summary(self, out_dir: Path) -> str:
         """One line: frames, where, how fast, what was skipped."""
         state = " (interrupted)" if self.interrupted else ""
+        text = f", {self.without_image} replies without an image" if self.without_image else ""
         return (
             f"wrote {self.frames} frames to {out_dir} in {self.elapsed_s:.1f} s "
             f"({self.fps:.1f} fps); {self.malformed} malformed replies skipped, "
-            f"{self.retries} connection retries{state}"
+            f"{self.retries} connection retries{text}{state}"
         )
 
 
