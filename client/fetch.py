@@ -153,6 +153,18 @@ class _Fetcher(abc.ABC):
             self.base_url.path.rstrip("/") + build_resource(resource), encoded=False
         )
 
+    async def __aexit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        tb: TracebackType | None,
+    ) -> None:
+        await self.close()
+
+    @abc.abstractmethod
+    async def close(self) -> None:
+        """Release the connection or session; idempotent."""
+
     @abc.abstractmethod
     async def _attempt(self, resource: Resource) -> tuple[MorducReply, bytes | None]:
         """One try: send the request, return the reply (and its raw bytes when kept)."""
@@ -234,14 +246,6 @@ class HttpFetcher(_Fetcher):
         )
         return self
 
-    async def __aexit__(
-        self,
-        exc_type: type[BaseException] | None,
-        exc: BaseException | None,
-        tb: TracebackType | None,
-    ) -> None:
-        await self.close()
-
     async def close(self) -> None:
         """Close the session; idempotent."""
         if self._session is not None:
@@ -282,14 +286,6 @@ class RawFetcher(_Fetcher):
 
     async def __aenter__(self) -> Self:
         return self
-
-    async def __aexit__(
-        self,
-        exc_type: type[BaseException] | None,
-        exc: BaseException | None,
-        tb: TracebackType | None,
-    ) -> None:
-        await self.close()
 
     async def close(self) -> None:
         """Close the connection; idempotent."""
