@@ -231,6 +231,12 @@ def _reason(err: BaseException) -> str:
     return text.splitlines()[0]
 
 
+def _one_line(text: str) -> str:
+    """aiohttp's parser errors on one line: the message and the bad bytes, no caret line."""
+    lines = (line.strip() for line in text.splitlines())
+    return " ".join(line for line in lines if line and set(line) != {"^"})
+
+
 class HttpFetcher(_Fetcher):
     """Fetch with an aiohttp client session, sending the thesis's request headers."""
 
@@ -268,7 +274,9 @@ class HttpFetcher(_Fetcher):
         except aiohttp.ClientPayloadError as err:
             raise ReplyError(f"{resource.name}: body cut short: {_reason(err)}") from err
         except aiohttp.ClientResponseError as err:
-            raise ReplyError(f"{resource.name}: not an HTTP reply: {err.message}") from err
+            raise ReplyError(
+                f"{resource.name}: not an HTTP reply: {_one_line(err.message)}"
+            ) from err
         return reply, None
 
 
