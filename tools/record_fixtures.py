@@ -36,6 +36,7 @@ sys.path.insert(0, str(REPO))
 from client import cli  # noqa: E402
 from client.demo import DEMO_CONFIG, SimulatedServer  # noqa: E402
 from client.fusion import Mode  # noqa: E402
+from client.output import INDEX_NAME  # noqa: E402
 from protocol.reply import parse_reply  # noqa: E402
 
 FIXTURES = REPO / "fixtures"
@@ -161,9 +162,10 @@ def record_scene(scene: str) -> list[dict[str, Any]]:
     out = REPLIES / scene
     if out.exists():
         shutil.rmtree(out)
-    with tempfile.TemporaryDirectory() as tmp, SimulatedServer(
-        scene, log_path=Path(tmp) / "server.log", extra_args=SERVER_ARGS
-    ) as server:
+    with (
+        tempfile.TemporaryDirectory() as tmp,
+        SimulatedServer(scene, log_path=Path(tmp) / "server.log", extra_args=SERVER_ARGS) as server,
+    ):
         code = cli.main(
             [
                 "record",
@@ -229,13 +231,24 @@ def record_goldens() -> None:
             if code != 0:
                 raise SystemExit(f"morduc-client replay failed in mode {mode.value} (exit {code})")
             (GOLDEN / mode.value).mkdir(parents=True, exist_ok=True)
-            for number, source in enumerate(GOLDEN_SOURCES, start=1):
+            records = (Path(tmp) / INDEX_NAME).read_text(encoding="utf-8").splitlines()
+            for source, line in zip(GOLDEN_SOURCES, records, strict=True):
+                record = json.loads(line)
                 name = source.replace("/", "_").removesuffix(".http")
                 golden = f"{mode.value}/{name}"
-                shutil.copyfile(Path(tmp) / f"frame_{number:06d}.jpg", GOLDEN / golden)
-                goldens.append({"source": source, "mode": mode.value, "golden": golden})
+                shutil.copyfile(Path(tmp) / record["file"], GOLDEN / golden)
+                goldens.append(
+                    {
+                        "source": source,
+                        "mode": mode.value,
+                        "golden": golden,
+                        "size": record["size"],
+                        "obstacles": record["obstacles"],
+                    }
+                )
     index = {
-        "about": "Augmented frames of morduc-client replay, one per source reply and mode.",
+        "about": "Augmented frames of morduc-client replay, one per source reply and mode, "
+        "with the obstacles its frames.jsonl record lists.",
         "config": DEMO_CONFIG.relative_to(REPO).as_posix(),
         "jpeg_quality": GOLDEN_JPEG_QUALITY,
         "goldens": goldens,
