@@ -130,13 +130,16 @@ async def move(
     if refusal is not None:
         state.counters[str(refusal.status)] += 1
         raise refusal
-    robot = state.robot
-    latest = await robot.wait_snapshot()
-    verdict = gate.safe(move_, latest)
-    if not verdict.allowed:
+    verdicts: list[MotionVerdict] = []
+
+    def allow(latest: Snapshot) -> bool:
+        verdicts.append(gate.safe(move_, latest))
+        return verdicts[-1].allowed
+
+    snapshot = await state.robot.step(move_, allow)
+    if not verdicts[-1].allowed:
         state.counters["moves_refused"] += 1
-        return await robot.wait_snapshot(after_seq=latest.seq - 1), verdict
-    return await robot.step(move_), verdict
+    return snapshot, verdicts[-1]
 
 
 async def reply(

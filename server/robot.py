@@ -128,6 +128,10 @@ class Robot:
         self._task: asyncio.Task[None] | None = None
         self._stopped = False
         self._camera_failures = 0
+        self._camera_retry_at = 0.0
+        self._camera_error = "no frame yet"
+        self.idle_period_s = 1.0 / 30.0
+        """How often laser-only snapshots are taken while the camera is down."""
         self._frame_times: list[float] = []
 
     # -- life cycle ---------------------------------------------------------------------
@@ -175,8 +179,15 @@ class Robot:
         while not self._stopped:
             try:
                 snapshot = await loop.run_in_executor(self._capture_pool, self._capture)
-            except RuntimeError:  # the pool shut down under us: we are stopping
-                return
+            except RuntimeError:
+                if self._stopped:  # the pool shut down under us
+                    return
+                raise
+            except Exception:  # a bug in a backend must not stop the robot's eyes
+                self.counters["capture_errors"] += 1
+                log.exception("taking a snapshot failed")
+                await asyncio.sleep(0.1)
+                continue
             self._publish(snapshot)
 
     def _publish(self, snapshot: Snapshot) -> None:
@@ -194,20 +205,26 @@ class Robot:
         frame: StereoFrame | None = None
         camera_error: str | None = None
         jpeg: bytes | None = None
-        try:
-            frame = self.camera.read()
-            jpeg = images.encode_jpeg(frame.image, self.jpeg_quality)
-            self.counters["jpeg_encodes"] += 1
-            self._camera_failures = 0
-        except (DeviceError, ValueError, OSError) as err:
-            camera_error = str(err)
-            self.counters["camera_errors"] += 1
-            delay = CAMERA_RETRY_S[min(self._camera_failures, len(CAMERA_RETRY_S) - 1)]
-            self._camera_failures += 1
-            if self._camera_failures in (1, 10) or self._camera_failures % 100 == 0:
-                log.warning("camera %s failed (%d in a row): %s", self.camera.name,
-                            self._camera_failures, err)
-            time.sleep(delay)
+        if started >= self._camera_retry_at:
+            try:
+                frame = self.camera.read()
+                jpeg = images.encode_jpeg(frame.image, self.jpeg_quality)
+                self.counters["jpeg_encodes"] += 1
+                self._camera_failures = 0
+            except Exception as err:  # any backend failure: retry with back-off
+                frame = None
+                self._camera_error = f"camera {self.camera.name}: {err}"
+                self.counters["camera_errors"] += 1
+                delay = CAMERA_RETRY_S[min(self._camera_failures, len(CAMERA_RETRY_S) - 1)]
+                self._camera_retry_at = time.monotonic() + delay
+                self._camera_failures += 1
+                if self._camera_failures in (1, 10) or self._camera_failures % 100 == 0:
+                    log.warning("%s failed (%d in a row)", self._camera_error,
+                                self._camera_failures,
+                                exc_info=not isinstance(err, DeviceError | OSError))
+        if frame is None:
+            camera_error = self._camera_error
+            time.sleep(self.idle_period_s)  # laser-only snapshots at about the frame rate
         laser, age, laser_error = self._read_primary()
         scan: LaserScan | None = None
         stereo: LaserData | None = None
@@ -250,8 +267,10 @@ class Robot:
             return None, None, None
         try:
             reading = source.read()
-        except (DeviceError, OSError) as err:
+        except Exception as err:  # any backend failure: this snapshot has no laser
             self.counters["laser_errors"] += 1
+            if not isinstance(err, DeviceError | OSError):
+                log.exception("laser %s failed", source.name)
             return None, None, f"laser {source.name} failed: {err}"
         if reading is None:
             return None, None, f"no laser scan yet from {source.name}"
@@ -283,14 +302,27 @@ class Robot:
             except TimeoutError:
                 continue
 
-    async def step(self, move: Move) -> Snapshot:
-        """Make one step (moves are serialised), then the first snapshot taken after it."""
+    async def step(
+        self, move: Move, allow: Callable[[Snapshot], bool] | None = None
+    ) -> Snapshot:
+        """Make one step (moves are serialised), then the first snapshot taken after it.
+
+        ``allow``, when given, sees the latest snapshot under the move lock and may refuse
+        the step; the latest snapshot is then the reply's.
+        """
         loop = asyncio.get_running_loop()
+        # The lock is held until the reply's snapshot exists, so that it shows the robot
+        # after this step and not after a later one, and each safety check sees the state
+        # every earlier move left.
         async with self._move_lock:
+            if allow is not None:
+                latest = await self.wait_snapshot()
+                if not allow(latest):
+                    return latest
             await loop.run_in_executor(self._work_pool, self.drive.step, move)
             self.counters["moves"] += 1
             done = time.monotonic()
-        return await self.wait_snapshot(newer_than=done, timeout=self.move_timeout_s)
+            return await self.wait_snapshot(newer_than=done, timeout=self.move_timeout_s)
 
     async def view_jpeg(self, snapshot: Snapshot, view: View) -> bytes:
         """JPEG bytes of one view of ``snapshot``, encoded at most once per snapshot."""
