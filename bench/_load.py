@@ -63,6 +63,7 @@ class LoadResult:
     errors: int
     seconds: float
     latencies_ms: list[float]
+    by_url: dict[str, list[float]]
 
     @property
     def rps(self) -> float:
@@ -80,6 +81,7 @@ class LoadResult:
 async def load(urls: list[str], clients: int, seconds: float) -> LoadResult:
     """``clients`` keep-alive clients each requesting ``urls`` in turn for ``seconds``."""
     latencies: list[float] = []
+    by_url: dict[str, list[float]] = {url: [] for url in urls}
     errors = 0
     done = 0
     deadline = time.monotonic() + seconds
@@ -102,9 +104,10 @@ async def load(urls: list[str], clients: int, seconds: float) -> LoadResult:
                 except (aiohttp.ClientError, TimeoutError):
                     errors += 1
                 latencies.append((time.perf_counter() - t0) * 1000.0)
+                by_url[url].append(latencies[-1])
                 done += 1
 
         t0 = time.monotonic()
         await asyncio.gather(*(one_client(k) for k in range(clients)))
         elapsed = time.monotonic() - t0
-    return LoadResult(done, errors, elapsed, latencies)
+    return LoadResult(done, errors, elapsed, latencies, by_url)

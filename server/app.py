@@ -29,6 +29,7 @@ from protocol.resources import VALID_FORMS, Extension, Move, Resource, Service, 
 from server.config import ServerSettings
 from server.robot import VIEWS, Robot, RobotStoppedError, Snapshot, UnavailableError, View
 from server.safety import MotionGate, MotionVerdict
+from server.sources.base import DriveState
 
 log = logging.getLogger(__name__)
 
@@ -132,8 +133,8 @@ async def move(
         raise refusal
     verdicts: list[MotionVerdict] = []
 
-    def allow(latest: Snapshot) -> bool:
-        verdicts.append(gate.safe(move_, latest))
+    def allow(latest: Snapshot, now: DriveState) -> bool:
+        verdicts.append(gate.safe(move_, latest, now))
         return verdicts[-1].allowed
 
     snapshot = await state.robot.step(move_, allow)

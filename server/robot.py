@@ -48,8 +48,9 @@ class Snapshot:
     """Everything one reply can need from one instant."""
 
     seq: int
-    started: float
-    """``time.monotonic()`` when the capture of this snapshot began."""
+    taken: float
+    """``time.monotonic()`` when the frame was taken (its source's stamp), else when the
+    laser-only capture began: a move waits for a snapshot taken after its step."""
     tick_count_ms: int
     frame: StereoFrame | None
     stereo_jpeg: bytes | None
@@ -193,7 +194,7 @@ class Robot:
     def _publish(self, snapshot: Snapshot) -> None:
         self.latest = snapshot
         self.counters["frames"] += 1
-        self._frame_times.append(snapshot.started)
+        self._frame_times.append(snapshot.taken)
         del self._frame_times[:-60]
         waiter, self._next = self._next, asyncio.get_running_loop().create_future()
         if waiter is not None and not waiter.done():
@@ -247,7 +248,7 @@ class Robot:
                 laser = stereo
         return Snapshot(
             seq=self._next_seq(),
-            started=started,
+            taken=frame.stamp if frame is not None else started,
             tick_count_ms=self.tick_count_ms(),
             frame=frame,
             stereo_jpeg=jpeg,
@@ -284,12 +285,12 @@ class Robot:
     async def wait_snapshot(
         self, after_seq: int | None = None, newer_than: float | None = None, timeout: float = 5.0
     ) -> Snapshot:
-        """The latest snapshot, or the first one after ``after_seq`` / started after a time."""
+        """The latest snapshot, or the first one after ``after_seq`` / taken after a time."""
         deadline = time.monotonic() + timeout
         while True:
             latest = self.latest
             if latest is not None and (after_seq is None or latest.seq > after_seq) and (
-                newer_than is None or latest.started >= newer_than
+                newer_than is None or latest.taken >= newer_than
             ):
                 return latest
             if self._stopped or self._next is None:
@@ -303,26 +304,25 @@ class Robot:
                 continue
 
     async def step(
-        self, move: Move, allow: Callable[[Snapshot], bool] | None = None
+        self, move: Move, allow: Callable[[Snapshot, DriveState], bool] | None = None
     ) -> Snapshot:
         """Make one step (moves are serialised), then the first snapshot taken after it.
 
-        ``allow``, when given, sees the latest snapshot under the move lock and may refuse
-        the step; the latest snapshot is then the reply's.
+        ``allow``, when given, sees the latest snapshot and the drive's state now (moves
+        since the snapshot included) under the move lock, and may refuse the step; the
+        latest snapshot is then the reply's.
         """
         loop = asyncio.get_running_loop()
-        # The lock is held until the reply's snapshot exists, so that it shows the robot
-        # after this step and not after a later one, and each safety check sees the state
-        # every earlier move left.
         async with self._move_lock:
             if allow is not None:
                 latest = await self.wait_snapshot()
-                if not allow(latest):
+                now = await loop.run_in_executor(self._work_pool, self.drive.state)
+                if not allow(latest, now):
                     return latest
             await loop.run_in_executor(self._work_pool, self.drive.step, move)
             self.counters["moves"] += 1
             done = time.monotonic()
-            return await self.wait_snapshot(newer_than=done, timeout=self.move_timeout_s)
+        return await self.wait_snapshot(newer_than=done, timeout=self.move_timeout_s)
 
     async def view_jpeg(self, snapshot: Snapshot, view: View) -> bytes:
         """JPEG bytes of one view of ``snapshot``, encoded at most once per snapshot."""

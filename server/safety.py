@@ -16,12 +16,14 @@ import time
 from dataclasses import dataclass
 
 import numpy as np
+import numpy.typing as npt
 from aiohttp import web
 
 from protocol.headers import LASER_SAMPLES
 from protocol.resources import Move
 from server.config import ServerSettings
 from server.robot import Snapshot
+from server.sources.base import DriveState
 
 TOKEN_HEADER = "X-Morduc-Token"
 FRONT_BUMPERS = (14, 15, 0, 1, 2)
@@ -47,21 +49,44 @@ class MotionVerdict:
         return f"refused {self.reason}"
 
 
-def nearest_in_path(
-    ranges_mm: np.ndarray, half_width_mm: float
-) -> float | None:
-    """Nearest distance ahead of the returns inside a corridor ``half_width_mm`` each side.
+def laser_points(
+    ranges_mm: npt.NDArray[np.float64],
+    taken: DriveState | None = None,
+    now: DriveState | None = None,
+) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]]:
+    """The returns as (ahead, left) mm in the robot's frame, moved from ``taken`` to ``now``.
+
+    A scan taken at the odometry pose ``taken`` is carried by the odometry into the frame of
+    the pose ``now``, so a move can be checked against the scan before a newer one exists.
 
     Parameters
     ----------
     ranges_mm : (181,) float array, NaN where there is no return; index = bearing degrees.
+
+    Returns
+    -------
+    ahead, left : (181,) float arrays (NaN where there is no return).
     """
-    x = ranges_mm * _COS
-    y = ranges_mm * _SIN
-    inside = (np.abs(x) <= half_width_mm) & (y > 0)
+    ahead = ranges_mm * _SIN
+    left = -ranges_mm * _COS
+    if taken is None or now is None:
+        return ahead, left
+    t0, t1 = math.radians(taken.theta_deg), math.radians(now.theta_deg)
+    world_x = taken.x_mm + ahead * math.cos(t0) - left * math.sin(t0)
+    world_y = taken.y_mm + ahead * math.sin(t0) + left * math.cos(t0)
+    dx, dy = world_x - now.x_mm, world_y - now.y_mm
+    return dx * math.cos(t1) + dy * math.sin(t1), -dx * math.sin(t1) + dy * math.cos(t1)
+
+
+def nearest_in_path(
+    ahead: npt.NDArray[np.float64], left: npt.NDArray[np.float64], half_width_mm: float
+) -> float | None:
+    """Nearest distance ahead of the returns inside a corridor ``half_width_mm`` each side."""
+    with np.errstate(invalid="ignore"):
+        inside = (np.abs(left) <= half_width_mm) & (ahead > 0)
     if not np.any(inside):
         return None
-    return float(np.nanmin(y[inside]))
+    return float(np.min(ahead[inside]))
 
 
 class MotionGate:
@@ -119,18 +144,24 @@ class MotionGate:
             }
         return True
 
-    def safe(self, move: Move, snapshot: Snapshot) -> MotionVerdict:
-        """Whether ``move`` may be made from the state in ``snapshot``."""
+    def safe(self, move: Move, snapshot: Snapshot, now: DriveState | None = None) -> MotionVerdict:
+        """Whether ``move`` may be made: the laser of ``snapshot``, the drive state ``now``.
+
+        ``now`` (default: the snapshot's own) is where the robot is, moves after the
+        snapshot included: its bumpers count, and the scan is carried there by odometry.
+        """
         if move is not Move.FORWARD:
             return MotionVerdict(True)
-        if any(snapshot.drive.collisions >> bit & 1 for bit in FRONT_BUMPERS):
+        state = now or snapshot.drive
+        if any(state.collisions >> bit & 1 for bit in FRONT_BUMPERS):
             return MotionVerdict(False, "bumper")
         if snapshot.laser is None:
             return MotionVerdict(False, "laser missing")
         if snapshot.laser_stale:
             return MotionVerdict(False, "laser stale")
         half = self.settings.robot_width_mm / 2.0 + self.settings.path_margin_mm
-        nearest = nearest_in_path(snapshot.laser.ranges_mm(), half)
+        ahead, left = laser_points(snapshot.laser.ranges_mm(), snapshot.drive, state)
+        nearest = nearest_in_path(ahead, left, half)
         if nearest is not None and nearest < self.settings.safety_stop_mm:
             return MotionVerdict(False, "obstacle", nearest)
         return MotionVerdict(True)

@@ -122,8 +122,9 @@ async def test_moves_are_serialised_and_answered_after_the_step(
     robot, _, _, drive = rig
     snapshots = await asyncio.gather(*(robot.step(Move.FORWARD) for _ in range(5)))
     assert len(drive.steps) == 5
-    xs = sorted(s.drive.x_mm for s in snapshots)
-    assert xs == [100.0, 200.0, 300.0, 400.0, 500.0]
-    assert all(s.started >= 0 for s in snapshots)
+    # the lock is first come, first served: move k's reply shows the robot after it
+    for k, snapshot in enumerate(snapshots):
+        assert snapshot.drive.x_mm >= 100.0 * (k + 1)
     last = max(snapshots, key=lambda s: s.seq)
-    assert last.started >= drive.stepped_at
+    assert last.taken >= drive.stepped_at
+    assert last.drive.x_mm == 500.0

@@ -16,7 +16,7 @@ from protocol.headers import LASER_SAMPLES, NO_RETURN, LaserData, parse_server_h
 from protocol.resources import Move
 from server.config import load_settings
 from server.robot import Snapshot
-from server.safety import MotionGate, MotionVerdict, nearest_in_path
+from server.safety import MotionGate, MotionVerdict, laser_points, nearest_in_path
 from server.sources.base import DriveState
 
 from .conftest import MakeClient
@@ -26,7 +26,7 @@ Client = TestClient[Any, web.Application]
 
 def snapshot(samples: list[int], collisions: int = 0, stale: bool = False) -> Snapshot:
     return Snapshot(
-        seq=1, started=0.0, tick_count_ms=0, frame=None, stereo_jpeg=None,
+        seq=1, taken=0.0, tick_count_ms=0, frame=None, stereo_jpeg=None,
         laser=LaserData(tuple(samples)), laser_age_ms=10.0, laser_stale=stale,
         stereo_scan=None, stereo_laser=None, drive=DriveState(0.0, 0.0, 0.0, collisions),
     )
@@ -59,9 +59,27 @@ def test_obstacle_beside_the_path_does_not_refuse() -> None:
 
 def test_corridor_geometry() -> None:
     ranges = np.full(LASER_SAMPLES, np.nan)
-    ranges[60] = 500.0  # x = 250, y = 433: inside a 350 mm half-width corridor
-    assert nearest_in_path(ranges, 350.0) == pytest.approx(433.0, abs=1.0)
-    assert nearest_in_path(ranges, 200.0) is None
+    ranges[60] = 500.0  # 250 mm right, 433 mm ahead: inside a 350 mm half-width corridor
+    ahead, left = laser_points(ranges)
+    assert (ahead[60], left[60]) == (pytest.approx(433.0, abs=1.0), pytest.approx(-250.0))
+    assert nearest_in_path(ahead, left, 350.0) == pytest.approx(433.0, abs=1.0)
+    assert nearest_in_path(ahead, left, 200.0) is None
+
+
+def test_the_scan_is_carried_by_odometry_to_where_the_robot_is_now() -> None:
+    samples = list(CLEAR)
+    samples[90] = 1000
+    seen = snapshot(samples)
+    assert GATE.safe(Move.FORWARD, seen).allowed
+    moved_on = DriveState(800.0, 0.0, 0.0, 0)  # two moves since the scan: 200 mm left ahead
+    verdict = GATE.safe(Move.FORWARD, seen, moved_on)
+    assert verdict.header() == "refused obstacle 200"
+    turned = DriveState(800.0, 0.0, 90.0, 0)  # turned left since: the obstacle is on the right
+    assert GATE.safe(Move.FORWARD, seen, turned).allowed
+    ahead, left = laser_points(LaserData(tuple(samples)).ranges_mm(), seen.drive, turned)
+    assert (ahead[90], left[90]) == (pytest.approx(0.0, abs=1e-6), pytest.approx(-200.0))
+    bumped = DriveState(0.0, 0.0, 0.0, 1)
+    assert GATE.safe(Move.FORWARD, snapshot(CLEAR), bumped).header() == "refused bumper"
 
 
 def test_front_bumper_and_stale_laser_refuse_forward() -> None:

@@ -29,7 +29,7 @@ async def fetch(client: Client, path: str) -> MorducReply:
 
 @pytest.fixture
 async def client(make_client: MakeClient) -> Client:
-    return await make_client(scene="lab")
+    return await make_client(scene="lab", move_rate=1000.0)
 
 
 async def test_every_resource_and_move(client: Client) -> None:
