@@ -1,6 +1,9 @@
 # make demo: simulated robot server + teleguide client, augmented JPEGs under out/demo
 # make test: ruff, mypy and pytest
-PYTHON ?= $(shell command -v python3.12 || command -v python3.11 || echo python3)
+# the first Python >= 3.11 that runs (pyenv shims may exist for versions that do not)
+PYTHON ?= $(shell for p in python3 python3.13 python3.12 python3.11; do \
+	$$p -c 'import sys; sys.exit(sys.version_info < (3, 11))' 2>/dev/null && { echo $$p; break; }; \
+	done)
 VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
@@ -8,6 +11,7 @@ STAMP := $(VENV)/.installed
 .PHONY: demo test lint typecheck pytest bench clean fixtures
 
 $(STAMP): pyproject.toml
+	@test -n "$(PYTHON)" || { echo "make: no Python 3.11 or newer found (set PYTHON=...)"; exit 1; }
 	@test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip
 	$(BIN)/python -m pip install --quiet -e '.[test]'
