@@ -11,6 +11,7 @@ from __future__ import annotations
 import asyncio
 import concurrent.futures
 import logging
+import threading
 import time
 from collections import Counter
 from collections.abc import Callable
@@ -119,6 +120,9 @@ class Robot:
         self.laser_max_age_ms = laser_max_age_ms
         self.move_timeout_s = move_timeout_s
         self.counters: Counter[str] = Counter()
+        """Written from the capture and work threads and the event loop: count through
+        :meth:`count`, read a copy through :meth:`counter_values`."""
+        self._counters_lock = threading.Lock()
         self.latest: Snapshot | None = None
         self._t0 = time.monotonic()
         self._seq = 0
@@ -167,6 +171,16 @@ class Robot:
         """Milliseconds since the server started, wrapping at 2**32 like GetTickCount."""
         return int((time.monotonic() - self._t0) * 1000.0) % TICK_WRAP
 
+    def count(self, name: str, n: int = 1) -> None:
+        """Add ``n`` to counter ``name`` (safe from any thread)."""
+        with self._counters_lock:
+            self.counters[name] += n
+
+    def counter_values(self) -> dict[str, int]:
+        """A consistent copy of the counters (safe from any thread)."""
+        with self._counters_lock:
+            return dict(self.counters)
+
     def frame_rate(self) -> float:
         """Snapshots per second over the last few seconds."""
         times = self._frame_times
@@ -185,7 +199,7 @@ class Robot:
                     return
                 raise
             except Exception:  # a bug in a backend must not stop the robot's eyes
-                self.counters["capture_errors"] += 1
+                self.count("capture_errors")
                 log.exception("taking a snapshot failed")
                 await asyncio.sleep(0.1)
                 continue
@@ -193,7 +207,7 @@ class Robot:
 
     def _publish(self, snapshot: Snapshot) -> None:
         self.latest = snapshot
-        self.counters["frames"] += 1
+        self.count("frames")
         self._frame_times.append(snapshot.taken)
         del self._frame_times[:-60]
         waiter, self._next = self._next, asyncio.get_running_loop().create_future()
@@ -210,12 +224,12 @@ class Robot:
             try:
                 frame = self.camera.read()
                 jpeg = images.encode_jpeg(frame.image, self.jpeg_quality)
-                self.counters["jpeg_encodes"] += 1
+                self.count("jpeg_encodes")
                 self._camera_failures = 0
             except Exception as err:  # any backend failure: retry with back-off
                 frame = None
                 self._camera_error = f"camera {self.camera.name}: {err}"
-                self.counters["camera_errors"] += 1
+                self.count("camera_errors")
                 delay = CAMERA_RETRY_S[min(self._camera_failures, len(CAMERA_RETRY_S) - 1)]
                 self._camera_retry_at = time.monotonic() + delay
                 self._camera_failures += 1
@@ -235,9 +249,9 @@ class Robot:
                 reading = rig.stereo.update(frame)
                 scan = rig.stereo.latest_scan()
                 stereo = reading.laser
-                self.counters["stereo_scans"] += 1
+                self.count("stereo_scans")
             except (DeviceError, ValueError) as err:
-                self.counters["stereo_errors"] += 1
+                self.count("stereo_errors")
                 laser_error = f"stereo scan failed: {err}"
         if rig.mode == "stereo":
             laser, age = stereo, 0.0 if stereo is not None else None
@@ -269,7 +283,7 @@ class Robot:
         try:
             reading = source.read()
         except Exception as err:  # any backend failure: this snapshot has no laser
-            self.counters["laser_errors"] += 1
+            self.count("laser_errors")
             if not isinstance(err, DeviceError | OSError):
                 log.exception("laser %s failed", source.name)
             return None, None, f"laser {source.name} failed: {err}"
@@ -320,7 +334,7 @@ class Robot:
                 if not allow(latest, now):
                     return latest
             await loop.run_in_executor(self._work_pool, self.drive.step, move)
-            self.counters["moves"] += 1
+            self.count("moves")
             done = time.monotonic()
         return await self.wait_snapshot(newer_than=done, timeout=self.move_timeout_s)
 
@@ -358,7 +372,7 @@ class Robot:
             image = images.laserimg(frame.image, laser)
         else:  # pragma: no cover - _check_view guards every case
             raise UnavailableError(f"view {view} unavailable")
-        self.counters[f"jpeg_encodes_{view}"] += 1
+        self.count(f"jpeg_encodes_{view}")
         return images.encode_jpeg(image, self.jpeg_quality)
 
     def status(self) -> dict[str, Any]:
@@ -387,5 +401,5 @@ class Robot:
                 "device": stats,
             },
             "odometry": snap.odometry().to_dict() if snap else None,
-            "counters": dict(self.counters),
+            "counters": self.counter_values(),
         }

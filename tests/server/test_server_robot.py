@@ -128,3 +128,26 @@ async def test_moves_are_serialised_and_answered_after_the_step(
     last = max(snapshots, key=lambda s: s.seq)
     assert last.taken >= drive.stepped_at
     assert last.drive.x_mm == 500.0
+
+
+def test_counters_from_several_threads_are_exact_and_readable_meanwhile() -> None:
+    # The capture thread, the work pool and the event loop all count; /status.json copies
+    # the counters on the event loop while a thread may be adding a new name.
+    import threading
+
+    robot = Robot(ScriptedCamera(), CountingDrive(), LaserRig("primary", ScriptedLaser()))
+    names = [f"n{i}" for i in range(200)]
+
+    def hammer() -> None:
+        for _ in range(50):
+            for name in names:
+                robot.count(name)
+
+    workers = [threading.Thread(target=hammer) for _ in range(4)]
+    for worker in workers:
+        worker.start()
+    while any(worker.is_alive() for worker in workers):
+        robot.status()  # must never see the dict change size under it
+    for worker in workers:
+        worker.join()
+    assert robot.counter_values() == dict.fromkeys(names, 200)
