@@ -16,7 +16,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from server.config import ServerSettings
-from server.errors import DeviceError, SourceSpecError
+from server.errors import SourceSpecError
 from server.robot import LaserRig, Robot
 from server.sources.base import CameraModel, CameraSource, DriveSource, LaserSource
 from server.sources.camera import FileCamera, V4L2Camera
@@ -137,7 +137,11 @@ def open_laser(
         primary = open_primary_laser(primary_spec or "sim", settings, holder)
         from server.stereo.source import fuse_nearest
 
-        stereo = open_stereo(settings, camera, holder)
+        try:
+            stereo = open_stereo(settings, camera, holder)
+        except BaseException:
+            primary.close()  # a real LMS200 holds a port and a reader thread
+            raise
         return LaserRig("both" if mode == "both" else "fused", primary, stereo, fuse_nearest)
     if spec == "stereo":
         return LaserRig("stereo", None, open_stereo(settings, camera, holder))
@@ -169,10 +173,7 @@ def open_sources(settings: ServerSettings) -> Sources:
 
 async def open_robot(settings: ServerSettings) -> Robot:
     """The robot of ``settings``, its sources opened off the event loop."""
-    try:
-        sources = await asyncio.to_thread(open_sources, settings)
-    except (SourceSpecError, DeviceError):
-        raise
+    sources = await asyncio.to_thread(open_sources, settings)
     return Robot(
         sources.camera,
         sources.drive,

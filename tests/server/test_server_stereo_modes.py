@@ -3,13 +3,18 @@
 from __future__ import annotations
 
 import json
+from pathlib import Path
 from typing import Any
 
 import numpy as np
+import pytest
 from aiohttp import web
 from aiohttp.test_utils import TestClient
 
 from protocol.headers import LASER_SAMPLES, LaserData, parse_data_header
+from server.config import load_settings
+from server.sources import registry
+from server.sources.base import LaserReading, LaserSource
 
 from .conftest import MakeClient
 
@@ -65,3 +70,29 @@ async def test_fused_is_the_nearer_valid_of_the_two(make_client: MakeClient) -> 
     assert both.sum() == LASER_SAMPLES
     assert np.all(fused.array()[both] <= lms200.array()[both] + 60)
     assert fused.no_return_count <= lms200.no_return_count
+
+
+def test_a_stereo_scan_that_cannot_open_closes_the_primary_laser_opened_before_it(
+    monkeypatch: pytest.MonkeyPatch, tmp_path: Path
+) -> None:
+    class DeviceLaser(LaserSource):
+        name = "device"
+        closed = False
+
+        def read(self) -> LaserReading | None:
+            return None
+
+        def close(self) -> None:
+            self.closed = True
+
+    opened: list[DeviceLaser] = []
+
+    def open_primary(spec: str, settings: Any, holder: Any) -> LaserSource:
+        opened.append(DeviceLaser())
+        return opened[-1]
+
+    monkeypatch.setattr(registry, "open_primary_laser", open_primary)
+    settings = load_settings(laser="both:lms200:/dev/null", calib=str(tmp_path / "none.json"))
+    with pytest.raises(ValueError, match=r"calibration file .*none\.json does not exist"):
+        registry.open_sources(settings)
+    assert len(opened) == 1 and opened[0].closed
