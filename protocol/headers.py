@@ -20,6 +20,8 @@ from protocol.errors import HeaderError, LaserDataError
 
 LASER_SAMPLES = 181
 """Samples per scan: one per degree, 0 = robot's right, 90 = ahead, 180 = left."""
+AHEAD_BEARING = LASER_SAMPLES // 2
+"""The bearing straight ahead of the robot, in degrees (sample 90)."""
 NO_RETURN = 8191
 """LMS200 code: no echo."""
 BEYOND_MAX = 8183
@@ -39,6 +41,20 @@ TICK_WRAP = 1 << 32
 """TickCount wraps like Win32 GetTickCount (unsigned 32-bit milliseconds)."""
 BUMPER_MASK = 0xFFFF
 """16 bumper switches."""
+
+
+def _bearing_directions() -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]]:
+    bearings = np.radians(np.arange(LASER_SAMPLES, dtype=np.float64))
+    ahead, left = np.sin(bearings), -np.cos(bearings)
+    ahead.flags.writeable = False
+    left.flags.writeable = False
+    return ahead, left
+
+
+BEARING_AHEAD, BEARING_LEFT = _bearing_directions()
+"""Unit vector of each bearing in the robot's frame, (181,) each, read-only: the ``ahead``
+and ``left`` components (bearing 0 points right: ahead 0, left -1; 90 ahead: 1, 0). A sample
+``r`` mm at bearing ``i`` is the point ``(r * BEARING_AHEAD[i], r * BEARING_LEFT[i])``."""
 
 
 def is_no_return(sample: int) -> bool:

@@ -6,11 +6,10 @@ import cv2
 import numpy as np
 import numpy.typing as npt
 
-from protocol.headers import BEYOND_MAX, LASER_SAMPLES, LaserData
+from protocol.headers import BEARING_AHEAD, BEARING_LEFT, BEYOND_MAX, LaserData
 
 MAP_RANGE_MM = float(BEYOND_MAX)
 """The map's radius in the world: the LMS200's 8.183 m."""
-_BEARINGS = np.radians(np.arange(LASER_SAMPLES, dtype=np.float64))
 _BACKGROUND = (24, 24, 24)
 _FREE = (40, 70, 40)
 _RING = (90, 90, 90)
@@ -44,11 +43,11 @@ def laser_map(laser: LaserData, width: int, height: int) -> npt.NDArray[np.uint8
     ranges = laser.ranges_mm()
     valid = ~np.isnan(ranges)
     reach = np.where(valid, ranges, MAP_RANGE_MM)
-    # bearing 0 = right (+x in the image), 90 = ahead (up), 180 = left
+    # the robot's right is +x in the image, ahead is up
     points = np.stack(
         [
-            origin[0] + np.cos(_BEARINGS) * reach * scale,
-            origin[1] - np.sin(_BEARINGS) * reach * scale,
+            origin[0] - BEARING_LEFT * reach * scale,
+            origin[1] - BEARING_AHEAD * reach * scale,
         ],
         axis=1,
     )

@@ -19,7 +19,7 @@ import numpy as np
 import numpy.typing as npt
 from aiohttp import web
 
-from protocol.headers import LASER_SAMPLES
+from protocol.headers import BEARING_AHEAD, BEARING_LEFT
 from protocol.resources import Move
 from server.config import ServerSettings
 from server.robot import Snapshot
@@ -28,8 +28,6 @@ from server.sources.base import DriveState
 TOKEN_HEADER = "X-Morduc-Token"
 FRONT_BUMPERS = (14, 15, 0, 1, 2)
 """Bumpers within 45 degrees of straight ahead (bit 0 ahead, counter-clockwise)."""
-_COS = np.cos(np.radians(np.arange(LASER_SAMPLES)))
-_SIN = np.sin(np.radians(np.arange(LASER_SAMPLES)))
 
 
 @dataclass(frozen=True, slots=True)
@@ -67,8 +65,8 @@ def laser_points(
     -------
     ahead, left : (181,) float arrays (NaN where there is no return).
     """
-    ahead = ranges_mm * _SIN
-    left = -ranges_mm * _COS
+    ahead = ranges_mm * BEARING_AHEAD
+    left = ranges_mm * BEARING_LEFT
     if taken is None or now is None:
         return ahead, left
     t0, t1 = math.radians(taken.theta_deg), math.radians(now.theta_deg)

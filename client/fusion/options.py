@@ -10,10 +10,7 @@ from typing import Self
 
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
-from protocol.headers import LASER_SAMPLES
-
-AHEAD_BEARING = LASER_SAMPLES // 2
-"""The laser bearing straight ahead of the robot, in degrees (LMS200 convention)."""
+from protocol.headers import AHEAD_BEARING
 
 
 class Mode(enum.StrEnum):

@@ -13,7 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from protocol.headers import BEYOND_MAX, LASER_SAMPLES, NO_RETURN, LaserData
+from protocol.headers import AHEAD_BEARING, BEYOND_MAX, LASER_SAMPLES, NO_RETURN, LaserData
 from server.sim.geometry import Array, WorldGeometry, ray_segment_hits, unit_directions
 from server.sim.scene import Pose, Scene
 
@@ -71,7 +71,7 @@ class LaserScanner:
         tall = geometry.seg_height > self.height_mm
         self._seg_start = geometry.seg_start[tall]
         self._seg_end = geometry.seg_end[tall]
-        self._offsets = np.radians(BEARINGS_DEG - 90.0)
+        self._offsets = np.radians(BEARINGS_DEG - AHEAD_BEARING)
 
     def origin(self, pose: Pose) -> tuple[float, float]:
         """The mirror's world position in mm."""

@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
-from protocol.headers import BEYOND_MAX, LASER_SAMPLES, NO_RETURN, LaserData
+from protocol.headers import AHEAD_BEARING, BEYOND_MAX, LASER_SAMPLES, NO_RETURN, LaserData
 from protocol.laserscan import READ_ERROR, LaserScan, to_laser_data
 from server.sources.base import CameraModel, LaserReading, LaserSource, StereoFrame
 from server.stereo.scan import ScanConfig, StereoScanner
@@ -136,10 +136,10 @@ def reframe(scan: LaserScan, offset_mm: tuple[float, float]) -> LaserData:
     x = ranges_mm[finite] * np.cos(angles[finite]) + offset_mm[0]
     y = ranges_mm[finite] * np.sin(angles[finite]) + offset_mm[1]
     out = np.full(LASER_SAMPLES, np.inf)
-    index = np.rint(np.degrees(np.arctan2(y, x))).astype(np.int64) + 90
+    index = np.rint(np.degrees(np.arctan2(y, x))).astype(np.int64) + AHEAD_BEARING
     inside = (index >= 0) & (index < LASER_SAMPLES)
     np.minimum.at(out, index[inside], np.hypot(x, y)[inside])
-    direction = np.rint(np.degrees(angles[~finite])).astype(np.int64) + 90
+    direction = np.rint(np.degrees(angles[~finite])).astype(np.int64) + AHEAD_BEARING
     codes = np.where(np.isnan(ranges_mm[~finite]), READ_ERROR, NO_RETURN)
     seen = (direction >= 0) & (direction < LASER_SAMPLES)
     fallback = np.full(LASER_SAMPLES, NO_RETURN)

@@ -9,6 +9,9 @@ from hypothesis import strategies as st
 
 from protocol.errors import HeaderError, LaserDataError
 from protocol.headers import (
+    AHEAD_BEARING,
+    BEARING_AHEAD,
+    BEARING_LEFT,
     BEYOND_MAX,
     LASER_SAMPLES,
     NO_RETURN,
@@ -189,3 +192,11 @@ def test_garbage_header_line() -> None:
 def test_laser_round_trip(values: list[int]) -> None:
     laser = LaserData(tuple(values))
     assert parse_data_header(build_data_header(laser)) == laser
+
+
+def test_bearing_unit_vectors_follow_the_lms200_convention() -> None:
+    assert AHEAD_BEARING == 90
+    for bearing, (ahead, left) in {0: (0, -1), 90: (1, 0), 180: (0, 1)}.items():
+        assert abs(BEARING_AHEAD[bearing] - ahead) < 1e-12, bearing
+        assert abs(BEARING_LEFT[bearing] - left) < 1e-12, bearing
+    assert not BEARING_AHEAD.flags.writeable and not BEARING_LEFT.flags.writeable
