@@ -197,18 +197,22 @@ async def scan_json(request: web.Request) -> web.Response:
     if source not in ("laser", "stereo"):
         return text(400, f"unknown scan source {source!r}; use source=laser or source=stereo")
     snapshot = await state.robot.wait_snapshot()
-    scan: LaserScan | None
-    if source == "stereo":
-        scan = snapshot.stereo_scan
-        if scan is None:
-            return text(
-                503, "no stereo scan: start the server with --laser stereo, both or fused"
-            )
-    else:
-        if snapshot.laser is None:
-            return text(503, snapshot.laser_error or "no laser scan yet")
-        scan = LaserScan.from_laser_data(snapshot.laser)
-    return web.Response(text=to_json(scan), content_type="application/json")
+    key = f"scan.json?source={source}"
+    cached = snapshot.replies.get(key)
+    if cached is None:
+        scan: LaserScan | None
+        if source == "stereo":
+            scan = snapshot.stereo_scan
+            if scan is None:
+                return text(
+                    503, "no stereo scan: start the server with --laser stereo, both or fused"
+                )
+        else:
+            if snapshot.laser is None:
+                return text(503, snapshot.laser_error or "no laser scan yet")
+            scan = LaserScan.from_laser_data(snapshot.laser)
+        cached = snapshot.replies[key] = (to_json(scan).encode("utf-8"), {})
+    return web.Response(body=cached[0], content_type="application/json", charset="utf-8")
 
 
 async def stream_mjpg(request: web.Request) -> web.StreamResponse:

@@ -65,7 +65,8 @@ class Snapshot:
     laser_error: str | None = None
     _views: dict[str, asyncio.Future[bytes]] = field(default_factory=dict, repr=False)
     replies: dict[str, tuple[bytes, dict[str, str]]] = field(default_factory=dict, repr=False)
-    """Body and headers per resource name, built once per snapshot by the handlers."""
+    """Body and headers per resource name (and ``scan.json`` source), built once per
+    snapshot by the handlers."""
     _odometry: Odometry | None = field(default=None, repr=False)
 
     def odometry(self) -> Odometry:

@@ -217,6 +217,26 @@ async def test_scan_json_is_a_laserscan_in_metres(client: Client) -> None:
     assert "--laser" in await stereo.text()
 
 
+async def test_scan_json_is_built_once_per_snapshot(
+    client: Client, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from server.app import STATE
+    from server.robot import Snapshot
+
+    robot = client.app[STATE].robot
+    snapshot = await robot.wait_snapshot()
+
+    async def still(*args: Any, **kwargs: Any) -> Snapshot:
+        return snapshot  # hold the frame still: every request below answers from it
+
+    monkeypatch.setattr(robot, "wait_snapshot", still)
+    bodies = [await (await client.get("/scan.json")).read() for _ in range(3)]
+    assert bodies[0] == bodies[1] == bodies[2]
+    assert snapshot.replies["scan.json?source=laser"][0] == bodies[0]
+    response = await client.get("/scan.json")
+    assert response.content_type == "application/json" and response.charset == "utf-8"
+
+
 async def test_status_and_index(client: Client) -> None:
     status = json.loads(await (await client.get("/status.json")).text())
     assert status["robot"]["sources"] == {
