@@ -7,6 +7,7 @@ and go on with the run.
 from __future__ import annotations
 
 import asyncio
+import importlib.util
 import itertools
 import json
 import logging
@@ -18,7 +19,8 @@ import time
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
-from types import TracebackType
+from types import ModuleType
+from typing import Any
 
 import pytest
 
@@ -29,6 +31,17 @@ REPO = Path(__file__).resolve().parents[2]
 GOOD = (REPO / "fixtures/replies/lab/000019_datilaserandimg.jpg.http").read_bytes()
 """A recorded, well-formed ``datilaserandimg.jpg`` reply (it keeps the connection open)."""
 FAST = ["--retries", "2", "--backoff", "0.01", "--timeout", "5"]
+
+
+def _load(path: Path) -> ModuleType:
+    spec = importlib.util.spec_from_file_location(path.stem, path)
+    assert spec is not None and spec.loader is not None
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+servers: Any = _load(REPO / "tests" / "threaded_servers.py")
 
 
 def frames_of(out: Path) -> list[dict[str, object]]:
@@ -54,20 +67,25 @@ DROP = Answer(b"", close=True)
 
 
 class RawScriptedServer:
-    """An asyncio TCP server on 127.0.0.1 in its own thread, answering from a script."""
+    """A raw asyncio TCP server on 127.0.0.1 in its own thread, answering from a script."""
 
     def __init__(self, script: list[Answer], default: Answer = Answer(GOOD)) -> None:
         self.script = list(script)
         self.default = default
         self.paths: list[str] = []
-        self._loop = asyncio.new_event_loop()
-        self._server: asyncio.Server | None = None
-        self._thread = threading.Thread(target=self._loop.run_forever, daemon=True)
-        self.port = 0
+        self._tcp = servers.RawTcpServer(self._handle)
 
     @property
     def url(self) -> str:
-        return f"http://127.0.0.1:{self.port}"
+        url: str = self._tcp.url
+        return url
+
+    def __enter__(self) -> RawScriptedServer:
+        self._tcp.__enter__()
+        return self
+
+    def __exit__(self, *exc_info: object) -> None:
+        self._tcp.__exit__(*exc_info)
 
     async def _handle(self, reader: asyncio.StreamReader, writer: asyncio.StreamWriter) -> None:
         try:
@@ -84,32 +102,6 @@ class RawScriptedServer:
                     return
         finally:
             writer.close()
-
-    def __enter__(self) -> RawScriptedServer:
-        self._thread.start()
-        self._server = asyncio.run_coroutine_threadsafe(
-            asyncio.start_server(self._handle, "127.0.0.1", 0), self._loop
-        ).result(timeout=5)
-        self.port = int(self._server.sockets[0].getsockname()[1])
-        return self
-
-    def __exit__(
-        self,
-        exc_type: type[BaseException] | None,
-        exc: BaseException | None,
-        tb: TracebackType | None,
-    ) -> None:
-        server = self._server
-        if server is not None:
-
-            async def close() -> None:
-                server.close()
-                await server.wait_closed()
-
-            asyncio.run_coroutine_threadsafe(close(), self._loop).result(timeout=5)
-        self._loop.call_soon_threadsafe(self._loop.stop)
-        self._thread.join(timeout=5)
-        self._loop.close()
 
 
 def truncated(data: bytes) -> Answer:
@@ -218,12 +210,6 @@ def test_a_dropped_connection_is_retried_and_counted(
 # The real server, killed and started again on the same port mid-run.
 
 
-def free_port() -> int:
-    with socket.socket() as sock:
-        sock.bind(("127.0.0.1", 0))
-        return int(sock.getsockname()[1])
-
-
 class ServerProcess:
     """``morduc-server`` (simulated, small images) in a child process."""
 
@@ -271,8 +257,8 @@ class ServerProcess:
 
 
 @pytest.fixture
-def server_process(tmp_path: Path) -> Iterator[ServerProcess]:
-    server = ServerProcess(free_port(), tmp_path / "server.log")
+def server_process(tmp_path: Path, free_port: int) -> Iterator[ServerProcess]:
+    server = ServerProcess(free_port, tmp_path / "server.log")
     server.start()
     try:
         yield server
