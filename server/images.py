@@ -19,7 +19,9 @@ _ROBOT = (255, 200, 0)
 
 def _check_eye(image: npt.NDArray[np.uint8], name: str) -> None:
     if image.dtype != np.uint8 or image.ndim != 3 or image.shape[2] != 3:
-        raise ValueError(f"{name} must be a BGR uint8 array (H, W, 3), got {image.shape}")
+        raise ValueError(
+            f"{name} must be a BGR uint8 array (H, W, 3), got {image.dtype} {image.shape}"
+        )
 
 
 def laser_map(laser: LaserData, width: int, height: int) -> npt.NDArray[np.uint8]:
@@ -97,7 +99,8 @@ def split_eyes(
 
 
 def encode_jpeg(image: npt.NDArray[np.uint8], quality: int = 80) -> bytes:
-    """JPEG bytes of a BGR image."""
+    """JPEG bytes of a BGR image of shape (H, W, 3), dtype uint8."""
+    _check_eye(image, "image")
     ok, data = cv2.imencode(".jpg", image, [cv2.IMWRITE_JPEG_QUALITY, quality])
     if not ok:
         raise ValueError(f"JPEG encoding failed for an image of shape {image.shape}")

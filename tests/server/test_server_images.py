@@ -1,0 +1,30 @@
+"""The server's images: the laser map's orientation, JPEG encoding's input checks."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from protocol.headers import LASER_SAMPLES, NO_RETURN, LaserData
+from server import images
+
+
+def test_the_laser_map_draws_bearing_0_right_and_90_ahead() -> None:
+    samples = [NO_RETURN] * LASER_SAMPLES
+    samples[0] = samples[90] = 4000
+    picture = images.laser_map(LaserData(tuple(samples)), 400, 200)
+    red = np.argwhere(np.all(picture == (0, 0, 255), axis=2))
+    # robot at bottom centre (200, 198); 4 m is half the map's 8.183 m radius (~98 px)
+    right = red[(red[:, 0] > 190)]
+    ahead = red[(red[:, 1] > 195) & (red[:, 1] < 205)]
+    assert right.size and right[:, 1].min() > 290, "bearing 0 is the robot's right"
+    assert ahead.size and ahead[:, 0].max() < 110, "bearing 90 is straight ahead (up)"
+
+
+def test_encode_jpeg_checks_its_input_and_names_it() -> None:
+    eye = np.zeros((8, 8, 3), np.uint8)
+    assert images.encode_jpeg(eye).startswith(b"\xff\xd8")
+    with pytest.raises(ValueError, match=r"image must be a BGR uint8 array .* float64"):
+        images.encode_jpeg(np.zeros((8, 8, 3)))
+    with pytest.raises(ValueError, match=r"image must be .* \(8, 8\)"):
+        images.encode_jpeg(np.zeros((8, 8), np.uint8))
