@@ -12,7 +12,7 @@ import types
 import typing
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Any
+from typing import Any, NoReturn
 
 from aiohttp import web
 
@@ -31,9 +31,16 @@ def _flag_type(annotation: Any) -> Any:
     return annotation if annotation in (int, float, str, Path) else str
 
 
+class _Parser(argparse.ArgumentParser):
+    """An argument parser whose usage errors are one line on stderr (exit status 2)."""
+
+    def error(self, message: str) -> NoReturn:
+        self.exit(2, f"{self.prog}: error: {message} (see --help)\n")
+
+
 def build_parser() -> argparse.ArgumentParser:
     """Flags for every setting; each also reads from ``--config`` and ``MORDUC_<NAME>``."""
-    parser = argparse.ArgumentParser(
+    parser = _Parser(
         prog="morduc-server",
         description="The Morduc robot server: every Morduc service over HTTP. With no "
         "arguments it serves the simulated robot in scene 'lab' on 127.0.0.1:8080. Each "
@@ -94,13 +101,18 @@ def main(argv: Sequence[str] | None = None) -> int:
         format="%(asctime)s %(levelname)s %(name)s: %(message)s",
     )
     flags = {k: v for k, v in vars(args).items() if k in ServerSettings.model_fields}
+    # A bad scene, calibration file or scan row is found while the sources open.
+    from server.sim.scene import SceneError
+    from server.stereo.calibration import CalibrationError
+    from server.stereo.scan import StereoScanError
+
     try:
         settings = load_settings(args.config, **flags)
         asyncio.run(serve(settings))
     except SettingsError as err:
         print(f"morduc-server: {err}", file=sys.stderr)
         return 2
-    except (SourceSpecError, DeviceError) as err:
+    except (SourceSpecError, DeviceError, SceneError, CalibrationError, StereoScanError) as err:
         print(f"morduc-server: {err}", file=sys.stderr)
         return 2
     except OSError as err:
