@@ -295,6 +295,13 @@ def _require_out(config: ClientConfig) -> Path:
     return config.out
 
 
+def _frame_writer(out: Path) -> FrameWriter:
+    try:
+        return FrameWriter(out)
+    except OSError as err:
+        raise UsageError(f"cannot write to --out {out}: {err.strerror or err}") from err
+
+
 def _plan(config: ClientConfig) -> tuple[Iterator[Resource], int | None]:
     if config.url is None:
         raise UsageError("--url is required (or url = ... in the config)")
@@ -320,7 +327,7 @@ def run_live(config: ClientConfig) -> int:
     plan, total = _plan(config)
     stats = RunStats()
     code = EXIT_OK
-    with FrameWriter(out) as writer:
+    with _frame_writer(out) as writer:
         run = _Run(config, writer, stats)
         try:
             asyncio.run(run.main(plan, total))
@@ -335,6 +342,8 @@ def run_live(config: ClientConfig) -> int:
     print(stats.summary(out))
     if stats.interrupted:
         return EXIT_INTERRUPTED
+    if code == EXIT_OK and stats.malformed and not stats.frames:
+        return EXIT_FAILED  # e.g. a web server that is not a Morduc server
     return code
 
 
@@ -378,7 +387,7 @@ def run_replay(config: ClientConfig, inputs: Sequence[str], override: Resource |
     stats = RunStats()
     progress = Progress(len(files), "morduc-client replay")
     code = EXIT_OK
-    with FrameWriter(out) as writer:
+    with _frame_writer(out) as writer:
         try:
             for path in files:
                 try:
@@ -480,9 +489,12 @@ def run_record(config: ClientConfig) -> int:
     """``morduc-client record``: save raw replies as ``.http`` files, byte for byte."""
     out = _require_out(config)
     _plan(config)
-    out.mkdir(parents=True, exist_ok=True)
-    for stale in out.glob("[0-9][0-9][0-9][0-9][0-9][0-9]_*.http"):
-        stale.unlink()
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        for stale in out.glob("[0-9][0-9][0-9][0-9][0-9][0-9]_*.http"):
+            stale.unlink()
+    except OSError as err:
+        raise UsageError(f"cannot write to --out {out}: {err.strerror or err}") from err
     stats = RunStats()
     code = EXIT_OK
     try:

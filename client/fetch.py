@@ -42,7 +42,11 @@ class FetchError(ConnectionError):
 
 def parse_server_url(text: str) -> URL:
     """The base URL of a Morduc server (``http://host:port``); ``ValueError`` if it is not."""
-    url = URL(text.strip())
+    try:
+        url = URL(text.strip())
+        url.port  # noqa: B018 - yarl checks the port only when it is read
+    except ValueError as err:
+        raise ValueError(f"not an http://host[:port] server URL: {text!r} ({err})") from err
     if url.scheme != "http" or not url.host:
         raise ValueError(f"not an http://host[:port] server URL: {text!r}")
     return url

@@ -1,0 +1,99 @@
+"""What a user gets from ``morduc-client`` for an unwritable --out, a bad URL, a web server that
+is not a Morduc server and a closed pipe: one clear line, no traceback, a telling exit code."""
+
+from __future__ import annotations
+
+import importlib.util
+import subprocess
+import sys
+from pathlib import Path
+from types import ModuleType
+
+import pytest
+
+from client.cli import main
+
+REPO = Path(__file__).resolve().parents[2]
+
+
+def _load(name: str) -> ModuleType:
+    spec = importlib.util.spec_from_file_location(name, Path(__file__).with_name(f"{name}.py"))
+    assert spec is not None and spec.loader is not None
+    module = importlib.util.module_from_spec(spec)
+    sys.modules.setdefault(name, module)
+    spec.loader.exec_module(module)
+    return module
+
+
+fakes = _load("client_fakes")
+
+PAGE = b"<html><body>router login</body></html>"
+HTML = b"HTTP/1.1 200 OK\r\nContent-Type: text/html\r\nContent-Length: %d\r\n\r\n%s" % (
+    len(PAGE),
+    PAGE,
+)
+
+
+@pytest.mark.parametrize("command", ["run", "record", "replay"])
+def test_an_out_that_is_a_file_is_one_line_and_exit_2(
+    command: str, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    not_a_dir = tmp_path / "taken"
+    not_a_dir.write_text("keep me")
+    recorded = tmp_path / "one.http"
+    recorded.write_bytes(fakes.morduc_reply("/datilaserandimg.jpg"))
+    source = [str(recorded)] if command == "replay" else ["--url", "http://127.0.0.1:9"]
+    for out in (not_a_dir, not_a_dir / "sub"):
+        assert main([command, *source, "--frames" if command != "replay" else "--max-errors",
+                     "1", "--out", str(out)]) == 2
+        err = capsys.readouterr().err.strip()
+        assert len(err.splitlines()) == 1, err
+        assert err.startswith(f"morduc-client {command}: cannot write to --out {out}: "), err
+    assert not_a_dir.read_text() == "keep me"
+
+
+def test_a_port_out_of_range_in_the_url_names_the_url(capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["run", "--url", "http://127.0.0.1:99999", "--out", "X"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err == (
+        "morduc-client run: not an http://host[:port] server URL: 'http://127.0.0.1:99999' "
+        "(Port out of range 0-65535)"
+    )
+
+
+def test_a_web_server_that_answers_html_fails_the_run(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    with fakes.ScriptedServer([], default=HTML) as server:
+        code = main(
+            ["run", "--url", server.url, "--frames", "2", "--out", str(tmp_path),
+             "--retries", "0", "--timeout", "5"]
+        )
+    captured = capsys.readouterr()
+    assert code == 1
+    assert "wrote 0 frames" in captured.out and "2 malformed replies skipped" in captured.out
+    assert "Traceback" not in captured.err
+
+
+def test_a_usage_error_is_one_line(capsys: pytest.CaptureFixture[str]) -> None:
+    with pytest.raises(SystemExit) as exit_:
+        main(["run", "--frames", "abc"])
+    assert exit_.value.code == 2
+    err = capsys.readouterr().err.strip()
+    assert err == (
+        "morduc-client run: error: argument --frames: invalid int value: 'abc' (see --help)"
+    )
+
+
+def test_decode_into_a_closed_pipe_has_no_traceback() -> None:
+    replies = sorted(str(p) for p in (REPO / "fixtures" / "replies" / "lab").glob("*.http"))
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "client.cli", "decode", "--json", *replies],
+        cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+    )
+    assert proc.stdout is not None and proc.stderr is not None
+    proc.stdout.close()  # like `| head -0`: the reader is gone before the first line
+    with proc.stderr:
+        err = proc.stderr.read().decode()
+    assert proc.wait(timeout=30) == 1
+    assert "Traceback" not in err, err
