@@ -14,11 +14,13 @@ from __future__ import annotations
 import argparse
 import json
 import logging
+import math
 import signal
 import sys
 import threading
 from collections.abc import Sequence
 from types import FrameType
+from typing import NoReturn
 
 from protocol.headers import build_data_header
 from protocol.lms200 import BAUD_MODES, OperatingMode, Units
@@ -34,24 +36,47 @@ EXIT_NO_ANSWER = 3
 BUILTIN_ROOM = "room"
 
 
+class _Parser(argparse.ArgumentParser):
+    """An argument parser whose usage errors are one line on stderr (exit status 2)."""
+
+    def error(self, message: str) -> NoReturn:
+        self.exit(EXIT_USAGE, f"{self.prog}: error: {message} (see --help)\n")
+
+
 def _rate(text: str) -> float:
-    value = float(text)
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
     if not 0.0 <= value <= 1.0:
         raise argparse.ArgumentTypeError(f"a rate is within 0..1, got {text}")
     return value
 
 
+def _seconds(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a number of seconds: {text!r}") from None
+    if not (math.isfinite(value) and value > 0):
+        raise argparse.ArgumentTypeError(f"must be a positive number of seconds, got {text!r}")
+    return value
+
+
 def _baud(text: str) -> int:
-    value = int(text)
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not one of {sorted(BAUD_MODES)}") from None
     if value not in BAUD_MODES:
         raise argparse.ArgumentTypeError(f"{value} is not one of {sorted(BAUD_MODES)}")
     return value
 
 
 def _parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="morduc-lms200", description=__doc__.split("\n")[0])
+    parser = _Parser(prog="morduc-lms200", description=__doc__.split("\n")[0])
     parser.add_argument("-v", "--verbose", action="store_true", help="log debug details")
-    commands = parser.add_subparsers(dest="command", required=True)
+    commands = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
 
     emulate = commands.add_parser("emulate", help="an LMS200 on a pseudo-terminal")
     emulate.add_argument("--link", required=True, help="symlink to create for the pty")
@@ -68,8 +93,8 @@ def _parser() -> argparse.ArgumentParser:
     emulate.add_argument("--garbage-rate", type=_rate, default=0.0, help="bursts per telegram")
     emulate.add_argument("--corrupt-rate", type=_rate, default=0.0, help="bad CRCs per telegram")
     emulate.add_argument("--drop-rate", type=_rate, default=0.0, help="lost bytes per telegram")
-    emulate.add_argument("--disconnect-every", type=float, metavar="S", help="vanish every S s")
-    emulate.add_argument("--disconnect-for", type=float, default=1.0, metavar="S")
+    emulate.add_argument("--disconnect-every", type=_seconds, metavar="S", help="vanish every S s")
+    emulate.add_argument("--disconnect-for", type=_seconds, default=1.0, metavar="S")
     emulate.add_argument("--power-cycle-on-return", action="store_true")
     emulate.add_argument("--seed", type=int, default=0)
 
@@ -77,7 +102,7 @@ def _parser() -> argparse.ArgumentParser:
     probe.add_argument("url", help="serial URL: /dev/ttyUSB0, socket://host:port, a pty path")
     probe.add_argument("--baud", type=_baud, default=None, help="rate to try first")
     probe.add_argument("--target-baud", type=_baud, default=None, help="switch to this rate")
-    probe.add_argument("--timeout", type=float, default=10.0, help="give up after S seconds")
+    probe.add_argument("--timeout", type=_seconds, default=10.0, help="give up after S seconds")
     probe.add_argument("--json", action="store_true", help="print one JSON object")
     return parser
 

@@ -182,6 +182,8 @@ class LMS200Emulator:
         """Create the pty (and its link) and start answering."""
         if self._thread is not None:
             return self
+        if self.link is not None and self.link.exists() and not self.link.is_symlink():
+            raise FileExistsError(f"link {self.link} exists and is not a symlink: not replacing it")
         self._open_pty()
         if self.faults.disconnect_every_s is not None:
             self._next_disconnect = time.monotonic() + self.faults.disconnect_every_s

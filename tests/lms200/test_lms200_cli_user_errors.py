@@ -1,0 +1,64 @@
+"""``morduc-lms200`` with a user's bad input: nothing of theirs replaced, one line, exit 2."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from server.lms200.cli import main
+from server.lms200.emulator import LMS200Emulator
+
+
+def exit_code(argv: list[str]) -> int:
+    try:
+        return main(argv)
+    except SystemExit as exit_:  # argparse's usage errors
+        return int(exit_.code or 0)
+
+
+@pytest.mark.parametrize("kind", ["file", "directory"])
+def test_emulate_never_replaces_a_file_or_directory_at_the_link(
+    kind: str, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    taken = tmp_path / "notes"
+    if kind == "file":
+        taken.write_text("keep me")
+    else:
+        taken.mkdir()
+    assert exit_code(["emulate", "--link", str(taken), "--scene", "room"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and err.startswith("morduc-lms200: error: "), err
+    assert err.endswith(f"link {taken} exists and is not a symlink: not replacing it")
+    if kind == "file":
+        assert taken.read_text() == "keep me"
+    else:
+        assert taken.is_dir()
+
+
+def test_an_old_link_is_still_replaced(tmp_path: Path) -> None:
+    link = tmp_path / "ttyLMS"
+    link.symlink_to(tmp_path / "gone")
+    with LMS200Emulator(link=link) as emulator:
+        assert link.is_symlink() and link.resolve() != tmp_path / "gone"
+        assert emulator.path == str(link)
+    assert not link.is_symlink()
+
+
+@pytest.mark.parametrize(
+    ("argv", "message"),
+    [
+        (["emulate", "--link", "L", "--baud", "abc"], "argument --baud: 'abc' is not one of"),
+        (["emulate", "--link", "L", "--garbage-rate", "x"], "--garbage-rate: not a number"),
+        (["emulate", "--link", "L", "--disconnect-every", "nan"], "--disconnect-every: must be"),
+        (["emulate", "--link", "L", "--disconnect-for", "-1"], "--disconnect-for: must be"),
+        (["probe", "/dev/ttyUSB0", "--timeout", "0"], "argument --timeout: must be a positive"),
+        (["bogus"], "invalid choice: 'bogus'"),
+    ],
+)
+def test_bad_flags_are_one_line_and_exit_2(
+    argv: list[str], message: str, capsys: pytest.CaptureFixture[str]
+) -> None:
+    assert exit_code(argv) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and message in err, err
