@@ -163,7 +163,8 @@ def save_calibration(calibration: StereoCalibration, path: str | Path) -> None:
 def load_calibration(path: str | Path) -> StereoCalibration:
     """Read a calibration written by :func:`save_calibration` (or by OpenCV tools)."""
     if not Path(path).is_file():
-        raise CalibrationError(f"calibration file {path} does not exist")
+        why = "is not a file" if Path(path).exists() else "does not exist"
+        raise CalibrationError(f"calibration file {path} {why}")
     try:
         storage = cv2.FileStorage(str(path), cv2.FILE_STORAGE_READ)
     except (cv2.error, SystemError) as err:  # the YAML parser raises either

@@ -61,15 +61,25 @@ def _positive(text: str) -> float:
     return value
 
 
+def _finite(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
+    if not math.isfinite(value):
+        raise argparse.ArgumentTypeError(f"must be a finite number, got {text!r}")
+    return value
+
+
 def _add_camera_options(parser: argparse.ArgumentParser) -> None:
     group = parser.add_argument_group("camera (a calibration file, or a rectified pinhole pair)")
     group.add_argument("--calib", type=Path, help="calibration file from 'calibrate'")
     group.add_argument("--focal-px", type=_positive, help="rectified focal length (px)")
     group.add_argument("--baseline-mm", type=_positive, help="baseline (mm)")
-    group.add_argument("--cx", type=float, help="principal point x (px)")
-    group.add_argument("--cy", type=float, help="principal point y (px)")
+    group.add_argument("--cx", type=_finite, help="principal point x (px)")
+    group.add_argument("--cy", type=_finite, help="principal point y (px)")
     group.add_argument(
-        "--doffs", type=float, default=0.0, help="x-difference of the principal points (px)"
+        "--doffs", type=_finite, default=0.0, help="x-difference of the principal points (px)"
     )
 
 
@@ -128,15 +138,16 @@ def build_parser() -> argparse.ArgumentParser:
         export.add_argument(f"--{name}", type=int, required=True, help=f"image {name} (px)")
     for name in ("fx", "fy", "baseline-mm"):
         export.add_argument(f"--{name}", type=_positive, required=True, help=f"{name} (px or mm)")
-    export.add_argument("--cx", type=float, required=True, help="principal point x (px)")
-    export.add_argument("--cy", type=float, required=True, help="principal point y (px)")
+    export.add_argument("--cx", type=_finite, required=True, help="principal point x (px)")
+    export.add_argument("--cy", type=_finite, required=True, help="principal point y (px)")
     export.add_argument("--out", type=Path, required=True, help="calibration file to write")
     return parser
 
 
 def _read(path: Path) -> Image:
     if not path.is_file():
-        raise StereoScanError(f"image {path} does not exist")
+        why = "is not a file" if path.exists() else "does not exist"
+        raise StereoScanError(f"image {path} {why}")
     image = cv2.imread(str(path), cv2.IMREAD_GRAYSCALE)
     if image is None:
         raise StereoScanError(f"cannot read image {path}")
@@ -279,8 +290,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         level=logging.INFO if args.verbose else logging.WARNING,
         format="%(levelname)s %(name)s: %(message)s",
     )
-    if not args.verbose:  # OpenCV's own notes (e.g. unknown TIFF tags) are not our errors
-        cv2.utils.logging.setLogLevel(cv2.utils.logging.LOG_LEVEL_ERROR)
+    if not args.verbose:  # OpenCV's own notes and errors: ours say what went wrong, in one line
+        cv2.utils.logging.setLogLevel(cv2.utils.logging.LOG_LEVEL_SILENT)
     try:
         return _COMMANDS[args.command](args)
     except (CalibrationError, StereoScanError, ProtocolError, OSError, cv2.error) as err:
