@@ -255,8 +255,9 @@ class _Run:
     async def main(self, plan: Iterator[Resource], total: int | None) -> None:
         """Run until the plan is done, Ctrl-C, the duration or an error."""
         loop = asyncio.get_running_loop()
-        with contextlib.suppress(NotImplementedError, RuntimeError):
-            loop.add_signal_handler(signal.SIGINT, self._interrupt)
+        for sig in (signal.SIGINT, signal.SIGTERM):  # a service manager stops with SIGTERM
+            with contextlib.suppress(NotImplementedError, RuntimeError):
+                loop.add_signal_handler(sig, self._interrupt)
         progress = Progress(total, "morduc-client run")
         queue: asyncio.Queue[Fetched | None] = asyncio.Queue(maxsize=2)
         try:
@@ -276,8 +277,9 @@ class _Run:
                 await producer
         finally:
             progress.close()
-            with contextlib.suppress(NotImplementedError, RuntimeError):
-                loop.remove_signal_handler(signal.SIGINT)
+            for sig in (signal.SIGINT, signal.SIGTERM):
+                with contextlib.suppress(NotImplementedError, RuntimeError):
+                    loop.remove_signal_handler(sig)
             if self.mjpeg is not None:
                 await self.mjpeg.stop()
 

@@ -20,7 +20,9 @@ ScanMethod = Literal["max", "min", "mean", "median"]
 class ServerSettings(BaseSettings):
     """Everything ``morduc-server`` can be told. Each field is a flag, an env var and a key."""
 
-    model_config = SettingsConfigDict(env_prefix="MORDUC_", extra="forbid", frozen=True)
+    model_config = SettingsConfigDict(
+        env_prefix="MORDUC_", extra="forbid", frozen=True, allow_inf_nan=False
+    )
 
     host: str = Field("127.0.0.1", description="address to bind (default loopback only)")
     port: int = Field(8080, ge=0, le=65535, description="TCP port (0 = any free port)")

@@ -83,7 +83,8 @@ async def test_mjpeg_stream_serves_the_latest_frame() -> None:
 
 
 @pytest.mark.slow
-def test_ctrl_c_keeps_what_is_written(tmp_path: Path) -> None:
+@pytest.mark.parametrize("stop_signal", [signal.SIGINT, signal.SIGTERM])
+def test_ctrl_c_keeps_what_is_written(tmp_path: Path, stop_signal: signal.Signals) -> None:
     out = tmp_path / "run"
     with fakes.ScriptedServer([]) as server:
         process = subprocess.Popen(
@@ -109,7 +110,7 @@ def test_ctrl_c_keeps_what_is_written(tmp_path: Path) -> None:
         deadline = time.monotonic() + 30
         while len(list(out.glob("frame_*.jpg"))) < 3 and time.monotonic() < deadline:
             time.sleep(0.05)
-        process.send_signal(signal.SIGINT)
+        process.send_signal(stop_signal)
         stdout, stderr = process.communicate(timeout=30)
     assert process.returncode == 130, stderr
     assert b"Traceback" not in stderr

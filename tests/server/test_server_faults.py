@@ -91,3 +91,9 @@ def test_config_file_and_environment(tmp_path: Path) -> None:
     finally:
         del os.environ["MORDUC_PORT"]
     assert (settings.scene, settings.port, settings.step_mm) == ("empty", 9002, 50.0)
+
+
+def test_non_finite_settings_are_refused() -> None:
+    proc = run_server("--move-rate", "inf")
+    assert proc.returncode == 2
+    assert "bad setting move_rate=" in proc.stderr and "finite" in proc.stderr

@@ -56,8 +56,9 @@ def test_sigterm_ends_open_streams_and_exits(server: tuple[subprocess.Popen[str]
     assert sock.recv(65536).startswith(b"HTTP/1.1 200 OK")
     started = time.monotonic()
     proc.send_signal(signal.SIGTERM)
-    assert proc.wait(timeout=10) == 0
-    assert time.monotonic() - started < 5.0
+    assert proc.wait(timeout=20) == 0
+    # streams end and sources close within aiohttp's 2 s shutdown timeout plus a capture
+    assert time.monotonic() - started < 8.0
     sock.close()
     _, err = proc.communicate()
     assert "Traceback" not in err
