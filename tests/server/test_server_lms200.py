@@ -14,7 +14,7 @@ from aiohttp import web
 from aiohttp.test_utils import TestClient
 
 from protocol.headers import parse_data_header
-from server.lms200.emulator import Faults, LMS200Emulator, room_scan
+from server.lms200.emulator import LMS200Emulator, room_scan
 
 from .conftest import MakeClient
 
@@ -56,23 +56,28 @@ async def test_no_scan_yet_is_503_then_stale_laser_refuses_forward(
     make_client: MakeClient, tmp_path: Path
 ) -> None:
     link = tmp_path / "ttyLMS"
-    faults = Faults(disconnect_every_s=1.0, disconnect_for_s=1.5, seed=3)
     client = await make_client(laser=f"lms200:{link}?target_baud=38400", scene="empty")
     early = await client.get("/laser.txt")
     assert early.status == 503
     assert "no laser scan yet" in await early.text()
-    with LMS200Emulator(room_scan, link, faults=faults):
+    with LMS200Emulator(room_scan, link) as lms:
         await until(client, "/laser.txt", lambda r, _: r.status == 200)
+        ok = await client.get("/laser.fow.txt")
+        assert ok.headers["X-Morduc-Motion"] == "ok"
+        lms.disconnect(1.5)
+        back = time.monotonic() + 1.5
         refused = await until(
             client, "/laser.fow.txt",
             lambda r, _: r.headers.get("X-Morduc-Motion", "").startswith("refused laser"),
         )
         assert refused.status == 200
-        lost = time.monotonic()
         await until(
             client, "/laser.txt",
-            lambda r, _: r.status == 200 and int(r.headers["X-Laser-Age-Ms"]) < 200,
+            lambda r, _: r.status == 200 and int(r.headers["X-Laser-Age-Ms"]) < 200
+            and time.monotonic() > back,
+            timeout=15.0,
         )
-        assert time.monotonic() - lost < 4.0
+        # back within the reconnect back-off and the start-up sequence at 9600 baud
+        assert time.monotonic() - back < 6.0
         status = json.loads(await (await client.get("/status.json")).text())
         assert status["robot"]["laser"]["device"]["reconnects"] >= 1
