@@ -246,6 +246,8 @@ async def stream_mjpg(request: web.Request) -> web.StreamResponse:
                 jpeg = await robot.view_jpeg(snapshot, chosen)
             except UnavailableError:
                 continue
+            if robot.stopped:
+                break
             head = f"Content-Type: image/jpeg\r\nContent-Length: {len(jpeg)}\r\n\r\n".encode()
             # the next boundary right after the frame, so a browser shows it at once
             await response.write(head + jpeg + b"\r\n" + boundary)
@@ -320,13 +322,8 @@ def _resource_pairs() -> list[tuple[Service, Extension]]:
 
 
 async def _end_streams(app: web.Application) -> None:
-    state = app[STATE]
-    await state.robot.stop()
-    for response in list(state.streams):
-        try:
-            await response.write_eof()
-        except (ConnectionResetError, RuntimeError):
-            pass
+    """Stop the robot: every stream's wait ends, and aiohttp closes each response."""
+    await app[STATE].robot.stop()
 
 
 def make_app(

@@ -351,7 +351,12 @@ class Robot:
             loop = asyncio.get_running_loop()
             future = loop.run_in_executor(self._work_pool, self._render_view, snapshot, view)
             snapshot._views[view] = future
-        return await asyncio.shield(future)
+        try:
+            return await asyncio.shield(future)
+        except asyncio.CancelledError:
+            if future.cancelled() and self._stopped:  # the work pool shut down under us
+                raise RobotStoppedError() from None
+            raise
 
     @staticmethod
     def _check_view(snapshot: Snapshot, view: View) -> None:
