@@ -134,6 +134,11 @@ def open_laser(
     """The laser rig named by ``spec``."""
     mode, _, primary_spec = spec.partition(":")
     if mode in ("both", "fused"):
+        if primary_spec in ("stereo", "both", "fused"):
+            raise SourceSpecError(
+                f"laser {spec!r}: {mode} pairs the stereo scan with a measuring laser; "
+                f"use {mode}, {mode}:sim or {mode}:lms200:<pyserial URL>"
+            )
         primary = open_primary_laser(primary_spec or "sim", settings, holder)
         from server.stereo.source import fuse_nearest
 

@@ -97,3 +97,9 @@ def test_non_finite_settings_are_refused() -> None:
     proc = run_server("--move-rate", "inf")
     assert proc.returncode == 2
     assert "bad setting move_rate=" in proc.stderr and "finite" in proc.stderr
+
+
+def test_fused_with_stereo_as_its_primary_names_the_forms() -> None:
+    proc = run_server("--laser", "fused:stereo", "--port", "0")
+    assert proc.returncode == 2
+    assert "use fused, fused:sim or fused:lms200:<pyserial URL>" in proc.stderr
