@@ -12,10 +12,11 @@ import types
 import typing
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Any, NoReturn
+from typing import Any
 
 from aiohttp import web
 
+from server.cliargs import OneLineParser
 from server.config import ServerSettings, SettingsError, load_settings
 from server.errors import DeviceError, SourceSpecError
 
@@ -31,16 +32,9 @@ def _flag_type(annotation: Any) -> Any:
     return annotation if annotation in (int, float, str, Path) else str
 
 
-class _Parser(argparse.ArgumentParser):
-    """An argument parser whose usage errors are one line on stderr (exit status 2)."""
-
-    def error(self, message: str) -> NoReturn:
-        self.exit(2, f"{self.prog}: error: {message} (see --help)\n")
-
-
 def build_parser() -> argparse.ArgumentParser:
     """Flags for every setting; each also reads from ``--config`` and ``MORDUC_<NAME>``."""
-    parser = _Parser(
+    parser = OneLineParser(
         prog="morduc-server",
         description="The Morduc robot server: every Morduc service over HTTP. With no "
         "arguments it serves the simulated robot in scene 'lab' on 127.0.0.1:8080. Each "

@@ -14,16 +14,15 @@ from __future__ import annotations
 import argparse
 import json
 import logging
-import math
 import signal
 import sys
 import threading
 from collections.abc import Sequence
 from types import FrameType
-from typing import NoReturn
 
 from protocol.headers import build_data_header
 from protocol.lms200 import BAUD_MODES, OperatingMode, Units
+from server.cliargs import EXIT_USAGE, OneLineParser, fraction, seconds
 from server.errors import DeviceError, DeviceTimeoutError, SourceSpecError
 from server.lms200.driver import LMS200Config, LMS200Driver, LMS200PortError
 from server.lms200.emulator import Faults, LMS200Emulator, ScanProvider, room_scan
@@ -31,36 +30,8 @@ from server.lms200.emulator import Faults, LMS200Emulator, ScanProvider, room_sc
 logger = logging.getLogger(__name__)
 
 EXIT_DEVICE = 1
-EXIT_USAGE = 2
 EXIT_NO_ANSWER = 3
 BUILTIN_ROOM = "room"
-
-
-class _Parser(argparse.ArgumentParser):
-    """An argument parser whose usage errors are one line on stderr (exit status 2)."""
-
-    def error(self, message: str) -> NoReturn:
-        self.exit(EXIT_USAGE, f"{self.prog}: error: {message} (see --help)\n")
-
-
-def _rate(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
-    if not 0.0 <= value <= 1.0:
-        raise argparse.ArgumentTypeError(f"a rate is within 0..1, got {text}")
-    return value
-
-
-def _seconds(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"not a number of seconds: {text!r}") from None
-    if not (math.isfinite(value) and value > 0):
-        raise argparse.ArgumentTypeError(f"must be a positive number of seconds, got {text!r}")
-    return value
 
 
 def _baud(text: str) -> int:
@@ -74,9 +45,9 @@ def _baud(text: str) -> int:
 
 
 def _parser() -> argparse.ArgumentParser:
-    parser = _Parser(prog="morduc-lms200", description=__doc__.split("\n")[0])
+    parser = OneLineParser(prog="morduc-lms200", description=__doc__.split("\n")[0])
     parser.add_argument("-v", "--verbose", action="store_true", help="log debug details")
-    commands = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
+    commands = parser.add_subparsers(dest="command", required=True, parser_class=OneLineParser)
 
     emulate = commands.add_parser("emulate", help="an LMS200 on a pseudo-terminal")
     emulate.add_argument("--link", required=True, help="symlink to create for the pty")
@@ -90,11 +61,11 @@ def _parser() -> argparse.ArgumentParser:
     emulate.add_argument(
         "--continuous", action="store_true", help="start streaming, as after a crashed host"
     )
-    emulate.add_argument("--garbage-rate", type=_rate, default=0.0, help="bursts per telegram")
-    emulate.add_argument("--corrupt-rate", type=_rate, default=0.0, help="bad CRCs per telegram")
-    emulate.add_argument("--drop-rate", type=_rate, default=0.0, help="lost bytes per telegram")
-    emulate.add_argument("--disconnect-every", type=_seconds, metavar="S", help="vanish every S s")
-    emulate.add_argument("--disconnect-for", type=_seconds, default=1.0, metavar="S")
+    emulate.add_argument("--garbage-rate", type=fraction, default=0.0, help="bursts per telegram")
+    emulate.add_argument("--corrupt-rate", type=fraction, default=0.0, help="bad CRCs per telegram")
+    emulate.add_argument("--drop-rate", type=fraction, default=0.0, help="lost bytes per telegram")
+    emulate.add_argument("--disconnect-every", type=seconds, metavar="S", help="vanish every S s")
+    emulate.add_argument("--disconnect-for", type=seconds, default=1.0, metavar="S")
     emulate.add_argument("--power-cycle-on-return", action="store_true")
     emulate.add_argument("--seed", type=int, default=0)
 
@@ -102,7 +73,7 @@ def _parser() -> argparse.ArgumentParser:
     probe.add_argument("url", help="serial URL: /dev/ttyUSB0, socket://host:port, a pty path")
     probe.add_argument("--baud", type=_baud, default=None, help="rate to try first")
     probe.add_argument("--target-baud", type=_baud, default=None, help="switch to this rate")
-    probe.add_argument("--timeout", type=_seconds, default=10.0, help="give up after S seconds")
+    probe.add_argument("--timeout", type=seconds, default=10.0, help="give up after S seconds")
     probe.add_argument("--json", action="store_true", help="print one JSON object")
     return parser
 

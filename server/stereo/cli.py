@@ -8,11 +8,10 @@ from __future__ import annotations
 import argparse
 import json
 import logging
-import math
 import sys
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Any, NoReturn
+from typing import Any
 
 import cv2
 import numpy as np
@@ -20,6 +19,7 @@ import numpy as np
 from protocol.errors import ProtocolError
 from protocol.headers import build_data_header
 from protocol.laserscan import to_json, to_laser_data
+from server.cliargs import EXIT_USAGE, OneLineParser, finite, positive
 from server.sources.base import CameraModel
 from server.stereo.calibration import (
     CalibrationError,
@@ -34,14 +34,6 @@ from server.stereo.evaluate import evaluate_disparity, read_disparity
 from server.stereo.scan import MATCHERS, REDUCERS, ScanConfig, StereoScanError, StereoScanner
 
 PROG = "morduc-stereo"
-EXIT_USAGE = 2
-
-
-class _Parser(argparse.ArgumentParser):
-    """An argument parser whose errors are one line."""
-
-    def error(self, message: str) -> NoReturn:
-        self.exit(EXIT_USAGE, f"{self.prog}: error: {message} (see --help)\n")
 
 
 def _board(text: str) -> tuple[int, int]:
@@ -51,35 +43,15 @@ def _board(text: str) -> tuple[int, int]:
     return int(columns), int(rows)
 
 
-def _positive(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
-    if not (math.isfinite(value) and value > 0):
-        raise argparse.ArgumentTypeError(f"must be a positive number, got {text!r}")
-    return value
-
-
-def _finite(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
-    if not math.isfinite(value):
-        raise argparse.ArgumentTypeError(f"must be a finite number, got {text!r}")
-    return value
-
-
 def _add_camera_options(parser: argparse.ArgumentParser) -> None:
     group = parser.add_argument_group("camera (a calibration file, or a rectified pinhole pair)")
     group.add_argument("--calib", type=Path, help="calibration file from 'calibrate'")
-    group.add_argument("--focal-px", type=_positive, help="rectified focal length (px)")
-    group.add_argument("--baseline-mm", type=_positive, help="baseline (mm)")
-    group.add_argument("--cx", type=_finite, help="principal point x (px)")
-    group.add_argument("--cy", type=_finite, help="principal point y (px)")
+    group.add_argument("--focal-px", type=positive, help="rectified focal length (px)")
+    group.add_argument("--baseline-mm", type=positive, help="baseline (mm)")
+    group.add_argument("--cx", type=finite, help="principal point x (px)")
+    group.add_argument("--cy", type=finite, help="principal point y (px)")
     group.add_argument(
-        "--doffs", type=_finite, default=0.0, help="x-difference of the principal points (px)"
+        "--doffs", type=finite, default=0.0, help="x-difference of the principal points (px)"
     )
 
 
@@ -105,15 +77,15 @@ def _add_scan_options(parser: argparse.ArgumentParser) -> None:
 
 def build_parser() -> argparse.ArgumentParser:
     """The ``morduc-stereo`` argument parser."""
-    parser = _Parser(prog=PROG, description=__doc__.splitlines()[0] if __doc__ else None)
+    parser = OneLineParser(prog=PROG, description=__doc__.splitlines()[0] if __doc__ else None)
     parser.add_argument("-v", "--verbose", action="store_true", help="log progress")
-    commands = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
+    commands = parser.add_subparsers(dest="command", required=True, parser_class=OneLineParser)
 
     calibrate = commands.add_parser("calibrate", help="stereo calibration from chessboard pairs")
     calibrate.add_argument("--left", required=True, help="glob of the left images (quote it)")
     calibrate.add_argument("--right", required=True, help="glob of the right images")
     calibrate.add_argument("--board", type=_board, default=(9, 6), help="inner corners, e.g. 9x6")
-    calibrate.add_argument("--square-mm", type=_positive, required=True, help="square side (mm)")
+    calibrate.add_argument("--square-mm", type=positive, required=True, help="square side (mm)")
     calibrate.add_argument("--out", type=Path, required=True, help="calibration file to write")
 
     scan = commands.add_parser("scan", help="the stereo laser scan of one pair")
@@ -126,10 +98,10 @@ def build_parser() -> argparse.ArgumentParser:
     _add_scan_options(evaluate)
     evaluate.add_argument("--truth", required=True, type=Path, help="left-view disparity image")
     evaluate.add_argument(
-        "--truth-scale", type=_positive, default=1.0, help="stored value per px of disparity"
+        "--truth-scale", type=positive, default=1.0, help="stored value per px of disparity"
     )
     evaluate.add_argument(
-        "--tolerance-px", type=_positive, default=1.0, help="what counts as right"
+        "--tolerance-px", type=positive, default=1.0, help="what counts as right"
     )
     evaluate.add_argument("--json", action="store_true", help="print the summary as JSON")
 
@@ -137,9 +109,9 @@ def build_parser() -> argparse.ArgumentParser:
     for name in ("width", "height"):
         export.add_argument(f"--{name}", type=int, required=True, help=f"image {name} (px)")
     for name in ("fx", "fy", "baseline-mm"):
-        export.add_argument(f"--{name}", type=_positive, required=True, help=f"{name} (px or mm)")
-    export.add_argument("--cx", type=_finite, required=True, help="principal point x (px)")
-    export.add_argument("--cy", type=_finite, required=True, help="principal point y (px)")
+        export.add_argument(f"--{name}", type=positive, required=True, help=f"{name} (px or mm)")
+    export.add_argument("--cx", type=finite, required=True, help="principal point x (px)")
+    export.add_argument("--cy", type=finite, required=True, help="principal point y (px)")
     export.add_argument("--out", type=Path, required=True, help="calibration file to write")
     return parser
 
