@@ -18,13 +18,13 @@ import signal
 import sys
 import time
 import tomllib
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Callable, Coroutine, Iterator, Sequence
 from pathlib import Path
 from typing import Any
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
-from client.decode import resource_of
+from client.decode import resource_arg, resource_of
 from client.fetch import (
     Fetched,
     FetchError,
@@ -323,24 +323,28 @@ def _plan(config: ClientConfig) -> tuple[Iterator[Resource], int | None]:
     return drive_plan(config.service, moves, total if config.duration is None else None), total
 
 
+def _run_session(name: str, session: Coroutine[Any, Any, None], stats: RunStats) -> int:
+    """Run one fetching session; its errors become one line and an exit code."""
+    try:
+        asyncio.run(session)
+    except (FetchError, GiveUpError) as err:
+        print(f"morduc-client {name}: {err}", file=sys.stderr)
+        return EXIT_FAILED
+    except OSError as err:
+        print(f"morduc-client {name}: {err.strerror or err}", file=sys.stderr)
+        return EXIT_FAILED
+    except KeyboardInterrupt:
+        stats.interrupted = True
+    return EXIT_OK
+
+
 def run_live(config: ClientConfig) -> int:
     """``morduc-client run``: fetch, fuse and write until done; returns the exit code."""
     out = _require_out(config)
     plan, total = _plan(config)
     stats = RunStats()
-    code = EXIT_OK
     with _frame_writer(out) as writer:
-        run = _Run(config, writer, stats)
-        try:
-            asyncio.run(run.main(plan, total))
-        except (FetchError, GiveUpError) as err:
-            print(f"morduc-client run: {err}", file=sys.stderr)
-            code = EXIT_FAILED
-        except OSError as err:
-            print(f"morduc-client run: {err.strerror or err}", file=sys.stderr)
-            code = EXIT_FAILED
-        except KeyboardInterrupt:
-            stats.interrupted = True
+        code = _run_session("run", _Run(config, writer, stats).main(plan, total), stats)
     print(stats.summary(out))
     if stats.interrupted:
         return EXIT_INTERRUPTED
@@ -498,17 +502,7 @@ def run_record(config: ClientConfig) -> int:
     except OSError as err:
         raise UsageError(f"cannot write to --out {out}: {err.strerror or err}") from err
     stats = RunStats()
-    code = EXIT_OK
-    try:
-        asyncio.run(_record(config, out, stats))
-    except (FetchError, GiveUpError) as err:
-        print(f"morduc-client record: {err}", file=sys.stderr)
-        code = EXIT_FAILED
-    except OSError as err:
-        print(f"morduc-client record: {err.strerror or err}", file=sys.stderr)
-        code = EXIT_FAILED
-    except KeyboardInterrupt:
-        stats.interrupted = True
+    code = _run_session("record", _record(config, out, stats), stats)
     print(stats.summary(out).replace("frames", "replies", 1))
     return EXIT_INTERRUPTED if stats.interrupted else code
 
@@ -531,13 +525,6 @@ def _command(name: str, func: Command) -> Callable[[argparse.Namespace], int]:
             return EXIT_USAGE
 
     return handler
-
-
-def _resource_arg(text: str) -> Resource:
-    try:
-        return parse_resource(text)
-    except ProtocolError as err:
-        raise argparse.ArgumentTypeError(str(err)) from err
 
 
 def _add_common(parser: argparse.ArgumentParser) -> None:
@@ -637,7 +624,7 @@ def add_parsers(subparsers: argparse._SubParsersAction[argparse.ArgumentParser])
     replay.add_argument("inputs", nargs="+", metavar="FILES_OR_DIR", help=".http replies")
     replay.add_argument(
         "--resource",
-        type=_resource_arg,
+        type=resource_arg,
         default=None,
         help="the resource every reply answers (default: from the file name)",
     )

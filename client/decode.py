@@ -107,7 +107,8 @@ def run_decode(args: argparse.Namespace) -> int:
     return 1 if failed else 0
 
 
-def _resource_arg(text: str) -> Resource:
+def resource_arg(text: str) -> Resource:
+    """An argparse type: a Morduc resource name such as ``laser.fow.txt``."""
     try:
         return parse_resource(text)
     except ProtocolError as err:
@@ -126,6 +127,6 @@ def add_parser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) 
     parser.add_argument("files", nargs="+", metavar="FILE", help="recorded .http replies")
     parser.add_argument("--json", action="store_true", help="one JSON object per file")
     parser.add_argument(
-        "--resource", type=_resource_arg, default=None, help="the resource every file answers"
+        "--resource", type=resource_arg, default=None, help="the resource every file answers"
     )
     parser.set_defaults(func=run_decode)
