@@ -37,6 +37,10 @@ DEFAULT_FPS = 30.0
 class _Closable:
     _closed = False
 
+    def close(self) -> None:
+        """Stop serving; idempotent."""
+        self._closed = True
+
     def _check_open(self, what: str) -> None:
         if self._closed:
             raise DeviceError(f"simulated {what} is closed")
@@ -86,10 +90,6 @@ class SimCamera(_Closable, CameraSource):
                 time.sleep(wait)
         return self.capture()
 
-    def close(self) -> None:
-        """Stop serving frames; idempotent."""
-        self._closed = True
-
 
 class SimLaser(_Closable, LaserSource):
     """The simulated LMS200: every read is a fresh noisy scan."""
@@ -104,10 +104,6 @@ class SimLaser(_Closable, LaserSource):
         self._check_open("laser")
         stamp = time.monotonic()
         return LaserReading(laser=self.robot.laser_scan(), stamp=stamp)
-
-    def close(self) -> None:
-        """Stop serving scans; idempotent."""
-        self._closed = True
 
 
 class SimDrive(_Closable, DriveSource):
@@ -127,10 +123,6 @@ class SimDrive(_Closable, DriveSource):
         """The odometry pose and the bumpers pressed now."""
         self._check_open("drive")
         return self.robot.state()
-
-    def close(self) -> None:
-        """Stop driving; idempotent."""
-        self._closed = True
 
 
 @dataclass(slots=True)
