@@ -25,7 +25,15 @@ from protocol.errors import ResourceError
 from protocol.headers import build_data_header
 from protocol.laserscan import LaserScan, to_json
 from protocol.reply import STEREO_LASER_HEADER, morduc_headers
-from protocol.resources import VALID_FORMS, Extension, Move, Resource, Service, parse_resource
+from protocol.resources import (
+    VALID_FORMS,
+    Extension,
+    Move,
+    Resource,
+    Service,
+    all_resources,
+    parse_resource,
+)
 from server.config import ServerSettings
 from server.robot import VIEWS, Robot, RobotStoppedError, Snapshot, UnavailableError, View
 from server.safety import MotionGate, MotionVerdict
@@ -293,7 +301,7 @@ INDEX_TEMPLATE = """<!doctype html>
 async def index(request: web.Request) -> web.Response:
     """``/``: a short page linking every resource."""
     state = request.app[STATE]
-    names = [f"{s.value}.{e.value}" for s, e in _resource_pairs()]
+    names = [r.name for r in all_resources() if r.move is None]
     services = "".join(f'<li><a href="/{n}">{n}</a></li>' for n in names)
     extras = "".join(
         f'<li><a href="{u}">{u}</a></li>'
@@ -309,16 +317,6 @@ async def index(request: web.Request) -> web.Response:
         camera=robot.camera.name, laser=robot.laser.mode, services=services, extras=extras
     )
     return web.Response(text=page, content_type="text/html")
-
-
-def _resource_pairs() -> list[tuple[Service, Extension]]:
-    from protocol.resources import all_resources
-
-    seen: list[tuple[Service, Extension]] = []
-    for r in all_resources():
-        if (r.service, r.extension) not in seen:
-            seen.append((r.service, r.extension))
-    return seen
 
 
 async def _end_streams(app: web.Application) -> None:
