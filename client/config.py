@@ -1,0 +1,154 @@
+"""The client's configuration: one model for ``--config FILE.toml`` and the flags.
+
+Options come from flags, else ``--config FILE.toml`` (the same names with underscores;
+fusion options under ``[fusion]``), else the defaults. Bad input is a :class:`UsageError`
+(one line, exit code 2), never a traceback.
+"""
+
+from __future__ import annotations
+
+import argparse
+import tomllib
+from pathlib import Path
+from typing import Any
+
+from pydantic import BaseModel, ConfigDict, Field, ValidationError
+
+from client.fetch import RetryPolicy, parse_moves, read_moves_file
+from client.fusion import FusionOptions
+from client.pipeline import DEFAULT_JPEG_QUALITY
+from protocol.errors import ProtocolError
+from protocol.resources import Move, Resource, Service, parse_resource
+
+EXIT_OK = 0
+EXIT_FAILED = 1
+EXIT_USAGE = 2
+EXIT_INTERRUPTED = 130
+
+
+class UsageError(ValueError):
+    """Bad input from the command line or the config file (exit code 2)."""
+
+
+class GiveUpError(RuntimeError):
+    """More malformed replies than ``--max-errors`` allows."""
+
+
+class ClientConfig(BaseModel):
+    """Everything a client command can be told, from ``--config`` and the flags."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    url: str | None = Field(None, description="the Morduc server, http://host:port")
+    service: Service = Field(Service.DATILASERANDIMG, description="the service to request")
+    moves: str | list[str] | None = Field(None, description="moves, e.g. fow,fow,lft")
+    moves_file: Path | None = Field(None, description="a file of moves")
+    resources: str | list[str] | None = Field(
+        None, description="record: the exact resources to request, e.g. laser.fow.txt,stereo.jpg"
+    )
+    frames: int | None = Field(None, gt=0, description="frames to fetch")
+    duration: float | None = Field(None, gt=0, description="seconds to run")
+    rate: float | None = Field(None, gt=0, description="at most this many requests a second")
+    out: Path | None = Field(None, description="output directory")
+    jpeg_quality: int = Field(DEFAULT_JPEG_QUALITY, ge=1, le=100, description="JPEG quality")
+    mjpeg_port: int | None = Field(None, ge=0, le=65535, description="MJPEG re-server port")
+    mjpeg_host: str = Field("127.0.0.1", description="MJPEG re-server address")
+    max_errors: int = Field(10, ge=0, description="malformed replies tolerated before giving up")
+    retries: int = Field(5, ge=0, description="retries of a connection error")
+    backoff: float = Field(0.2, ge=0, description="first retry delay in s, doubling")
+    timeout: float = Field(10.0, gt=0, description="seconds to wait for one reply")
+    fusion: FusionOptions = Field(default_factory=FusionOptions)
+
+    @property
+    def retry_policy(self) -> RetryPolicy:
+        """The fetchers' retry policy."""
+        return RetryPolicy(retries=self.retries, backoff_s=self.backoff, timeout_s=self.timeout)
+
+    def move_list(self) -> list[Move | None]:
+        """The moves of ``moves`` or ``moves_file``; :class:`UsageError` on a bad one."""
+        if self.moves is not None and self.moves_file is not None:
+            raise UsageError("give --moves or --moves-file, not both")
+        try:
+            if self.moves_file is not None:
+                return read_moves_file(self.moves_file)
+            if isinstance(self.moves, list):
+                return parse_moves(",".join(self.moves))
+            return parse_moves(self.moves or "")
+        except OSError as err:
+            raise UsageError(f"cannot read moves file {self.moves_file}: {err.strerror}") from err
+        except ValueError as err:
+            raise UsageError(str(err)) from err
+
+    def resource_list(self) -> list[Resource] | None:
+        """The resources of ``resources`` (any service, move and extension), else ``None``."""
+        if self.resources is None:
+            return None
+        for option in ("moves", "moves_file", "frames", "service"):
+            if option in self.model_fields_set:
+                flag = "--" + option.replace("_", "-")
+                raise UsageError(f"give --resources or {flag}, not both")
+        words = self.resources if isinstance(self.resources, list) else [self.resources]
+        names = [name for word in words for name in word.replace(",", " ").split()]
+        if not names:
+            raise UsageError("--resources names no resource")
+        try:
+            return [parse_resource(name) for name in names]
+        except ProtocolError as err:
+            raise UsageError(str(err)) from err
+
+
+_RUN_KEYS = (
+    "url",
+    "service",
+    "moves",
+    "moves_file",
+    "resources",
+    "frames",
+    "duration",
+    "rate",
+    "out",
+    "jpeg_quality",
+    "mjpeg_port",
+    "mjpeg_host",
+    "max_errors",
+    "retries",
+    "backoff",
+    "timeout",
+)
+
+
+def validation_message(err: ValidationError) -> str:
+    problems = []
+    for error in err.errors():
+        where = ".".join(str(part) for part in error["loc"])
+        message = error["msg"].removeprefix("Value error, ")
+        problems.append(f"{where}: {message}" if where else message)
+    return "; ".join(problems)
+
+
+def load_config(args: argparse.Namespace) -> ClientConfig:
+    """Merge the defaults, ``--config FILE.toml`` and the flags (flags win)."""
+    data: dict[str, Any] = {}
+    if args.config is not None:
+        try:
+            data = tomllib.loads(Path(args.config).read_text(encoding="utf-8"))
+        except OSError as err:
+            raise UsageError(f"cannot read config {args.config}: {err.strerror}") from err
+        except (tomllib.TOMLDecodeError, UnicodeDecodeError) as err:
+            raise UsageError(f"config {args.config} is not TOML: {err}") from err
+    fusion = dict(data.pop("fusion", None) or {})
+    for name in _RUN_KEYS:
+        value = getattr(args, name, None)
+        if value is not None:
+            data[name] = value
+    for name in FusionOptions.model_fields:
+        value = getattr(args, f"fusion_{name}", None)
+        if value is not None:
+            fusion[name] = value
+    try:
+        return ClientConfig(**data, fusion=fusion)
+    except ValidationError as err:
+        where = f"config {args.config}: " if args.config is not None else ""
+        raise UsageError(where + validation_message(err)) from err
+    except TypeError as err:
+        raise UsageError(f"config {args.config}: {err}") from err

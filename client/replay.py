@@ -1,0 +1,98 @@
+"""``morduc-client replay``: the same fusion over recorded ``.http`` replies, offline."""
+
+from __future__ import annotations
+
+import logging
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+
+from client.config import (
+    EXIT_FAILED,
+    EXIT_INTERRUPTED,
+    EXIT_OK,
+    ClientConfig,
+    GiveUpError,
+    UsageError,
+)
+from client.decode import resource_of
+from client.output import Progress, RunStats
+from client.pipeline import process_reply
+from client.session import count_malformed, frame_writer, require_out
+from protocol.errors import ProtocolError
+from protocol.reply import MorducReply, parse_reply
+from protocol.resources import Extension, Resource, Service
+
+logger = logging.getLogger(__name__)
+
+
+def replay_files(inputs: Sequence[str]) -> list[Path]:
+    """The ``.http`` files named, directories expanded with their subdirectories (sorted).
+
+    Raises :class:`UsageError` if there are none.
+    """
+    files: list[Path] = []
+    for name in inputs:
+        path = Path(name)
+        if path.is_dir():
+            files += sorted(path.rglob("*.http"))
+        elif path.is_file():
+            files.append(path)
+        else:
+            raise UsageError(f"no such file or directory: {name}")
+    if not files:
+        raise UsageError(f"no .http replies in {', '.join(inputs)}")
+    return files
+
+
+def _replayed_resource(reply: MorducReply, path: Path, override: Resource | None) -> Resource:
+    if override is not None:
+        return override
+    resource = resource_of(reply, path)
+    if resource is not None:
+        return resource
+    if reply.header("data") is not None:
+        return Resource(Service.DATILASERANDIMG, None, Extension.JPG)
+    return Resource(Service.STEREO, None, Extension.JPG)
+
+
+def run_replay(config: ClientConfig, inputs: Sequence[str], override: Resource | None) -> int:
+    """``morduc-client replay``: the same fusion over recorded replies."""
+    out = require_out(config)
+    files = replay_files(inputs)
+    stats = RunStats()
+    progress = Progress(len(files), "morduc-client replay")
+    code = EXIT_OK
+    with frame_writer(out) as writer:
+        try:
+            for path in files:
+                try:
+                    reply = parse_reply(path.read_bytes())
+                    resource = _replayed_resource(reply, path, override)
+                    if resource.extension is Extension.TXT:
+                        # laser.txt has nothing to fuse: checked, counted, not written.
+                        reply.check(resource)
+                        stats.without_image += 1
+                        logger.info("%s: %s has no image to fuse", path, resource.name)
+                        continue
+                    frame = process_reply(reply, resource, config.fusion, config.jpeg_quality)
+                except (OSError, ProtocolError) as err:
+                    reason = err.strerror if isinstance(err, OSError) and err.strerror else err
+                    try:
+                        count_malformed(stats, config, str(path), reason)
+                    except GiveUpError as gave_up:
+                        print(f"morduc-client replay: {gave_up}", file=sys.stderr)
+                        code = EXIT_FAILED
+                        break
+                    continue
+                writer.write(frame.jpeg, {"source": str(path), **frame.record})
+                stats.frames += 1
+                progress.update(stats)
+        except KeyboardInterrupt:
+            stats.interrupted = True
+        finally:
+            progress.close()
+    print(stats.summary(out))
+    if stats.interrupted:
+        return EXIT_INTERRUPTED
+    return code if stats.frames else EXIT_FAILED

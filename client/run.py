@@ -1,0 +1,139 @@
+"""``morduc-client run``: fetch frames live, fuse the laser onto them, write augmented JPEGs."""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import logging
+import signal
+import sys
+import time
+from collections.abc import Iterator
+
+from client.config import EXIT_FAILED, EXIT_INTERRUPTED, EXIT_OK, ClientConfig
+from client.fetch import Fetched, HttpFetcher, parse_server_url
+from client.output import FrameWriter, MjpegServer, Progress, RunStats
+from client.pipeline import process_reply
+from client.session import count_malformed, frame_writer, plan_of, require_out, run_session
+from protocol.errors import ProtocolError
+from protocol.resources import Resource, Service
+
+logger = logging.getLogger(__name__)
+
+IMAGE_SERVICES = (Service.DATILASERANDIMG, Service.STEREO, Service.LASERIMG, Service.LASER)
+"""The services ``run`` can turn into frames (``datilaserandimg`` is the fused one)."""
+
+
+class _Run:
+    """One live run: a fetching task feeding a processing loop, two frames in flight."""
+
+    def __init__(self, config: ClientConfig, writer: FrameWriter, stats: RunStats) -> None:
+        self.config = config
+        self.writer = writer
+        self.stats = stats
+        self.stop = asyncio.Event()
+        self.fetcher = HttpFetcher(parse_server_url(config.url or ""), config.retry_policy)
+        self.mjpeg: MjpegServer | None = None
+
+    def malformed(self, what: str, err: Exception) -> None:
+        """Log, count and maybe give up on a malformed reply."""
+        count_malformed(self.stats, self.config, what, err)
+
+    async def produce(self, queue: asyncio.Queue[Fetched | None], plan: Iterator[Resource]) -> None:
+        """Fetch the plan's resources, paced by ``rate``, until done, stopped or out of time."""
+        config = self.config
+        started = time.monotonic()
+        try:
+            for count, resource in enumerate(plan):
+                if self.stop.is_set():
+                    break
+                now = time.monotonic()
+                if config.duration is not None and now - started >= config.duration:
+                    break
+                if config.rate is not None:
+                    await asyncio.sleep(max(0.0, started + count / config.rate - now))
+                try:
+                    fetched = await self.fetcher.fetch(resource)
+                except ProtocolError as err:
+                    self.malformed(resource.name, err)
+                    continue
+                finally:
+                    self.stats.retries = self.fetcher.retried
+                await queue.put(fetched)
+        finally:
+            await queue.put(None)
+
+    async def consume(self, queue: asyncio.Queue[Fetched | None], progress: Progress) -> None:
+        """Fuse and write each fetched reply."""
+        config = self.config
+        while (fetched := await queue.get()) is not None:
+            try:
+                frame = await asyncio.to_thread(
+                    process_reply,
+                    fetched.reply,
+                    fetched.resource,
+                    config.fusion,
+                    config.jpeg_quality,
+                    fetched.elapsed_s,
+                )
+            except ProtocolError as err:
+                self.malformed(fetched.resource.name, err)
+                continue
+            await asyncio.to_thread(self.writer.write, frame.jpeg, frame.record)
+            self.stats.frames += 1
+            progress.update(self.stats)
+            if self.mjpeg is not None:
+                await self.mjpeg.publish(frame.jpeg)
+
+    async def main(self, plan: Iterator[Resource], total: int | None) -> None:
+        """Run until the plan is done, Ctrl-C, the duration or an error."""
+        loop = asyncio.get_running_loop()
+        for sig in (signal.SIGINT, signal.SIGTERM):  # a service manager stops with SIGTERM
+            with contextlib.suppress(NotImplementedError, RuntimeError):
+                loop.add_signal_handler(sig, self._interrupt)
+        progress = Progress(total, "morduc-client run")
+        queue: asyncio.Queue[Fetched | None] = asyncio.Queue(maxsize=2)
+        try:
+            if self.config.mjpeg_port is not None:
+                self.mjpeg = MjpegServer(self.config.mjpeg_host, self.config.mjpeg_port)
+                await self.mjpeg.start()
+                print(f"morduc-client: augmented stream on {self.mjpeg.url}", file=sys.stderr)
+            async with self.fetcher:
+                producer = asyncio.create_task(self.produce(queue, plan))
+                try:
+                    await self.consume(queue, progress)
+                except BaseException:
+                    producer.cancel()
+                    with contextlib.suppress(asyncio.CancelledError):
+                        await producer
+                    raise
+                await producer
+        finally:
+            progress.close()
+            for sig in (signal.SIGINT, signal.SIGTERM):
+                with contextlib.suppress(NotImplementedError, RuntimeError):
+                    loop.remove_signal_handler(sig)
+            if self.mjpeg is not None:
+                await self.mjpeg.stop()
+
+    def _interrupt(self) -> None:
+        if self.stop.is_set():
+            raise KeyboardInterrupt
+        self.stats.interrupted = True
+        self.stop.set()
+        logger.warning("interrupted: finishing the frame in flight (Ctrl-C again to quit now)")
+
+
+def run_live(config: ClientConfig) -> int:
+    """``morduc-client run``: fetch, fuse and write until done; returns the exit code."""
+    out = require_out(config)
+    plan, total = plan_of(config)
+    stats = RunStats()
+    with frame_writer(out) as writer:
+        code = run_session("run", _Run(config, writer, stats).main(plan, total), stats)
+    print(stats.summary(out))
+    if stats.interrupted:
+        return EXIT_INTERRUPTED
+    if code == EXIT_OK and stats.malformed and not stats.frames:
+        return EXIT_FAILED  # e.g. a web server that is not a Morduc server
+    return code

@@ -1,0 +1,77 @@
+"""What the fetching and replaying commands share: the output folder, the plan of
+resources, the malformed-reply budget and one session runner that turns errors into one line.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import logging
+import sys
+from collections.abc import Coroutine, Iterator
+from pathlib import Path
+from typing import Any
+
+from client.config import EXIT_FAILED, EXIT_OK, ClientConfig, GiveUpError, UsageError
+from client.fetch import FetchError, drive_plan, parse_server_url
+from client.output import FrameWriter, RunStats
+from protocol.resources import Resource
+
+logger = logging.getLogger(__name__)
+
+
+def require_out(config: ClientConfig) -> Path:
+    if config.out is None:
+        raise UsageError("--out DIR is required (or out = ... in the config)")
+    return config.out
+
+
+def frame_writer(out: Path) -> FrameWriter:
+    try:
+        return FrameWriter(out)
+    except OSError as err:
+        raise UsageError(f"cannot write to --out {out}: {err.strerror or err}") from err
+
+
+def plan_of(config: ClientConfig) -> tuple[Iterator[Resource], int | None]:
+    if config.url is None:
+        raise UsageError("--url is required (or url = ... in the config)")
+    try:
+        parse_server_url(config.url)
+    except ValueError as err:
+        raise UsageError(str(err)) from err
+    resources = config.resource_list()
+    if resources is not None:
+        return iter(resources), len(resources)
+    moves = config.move_list()
+    if config.frames is not None and config.duration is not None:
+        raise UsageError("give --frames or --duration, not both")
+    total = config.frames
+    if total is None and config.duration is None and moves:
+        total = len(moves)
+    return drive_plan(config.service, moves, total if config.duration is None else None), total
+
+
+def run_session(name: str, session: Coroutine[Any, Any, None], stats: RunStats) -> int:
+    """Run one fetching session; its errors become one line and an exit code."""
+    try:
+        asyncio.run(session)
+    except (FetchError, GiveUpError) as err:
+        print(f"morduc-client {name}: {err}", file=sys.stderr)
+        return EXIT_FAILED
+    except OSError as err:
+        print(f"morduc-client {name}: {err.strerror or err}", file=sys.stderr)
+        return EXIT_FAILED
+    except KeyboardInterrupt:
+        stats.interrupted = True
+    return EXIT_OK
+
+
+def count_malformed(stats: RunStats, config: ClientConfig, what: str, err: object) -> None:
+    """Log and count one malformed reply; :class:`GiveUpError` past ``--max-errors``."""
+    stats.malformed += 1
+    logger.warning("malformed %s: %s", what, err)
+    if stats.malformed > config.max_errors:
+        raise GiveUpError(
+            f"giving up after {stats.malformed} malformed replies "
+            f"(--max-errors {config.max_errors}); last: {err}"
+        )
