@@ -34,6 +34,7 @@ from protocol.resources import (
     all_resources,
     parse_resource,
 )
+from server.access import MoveAccess
 from server.config import ServerSettings
 from server.robot import VIEWS, Robot, RobotStoppedError, Snapshot, UnavailableError, View
 from server.safety import MotionGate, MotionVerdict
@@ -53,6 +54,7 @@ class ServerState:
 
     settings: ServerSettings
     robot: Robot
+    access: MoveAccess
     gate: MotionGate
     counters: Counter[str] = field(default_factory=Counter)
     streams: set[web.StreamResponse] = field(default_factory=set)
@@ -135,7 +137,7 @@ async def move(
 ) -> tuple[Snapshot, MotionVerdict]:
     """Apply one move if the client may and it is safe; the snapshot after it."""
     gate = state.gate
-    refusal = gate.authorise(request, move_)
+    refusal = state.access.authorise(request, move_)
     if refusal is not None:
         state.counters[str(refusal.status)] += 1
         raise refusal
@@ -337,7 +339,12 @@ def make_app(
         robot = await factory(settings)
         try:
             await robot.start()
-            app[STATE] = ServerState(settings=settings, robot=robot, gate=MotionGate(settings))
+            app[STATE] = ServerState(
+                settings=settings,
+                robot=robot,
+                access=MoveAccess(settings),
+                gate=MotionGate(settings),
+            )
             yield
         finally:
             if not robot.stopped:
