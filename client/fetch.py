@@ -102,7 +102,7 @@ def drive_plan(
 
 
 def thesis_request(resource: Resource, host: str) -> bytes:
-    """The client's request exactly as the thesis prints it (PROTOCOL.md section 2)."""
+    """The client's request exactly as the thesis prints it (docs/protocol.md section 2)."""
     path = build_resource(resource)
     return (f"GET {path} HTTP/1.1\r\nHost: {host}\r\nUser-agent: {USER_AGENT}\r\n\r\n").encode(
         "ascii"

@@ -1,6 +1,6 @@
 """The Morduc reply headers: odometry in ``Server: Morduc/...``, laser in ``Data: Laser/...``.
 
-PROTOCOL.md section 3. Decoders are tolerant where the thesis is (the 5-field ``Server``
+docs/protocol.md section 3. Decoders are tolerant where the thesis is (the 5-field ``Server``
 form, no space after the colon); encoders always write the canonical 6-field form.
 """
 
@@ -142,7 +142,7 @@ def _check_int(what: str, value: object, low: int, high: int) -> None:
 
 
 # Thesis 4.2: "Server:Morduc/<TickCount>\<PoseY>\<PoseTheta>\<Collisions>\<minlas>"; ours adds
-# <PoseX> before <PoseY> (PROTOCOL.md section 3). Numbers are decimal.
+# <PoseX> before <PoseY> (docs/protocol.md section 3). Numbers are decimal.
 _INT = r"\d+"
 _NUMBER = r"-?\d+(?:\.\d+)?"
 _SERVER_LINE = re.compile(r"(?:Server:[ \t]*)?(?P<value>.*)", re.IGNORECASE | re.DOTALL)

@@ -1,6 +1,6 @@
 """A planar scan in the ``sensor_msgs/LaserScan`` form, and its bridge to the Morduc 181 samples.
 
-PROTOCOL.md section 5. Field names and units follow ROS: angles in radians, angle 0 straight
+docs/protocol.md section 5. Field names and units follow ROS: angles in radians, angle 0 straight
 ahead, counter-clockwise positive (so Morduc bearing ``i`` degrees is the angle ``i - 90``
 degrees), ranges in metres. Special values follow REP 117: ``+inf`` no return, ``-inf`` a
 target closer than ``range_min``, ``NaN`` an invalid (erroneous) measurement.
@@ -9,7 +9,7 @@ Decisions of ours, binding for the server, client and tests:
 
 - **Morduc -> scan** (:meth:`LaserScan.from_laser_data`): the 181 samples become a scan from
   -pi/2 to +pi/2 in steps of one degree; every LMS200 no-return code (8183..8191) becomes
-  ``+inf`` (PROTOCOL.md: "a decoder exposes them as no return").
+  ``+inf`` (docs/protocol.md section 3: every code is "no return").
 - **Scan -> Morduc** (:func:`to_laser_data`): each one-degree bearing takes the *nearest* scan
   ray when that ray lies within half an increment of it (never an interpolation, which would
   invent phantom points across depth edges); bearings without such a ray, i.e. outside the

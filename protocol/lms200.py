@@ -1,6 +1,6 @@
 """SICK LMS200 serial telegrams: CRC-16, frames, request builders, reply codecs, stream reader.
 
-Sans-IO (PROTOCOL.md section 4): nothing here touches a port. The host side (the driver) and
+Sans-IO (docs/protocol.md section 4): nothing here touches a port. The host side (the driver) and
 the scanner side (the emulator) share this one codec. A frame is
 ``STX | ADR | LEN (u16 LE) | CMD | data | [STATUS] | CRC (u16 LE)``; LEN counts CMD, data and
 STATUS. Telegrams sent by the scanner (address bit 7 set) carry the STATUS byte, host requests

@@ -1,4 +1,4 @@
-"""The Morduc resource grammar: ``/<service>[.<move>].<ext>`` (PROTOCOL.md section 1)."""
+"""The Morduc resource grammar: ``/<service>[.<move>].<ext>`` (docs/protocol.md section 1)."""
 
 from __future__ import annotations
 

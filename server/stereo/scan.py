@@ -1,4 +1,4 @@
-"""The stereo-derived laser scan (seed 000, PROTOCOL.md section 5).
+"""The stereo-derived laser scan (seed 000, docs/protocol.md section 5).
 
 A rectified pair is block-matched only in a band of rows around ``scan_row`` (the paper's
 region of interest: block size + search range high, plus the pre-filter's reach so the band

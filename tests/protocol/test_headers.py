@@ -1,4 +1,4 @@
-"""Odometry and laser data headers: PROTOCOL.md section 3 examples, round trips, errors."""
+"""Odometry and laser data headers: docs/protocol.md section 3 examples, round trips, errors."""
 
 import math
 

@@ -1,4 +1,4 @@
-"""The resource grammar: every form of PROTOCOL.md section 1, and every way to get it wrong."""
+"""The resource grammar: every form of docs/protocol.md section 1, and every way to get it wrong."""
 
 import pytest
 from hypothesis import given
