@@ -88,6 +88,23 @@ def _finite_number(name: str, value: object) -> float:
 
 
 @dataclass(frozen=True, slots=True)
+class ScanHeader:
+    """A ``std_msgs/Header``: when the scan was measured (ns since the epoch) and its frame.
+
+    >>> ScanHeader(1_700_000_000_250_000_000).to_dict()
+    {'stamp': {'sec': 1700000000, 'nanosec': 250000000}, 'frame_id': 'laser'}
+    """
+
+    stamp_ns: int
+    frame_id: str = "laser"
+
+    def to_dict(self) -> dict[str, Any]:
+        """The header as ROS names its fields."""
+        sec, nanosec = divmod(self.stamp_ns, 1_000_000_000)
+        return {"stamp": {"sec": sec, "nanosec": nanosec}, "frame_id": self.frame_id}
+
+
+@dataclass(frozen=True, slots=True)
 class LaserScan:
     """One planar scan with the fields of ``sensor_msgs/LaserScan`` (no header).
 
@@ -207,10 +224,16 @@ class LaserScan:
         """The scan on the 181 Morduc bearings; see :func:`to_laser_data`."""
         return to_laser_data(self)
 
-    def to_dict(self) -> dict[str, Any]:
-        """A strict-JSON-ready dictionary (non-finite ranges as ``"Infinity"`` etc.)."""
-        out: dict[str, Any] = {name: getattr(self, name) for name in _FIELDS}
+    def to_dict(self, header: ScanHeader | None = None) -> dict[str, Any]:
+        """A strict-JSON-ready dictionary (non-finite ranges as ``"Infinity"`` etc.).
+
+        With ``header``, the message's ``header`` comes first; ``intensities`` is always
+        there, empty (neither laser reports them).
+        """
+        out: dict[str, Any] = {} if header is None else {"header": header.to_dict()}
+        out.update({name: getattr(self, name) for name in _FIELDS})
         out["ranges"] = [_encode_range(value) for value in self.ranges]
+        out["intensities"] = []
         return out
 
     @classmethod
@@ -274,9 +297,11 @@ def to_laser_data(scan: LaserScan) -> LaserData:
     return LaserData(tuple(int(v) for v in out))
 
 
-def to_json(scan: LaserScan, *, indent: int | None = None) -> str:
+def to_json(
+    scan: LaserScan, *, header: ScanHeader | None = None, indent: int | None = None
+) -> str:
     """The scan as strict JSON; non-finite ranges as ``"Infinity"``, ``"-Infinity"``, ``"NaN"``."""
-    return json.dumps(scan.to_dict(), indent=indent, allow_nan=False)
+    return json.dumps(scan.to_dict(header), indent=indent, allow_nan=False)
 
 
 def from_json(text: str | bytes) -> LaserScan:

@@ -23,7 +23,7 @@ from aiohttp import web
 
 from protocol.errors import ResourceError
 from protocol.headers import build_data_header
-from protocol.laserscan import LaserScan, to_json
+from protocol.laserscan import LaserScan, ScanHeader, to_json
 from protocol.reply import STEREO_LASER_HEADER, morduc_headers
 from protocol.resources import (
     VALID_FORMS,
@@ -211,17 +211,24 @@ async def scan_json(request: web.Request) -> web.Response:
     cached = snapshot.replies.get(key)
     if cached is None:
         scan: LaserScan | None
+        measured = snapshot.taken  # the stereo scan is of its frame
         if source == "stereo":
             scan = snapshot.stereo_scan
             if scan is None:
                 return text(
-                    503, "no stereo scan: start the server with --laser stereo, both or fused"
+                    503,
+                    "no stereo scan: start the server with --laser stereo, both or fused",
+                    **{"Retry-After": "1"},
                 )
         else:
             if snapshot.laser is None:
-                return text(503, snapshot.laser_error or "no laser scan yet")
+                return text(
+                    503, snapshot.laser_error or "no laser scan yet", **{"Retry-After": "1"}
+                )
             scan = LaserScan.from_laser_data(snapshot.laser)
-        cached = snapshot.replies[key] = (to_json(scan).encode("utf-8"), {})
+            measured -= (snapshot.laser_age_ms or 0.0) / 1000.0
+        header = ScanHeader(wall_time_ns(measured))
+        cached = snapshot.replies[key] = (to_json(scan, header=header).encode("utf-8"), {})
     return web.Response(body=cached[0], content_type="application/json", charset="utf-8")
 
 
@@ -281,6 +288,11 @@ async def status_json(request: web.Request) -> web.Response:
     }
     return web.Response(text=json.dumps(body, allow_nan=False, default=_json_default),
                         content_type="application/json")
+
+
+def wall_time_ns(monotonic_s: float) -> int:
+    """The wall-clock time (ns since the epoch) of a ``time.monotonic()`` instant."""
+    return time.time_ns() - round((time.monotonic() - monotonic_s) * 1e9)
 
 
 def _json_default(value: object) -> Any:

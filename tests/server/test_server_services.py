@@ -5,6 +5,7 @@ from __future__ import annotations
 import asyncio
 import json
 import math
+import time
 from typing import Any
 
 import pytest
@@ -215,6 +216,22 @@ async def test_scan_json_is_a_laserscan_in_metres(client: Client) -> None:
     stereo = await client.get("/scan.json?source=stereo")
     assert stereo.status == 503
     assert "--laser" in await stereo.text()
+
+
+async def test_scan_json_has_a_header_and_intensities_and_its_503_a_retry_after(
+    client: Client,
+) -> None:
+    before = time.time()
+    scan = json.loads(await (await client.get("/scan.json")).text())
+    header = scan["header"]
+    assert header["frame_id"] == "laser"
+    stamp = header["stamp"]["sec"] + header["stamp"]["nanosec"] / 1e9
+    assert 0 <= header["stamp"]["nanosec"] < 1_000_000_000
+    assert before - 2.0 < stamp <= time.time()  # measured within the last frames, not later
+    assert scan["intensities"] == []
+    assert list(scan)[0] == "header"  # the message's field order
+    stereo = await client.get("/scan.json?source=stereo")
+    assert stereo.status == 503 and stereo.headers["Retry-After"] == "1"
 
 
 async def test_scan_json_is_built_once_per_snapshot(
