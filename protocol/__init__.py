@@ -24,7 +24,15 @@ from protocol.headers import (
     parse_data_header,
     parse_server_header,
 )
-from protocol.resources import Extension, Move, Resource, Service, build_resource, parse_resource
+from protocol.resources import (
+    Extension,
+    Move,
+    Resource,
+    Service,
+    build_resource,
+    parse_path,
+    parse_resource,
+)
 
 __all__ = [
     "BEYOND_MAX",
@@ -47,6 +55,7 @@ __all__ = [
     "build_server_header",
     "is_no_return",
     "parse_data_header",
+    "parse_path",
     "parse_resource",
     "parse_server_header",
 ]

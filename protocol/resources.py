@@ -111,7 +111,15 @@ def parse_resource(path: str) -> Resource:
 
     A query string is ignored. Raises :class:`ResourceError` naming what was wrong.
     """
-    path = path.split("?", 1)[0].split("#", 1)[0]
+    return parse_path(path.split("?", 1)[0].split("#", 1)[0])
+
+
+def parse_path(path: str) -> Resource:
+    """Parse an already decoded request path, with no query: ``/laser.fow.txt``.
+
+    Every character must be the grammar's: a ``?`` or ``#`` that arrived percent-encoded
+    (``/laser.fow.txt%3fx``) is part of the path, not the start of a query, and is refused.
+    """
     match = _RESOURCE.fullmatch(path)
     if match is None:
         raise ResourceError(f"illegal resource {path!r}; {VALID_FORMS}")

@@ -32,7 +32,7 @@ from protocol.resources import (
     Resource,
     Service,
     all_resources,
-    parse_resource,
+    parse_path,
 )
 from server.access import MoveAccess
 from server.config import ServerSettings
@@ -108,7 +108,7 @@ async def plain_errors(
 
 @functools.lru_cache(maxsize=512)
 def _parse_cached(path: str) -> Resource:
-    return parse_resource(path)
+    return parse_path(path)
 
 
 async def morduc_resource(request: web.Request) -> web.StreamResponse:
@@ -262,8 +262,10 @@ async def stream_mjpg(request: web.Request) -> web.StreamResponse:
             # the next boundary right after the frame, so a browser shows it at once
             await response.write(head + jpeg + b"\r\n" + boundary)
             state.counters["stream_frames"] += 1
-    except (RobotStoppedError, UnavailableError, ConnectionResetError):
+    except (RobotStoppedError, UnavailableError):
         pass
+    except ConnectionError:  # the viewer left (a paused write says only "Connection lost")
+        state.counters["streams_left"] += 1
     finally:
         state.streams.discard(response)
     return response

@@ -12,6 +12,7 @@ from protocol.resources import (
     Service,
     all_resources,
     build_resource,
+    parse_path,
     parse_resource,
 )
 
@@ -107,3 +108,13 @@ def test_any_text_parses_or_raises_resource_error(text: str) -> None:
         parse_resource(text)
     except ResourceError:
         pass
+
+
+@pytest.mark.parametrize(
+    "decoded", ["/laser.fow.txt?x", "/laser.fow.txt#x", "/laser.txt?", "/stereo.jpg/x"]
+)
+def test_a_decoded_path_with_characters_outside_the_grammar_is_refused(decoded: str) -> None:
+    # "/laser.fow.txt%3fx" arrives decoded as "/laser.fow.txt?x": no query to drop there.
+    with pytest.raises(ResourceError, match="illegal resource"):
+        parse_path(decoded)
+    assert parse_path("/laser.fow.txt") == Resource(Service.LASER, Move.FORWARD, Extension.TXT)
