@@ -229,7 +229,7 @@ async def test_scan_json_has_a_header_and_intensities_and_its_503_a_retry_after(
     assert 0 <= header["stamp"]["nanosec"] < 1_000_000_000
     assert before - 2.0 < stamp <= time.time()  # measured within the last frames, not later
     assert scan["intensities"] == []
-    assert list(scan)[0] == "header"  # the message's field order
+    assert next(iter(scan)) == "header"  # the message's field order
     stereo = await client.get("/scan.json?source=stereo")
     assert stereo.status == 503 and stereo.headers["Retry-After"] == "1"
 
