@@ -15,6 +15,7 @@ from pathlib import Path
 from typing import Any
 
 from client.config import EXIT_USAGE, ClientConfig, UsageError, load_config
+from client.convert import run_convert
 from client.decode import resource_arg
 from client.fusion import FusionOptions
 from client.record import run_record
@@ -39,8 +40,9 @@ def _command(name: str, func: Command) -> Callable[[argparse.Namespace], int]:
     return handler
 
 
-def _add_common(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--out", type=Path, metavar="DIR", help="output directory")
+def _add_common(parser: argparse.ArgumentParser, out: bool = True) -> None:
+    if out:
+        parser.add_argument("--out", type=Path, metavar="DIR", help="output directory")
     parser.add_argument(
         "--config", type=Path, metavar="FILE.toml", help="options file (flags win over it)"
     )
@@ -123,6 +125,7 @@ def add_parsers(subparsers: argparse._SubParsersAction[argparse.ArgumentParser])
         help="re-serve the augmented stream for a browser on this port",
     )
     run.add_argument("--mjpeg-host", metavar="ADDR", help="address of the MJPEG re-server")
+    _add_rosbag(run)
     _add_fusion(run)
     run.set_defaults(func=_command("run", lambda config, args: run_live(config)))
 
@@ -161,4 +164,41 @@ def add_parsers(subparsers: argparse._SubParsersAction[argparse.ArgumentParser])
         "(e.g. laser.txt,laser.fow.txt,stereo.lft.jpg); instead of --service/--moves/--frames",
     )
     _add_common(record)
+    _add_rosbag(record)
     record.set_defaults(func=_command("record", lambda config, args: run_record(config)))
+
+    convert = subparsers.add_parser(
+        "convert",
+        help="an .http recording as a ROS 2 bag (MCAP) for ros2 bag play, RViz and Foxglove",
+        description="Write the recorded replies of RECORDING_DIR (or .http files) as a ROS 2 "
+        "bag in MCAP storage: /scan, /stereo_scan, /odom, /bumpers, /motion, the camera "
+        "images and /tf_static (from camera.json beside the recording).",
+    )
+    convert.add_argument("inputs", nargs="+", metavar="RECORDING_DIR", help=".http replies")
+    convert.add_argument(
+        "--camera-model",
+        dest="camera_model_file",
+        type=Path,
+        metavar="FILE",
+        help="camera.json to place the eyes (default: camera.json in the recording)",
+    )
+    _add_rosbag(convert, required=True)
+    _add_common(convert, out=False)
+    convert.set_defaults(
+        func=_command(
+            "convert",
+            lambda config, args: run_convert(
+                config, args.inputs, args.rosbag, args.camera_model_file
+            ),
+        )
+    )
+
+
+def _add_rosbag(parser: argparse.ArgumentParser, required: bool = False) -> None:
+    parser.add_argument(
+        "--rosbag",
+        type=Path,
+        metavar="DIR",
+        required=required,
+        help="write a ROS 2 bag (MCAP) into this new folder" + ("" if required else " as well"),
+    )

@@ -50,6 +50,7 @@ class ClientConfig(BaseModel):
     duration: float | None = Field(None, gt=0, description="seconds to run")
     rate: float | None = Field(None, gt=0, description="at most this many requests a second")
     out: Path | None = Field(None, description="output directory")
+    rosbag: Path | None = Field(None, description="a new folder for a ROS 2 bag (MCAP) as well")
     jpeg_quality: int = Field(DEFAULT_JPEG_QUALITY, ge=1, le=100, description="JPEG quality")
     mjpeg_port: int | None = Field(None, ge=0, le=65535, description="MJPEG re-server port")
     mjpeg_host: str = Field("127.0.0.1", description="MJPEG re-server address")
@@ -107,6 +108,7 @@ _RUN_KEYS = (
     "duration",
     "rate",
     "out",
+    "rosbag",
     "jpeg_quality",
     "mjpeg_port",
     "mjpeg_host",

@@ -10,13 +10,16 @@ from pathlib import Path
 from client.config import EXIT_INTERRUPTED, ClientConfig, UsageError
 from client.fetch import RawFetcher, parse_server_url
 from client.output import Progress, RunStats
-from client.session import count_malformed, plan_of, require_out, run_session
+from client.rosbag import DriveBag
+from client.session import count_malformed, open_bag, plan_of, require_out, run_session
 from protocol.errors import ProtocolError
 
 RECORD_INDEX = "record.jsonl"
 
 
-async def _record(config: ClientConfig, out: Path, stats: RunStats) -> None:
+async def _record(
+    config: ClientConfig, out: Path, stats: RunStats, bag: DriveBag | None = None
+) -> None:
     plan, total = plan_of(config)
     progress = Progress(total, "morduc-client record")
     started = time.monotonic()
@@ -36,6 +39,7 @@ async def _record(config: ClientConfig, out: Path, stats: RunStats) -> None:
                         continue
                     finally:
                         stats.retries = fetcher.retried
+                    wall_time = time.time()
                     raw = fetched.raw or b""
                     path = out / f"{count:06d}_{resource.name}.http"
                     path.write_bytes(raw)
@@ -45,6 +49,12 @@ async def _record(config: ClientConfig, out: Path, stats: RunStats) -> None:
                     except ProtocolError as err:
                         problem = str(err)
                         count_malformed(stats, config, path.name, err)
+                    if bag is not None and problem is None:
+                        try:
+                            bag.add_reply(fetched.reply, resource, received_wall_s=wall_time)
+                        except ProtocolError as err:
+                            problem = str(err)
+                            count_malformed(stats, config, path.name, err)
                     line = {
                         "index": count,
                         "file": path.name,
@@ -52,6 +62,7 @@ async def _record(config: ClientConfig, out: Path, stats: RunStats) -> None:
                         "status": fetched.reply.status,
                         "bytes": len(raw),
                         "fetch_ms": round(fetched.elapsed_s * 1000, 2),
+                        "wall_time": round(wall_time, 6),
                         "problem": problem,
                     }
                     index.write(json.dumps(line) + "\n")
@@ -73,6 +84,11 @@ def run_record(config: ClientConfig) -> int:
     except OSError as err:
         raise UsageError(f"cannot write to --out {out}: {err.strerror or err}") from err
     stats = RunStats()
-    code = run_session("record", _record(config, out, stats), stats)
+    bag = open_bag(config.rosbag)
+    try:
+        code = run_session("record", _record(config, out, stats, bag), stats)
+    finally:
+        if bag is not None:
+            bag.close()
     print(stats.summary(out).replace("frames", "replies", 1))
     return EXIT_INTERRUPTED if stats.interrupted else code

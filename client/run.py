@@ -14,7 +14,15 @@ from client.config import EXIT_FAILED, EXIT_INTERRUPTED, EXIT_OK, ClientConfig
 from client.fetch import Fetched, HttpFetcher, parse_server_url
 from client.output import FrameWriter, MjpegServer, Progress, RunStats
 from client.pipeline import process_reply
-from client.session import count_malformed, frame_writer, plan_of, require_out, run_session
+from client.rosbag import DriveBag
+from client.session import (
+    count_malformed,
+    frame_writer,
+    open_bag,
+    plan_of,
+    require_out,
+    run_session,
+)
 from protocol.errors import ProtocolError
 from protocol.resources import Resource, Service
 
@@ -27,10 +35,17 @@ IMAGE_SERVICES = (Service.DATILASERANDIMG, Service.STEREO, Service.LASERIMG, Ser
 class _Run:
     """One live run: a fetching task feeding a processing loop, two frames in flight."""
 
-    def __init__(self, config: ClientConfig, writer: FrameWriter, stats: RunStats) -> None:
+    def __init__(
+        self,
+        config: ClientConfig,
+        writer: FrameWriter,
+        stats: RunStats,
+        bag: DriveBag | None = None,
+    ) -> None:
         self.config = config
         self.writer = writer
         self.stats = stats
+        self.bag = bag
         self.stop = asyncio.Event()
         self.fetcher = HttpFetcher(parse_server_url(config.url or ""), config.retry_policy)
         self.mjpeg: MjpegServer | None = None
@@ -80,6 +95,14 @@ class _Run:
                 self.malformed(fetched.resource.name, err)
                 continue
             await asyncio.to_thread(self.writer.write, frame.jpeg, frame.record)
+            if self.bag is not None:
+                await asyncio.to_thread(
+                    self.bag.add_reply,
+                    fetched.reply,
+                    fetched.resource,
+                    received_wall_s=time.time(),
+                    augmented_jpeg=frame.jpeg,
+                )
             self.stats.frames += 1
             progress.update(self.stats)
             if self.mjpeg is not None:
@@ -129,8 +152,14 @@ def run_live(config: ClientConfig) -> int:
     out = require_out(config)
     plan, total = plan_of(config)
     stats = RunStats()
-    with frame_writer(out) as writer:
-        code = run_session("run", _Run(config, writer, stats).main(plan, total), stats)
+    bag = open_bag(config.rosbag)
+    try:
+        with frame_writer(out) as writer:
+            session = _Run(config, writer, stats, bag).main(plan, total)
+            code = run_session("run", session, stats)
+    finally:
+        if bag is not None:
+            bag.close()
     print(stats.summary(out))
     if stats.interrupted:
         return EXIT_INTERRUPTED

@@ -14,6 +14,8 @@ from typing import Any
 from client.config import EXIT_FAILED, EXIT_OK, ClientConfig, GiveUpError, UsageError
 from client.fetch import FetchError, drive_plan, parse_server_url
 from client.output import FrameWriter, RunStats
+from client.rosbag import BagError, DriveBag
+from protocol.camera import StereoHeadModel
 from protocol.resources import Resource
 
 logger = logging.getLogger(__name__)
@@ -75,3 +77,13 @@ def count_malformed(stats: RunStats, config: ClientConfig, what: str, err: objec
             f"giving up after {stats.malformed} malformed replies "
             f"(--max-errors {config.max_errors}); last: {err}"
         )
+
+
+def open_bag(path: Path | None, camera: StereoHeadModel | None = None) -> DriveBag | None:
+    """The ROS 2 bag of ``--rosbag`` (``None`` without it); a bad folder is a usage error."""
+    if path is None:
+        return None
+    try:
+        return DriveBag(path, camera)
+    except BagError as err:
+        raise UsageError(str(err)) from err

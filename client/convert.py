@@ -1,0 +1,96 @@
+"""``morduc-client convert``: an existing ``.http`` recording as a ROS 2 bag (MCAP).
+
+The replies are taken in their recorded order (the file names' numbers); a ``camera.json``
+beside them places the eyes in ``/tf_static``. Each reply is anchored in wall-clock time by
+``record.jsonl``'s ``wall_time`` where the recording has it, else by its file's modification
+time. A malformed reply is named, counted and skipped, like ``replay`` does.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+
+from client.config import EXIT_FAILED, EXIT_OK, ClientConfig, GiveUpError, UsageError
+from client.decode import resource_of
+from client.output import RunStats
+from client.replay import replay_files
+from client.session import count_malformed, open_bag
+from protocol.camera import CAMERA_MODEL_FILE, StereoHeadModel, parse_camera_model
+from protocol.errors import ProtocolError
+from protocol.reply import parse_reply
+
+logger = logging.getLogger(__name__)
+
+RECORD_INDEX = "record.jsonl"
+
+
+def read_camera_model(folder: Path, override: Path | None) -> StereoHeadModel | None:
+    """The camera model of ``--camera-model FILE``, else ``camera.json`` in ``folder``."""
+    path = override if override is not None else folder / CAMERA_MODEL_FILE
+    if override is None and not path.is_file():
+        return None
+    try:
+        return parse_camera_model(path.read_bytes())
+    except OSError as err:
+        raise UsageError(f"cannot read camera model {path}: {err.strerror or err}") from err
+    except ProtocolError as err:
+        raise UsageError(f"camera model {path}: {err}") from err
+
+
+def recorded_wall_times(folder: Path) -> dict[str, float]:
+    """File name -> ``time.time()`` of its arrival, from ``record.jsonl`` where it says."""
+    index = folder / RECORD_INDEX
+    times: dict[str, float] = {}
+    if not index.is_file():
+        return times
+    for line in index.read_text(encoding="utf-8", errors="replace").splitlines():
+        try:
+            entry = json.loads(line)
+        except json.JSONDecodeError:
+            continue
+        if isinstance(entry, dict) and isinstance(entry.get("wall_time"), int | float):
+            times[str(entry.get("file"))] = float(entry["wall_time"])
+    return times
+
+
+def run_convert(
+    config: ClientConfig, inputs: Sequence[str], rosbag: Path, camera_model: Path | None
+) -> int:
+    """Write the replies of ``inputs`` to a bag at ``rosbag``; returns the exit code."""
+    files = replay_files(inputs)
+    folder = Path(inputs[0]) if Path(inputs[0]).is_dir() else files[0].parent
+    camera = read_camera_model(folder, camera_model)
+    walls = recorded_wall_times(folder)
+    stats = RunStats()
+    code = EXIT_OK
+    bag = open_bag(rosbag, camera)
+    assert bag is not None
+    with bag:
+        for path in files:
+            try:
+                reply = parse_reply(path.read_bytes())
+                wall = walls.get(path.name)
+                bag.add_reply(
+                    reply,
+                    resource_of(reply, path),
+                    received_wall_s=wall if wall is not None else path.stat().st_mtime,
+                )
+            except (OSError, ProtocolError) as err:
+                reason = err.strerror if isinstance(err, OSError) and err.strerror else err
+                try:
+                    count_malformed(stats, config, str(path), reason)
+                except GiveUpError as gave_up:
+                    print(f"morduc-client convert: {gave_up}", file=sys.stderr)
+                    code = EXIT_FAILED
+                    break
+                continue
+            stats.frames += 1
+    print(
+        f"morduc-client convert: {stats.frames} replies, {bag.messages} messages "
+        f"-> {rosbag} ({stats.malformed} malformed replies skipped)"
+    )
+    return code if stats.frames else EXIT_FAILED
