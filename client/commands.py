@@ -67,10 +67,21 @@ def _add_fetching(parser: argparse.ArgumentParser, services: Sequence[Service]) 
     length = parser.add_mutually_exclusive_group()
     length.add_argument("--frames", type=int, metavar="N", help="frames to fetch")
     length.add_argument("--duration", type=float, metavar="S", help="seconds to run")
-    parser.add_argument("--rate", type=float, metavar="HZ", help="at most HZ requests a second")
+    parser.add_argument(
+        "--rate",
+        type=float,
+        metavar="HZ",
+        help="at most HZ requests a second (default: the server's frame rate, seen from its "
+        "TickCount steps, and moves at most 8 a second)",
+    )
     parser.add_argument("--retries", type=int, metavar="N", help="retries of a connection error")
     parser.add_argument("--backoff", type=float, metavar="S", help="first retry delay, doubling")
     parser.add_argument("--timeout", type=float, metavar="S", help="seconds to wait for a reply")
+    parser.add_argument(
+        "--token",
+        metavar="TOKEN",
+        help="the server's --move-token, sent as X-Morduc-Token with each move",
+    )
 
 
 def _metavar(name: str, annotation: Any) -> str:

@@ -8,11 +8,12 @@ fusion options under ``[fusion]``), else the defaults. Bad input is a :class:`Us
 from __future__ import annotations
 
 import argparse
+import re
 import tomllib
 from pathlib import Path
 from typing import Any
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationError
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
 
 from client.fetch import RetryPolicy, parse_moves, read_moves_file
 from client.fusion import FusionOptions
@@ -24,6 +25,8 @@ EXIT_OK = 0
 EXIT_FAILED = 1
 EXIT_USAGE = 2
 EXIT_INTERRUPTED = 130
+_TOKEN = re.compile(r"[\x21-\x7e]+")
+"""A header value that cannot split the request: visible ASCII, no spaces."""
 
 
 class UsageError(ValueError):
@@ -53,11 +56,23 @@ class ClientConfig(BaseModel):
     jpeg_quality: int = Field(DEFAULT_JPEG_QUALITY, ge=1, le=100, description="JPEG quality")
     mjpeg_port: int | None = Field(None, ge=0, le=65535, description="MJPEG re-server port")
     mjpeg_host: str = Field("127.0.0.1", description="MJPEG re-server address")
-    max_errors: int = Field(10, ge=0, description="malformed replies tolerated before giving up")
+    token: str | None = Field(
+        None, description="the server's move token, sent as X-Morduc-Token with each move"
+    )
+    max_errors: int = Field(
+        10, ge=0, description="bad replies (malformed or refused) tolerated before giving up"
+    )
     retries: int = Field(5, ge=0, description="retries of a connection error")
     backoff: float = Field(0.2, ge=0, description="first retry delay in s, doubling")
     timeout: float = Field(10.0, gt=0, description="seconds to wait for one reply")
     fusion: FusionOptions = Field(default_factory=FusionOptions)
+
+    @field_validator("token")
+    @classmethod
+    def _visible_ascii(cls, token: str | None) -> str | None:
+        if token is not None and not _TOKEN.fullmatch(token):
+            raise ValueError("the token must be printable ASCII without spaces")
+        return token
 
     @property
     def retry_policy(self) -> RetryPolicy:
@@ -110,6 +125,7 @@ _RUN_KEYS = (
     "jpeg_quality",
     "mjpeg_port",
     "mjpeg_host",
+    "token",
     "max_errors",
     "retries",
     "backoff",

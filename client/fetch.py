@@ -22,6 +22,7 @@ from typing import Self
 import aiohttp
 from yarl import URL
 
+from client.pacing import retry_after_s
 from protocol.errors import ProtocolError, ReplyError
 from protocol.reply import MorducReply, ReplyReader
 from protocol.resources import Extension, Move, Resource, Service, build_resource
@@ -30,10 +31,13 @@ logger = logging.getLogger(__name__)
 
 USER_AGENT = "MorducTeleGuide/0.1"
 """The thesis's client names itself so (section 4.2)."""
+TOKEN_HEADER = "X-Morduc-Token"
+"""Ours: the move token of a server started with ``--move-token``, sent with each move."""
 NO_MOVE_WORDS = frozenset({"none", "-", "stop", "still"})
 _READ_CHUNK = 64 * 1024
 RETRY_STATUSES = frozenset({429, 503})
-"""Statuses that mean "not now" (rate limit, no sensor data yet): retried with back-off."""
+"""Statuses that mean "not now" (rate limit, no sensor data yet): asked again after their
+``Retry-After``, else with back-off."""
 
 
 class FetchError(ConnectionError):
@@ -101,12 +105,18 @@ def drive_plan(
         count += 1
 
 
-def thesis_request(resource: Resource, host: str) -> bytes:
-    """The client's request exactly as the thesis prints it (PROTOCOL.md section 2)."""
+def thesis_request(resource: Resource, host: str, token: str | None = None) -> bytes:
+    """The client's request exactly as the thesis prints it (PROTOCOL.md section 2), with
+    the move token on a move when one is given."""
     path = build_resource(resource)
-    return (f"GET {path} HTTP/1.1\r\nHost: {host}\r\nUser-agent: {USER_AGENT}\r\n\r\n").encode(
-        "ascii"
-    )
+    lines = [f"GET {path} HTTP/1.1", f"Host: {host}", f"User-agent: {USER_AGENT}"]
+    lines += [f"{TOKEN_HEADER}: {value}" for value in move_token(resource, token).values()]
+    return ("\r\n".join(lines) + "\r\n\r\n").encode("ascii")
+
+
+def move_token(resource: Resource, token: str | None) -> dict[str, str]:
+    """The token header to send with ``resource``: only moves need it."""
+    return {TOKEN_HEADER: token} if token is not None and resource.move is not None else {}
 
 
 @dataclass(frozen=True, slots=True)
@@ -138,11 +148,16 @@ class Fetched:
 class _Fetcher(abc.ABC):
     """The retry loop shared by both fetchers."""
 
-    def __init__(self, base_url: URL | str, policy: RetryPolicy | None = None) -> None:
+    def __init__(
+        self, base_url: URL | str, policy: RetryPolicy | None = None, token: str | None = None
+    ) -> None:
         self.base_url = base_url if isinstance(base_url, URL) else parse_server_url(base_url)
         self.policy = policy or RetryPolicy()
+        self.token = token
         self.retried = 0
         """Connection errors retried so far."""
+        self.busy_retried = 0
+        """429/503 replies asked again so far."""
 
     @property
     def host_header(self) -> str:
@@ -177,7 +192,8 @@ class _Fetcher(abc.ABC):
         """Forget a connection after an error (nothing for a pooled session)."""
 
     async def fetch(self, resource: Resource) -> Fetched:
-        """Request ``resource``, retrying connection errors (and 429/503) with back-off.
+        """Request ``resource``, retrying connection errors with back-off and 429/503 after
+        their ``Retry-After`` (back-off without one).
 
         Raises :class:`FetchError` when every try failed, :class:`ReplyError` for a reply
         that cannot be framed (the caller counts and skips it).
@@ -212,16 +228,18 @@ class _Fetcher(abc.ABC):
                 await self._drop_connection()
                 raise
             if reply.status in RETRY_STATUSES and attempt <= self.policy.retries:
-                delay = self.policy.delay(attempt)
-                self.retried += 1
+                asked = retry_after_s(reply)
+                delay = self.policy.delay(attempt) if asked is None else asked
+                self.busy_retried += 1
                 logger.warning(
-                    "%s: status %d %s; retry %d of %d in %.2f s",
+                    "%s: status %d %s; retry %d of %d in %.2f s%s",
                     resource.name,
                     reply.status,
                     reply.reason,
                     attempt,
                     self.policy.retries,
                     delay,
+                    "" if asked is None else " (Retry-After)",
                 )
                 await asyncio.sleep(delay)
                 continue
@@ -244,8 +262,10 @@ def _one_line(text: str) -> str:
 class HttpFetcher(_Fetcher):
     """Fetch with an aiohttp client session, sending the thesis's request headers."""
 
-    def __init__(self, base_url: URL | str, policy: RetryPolicy | None = None) -> None:
-        super().__init__(base_url, policy)
+    def __init__(
+        self, base_url: URL | str, policy: RetryPolicy | None = None, token: str | None = None
+    ) -> None:
+        super().__init__(base_url, policy, token)
         self._session: aiohttp.ClientSession | None = None
 
     async def __aenter__(self) -> Self:
@@ -266,7 +286,11 @@ class HttpFetcher(_Fetcher):
         if self._session is None:
             raise RuntimeError("HttpFetcher used outside 'async with'")
         try:
-            async with self._session.get(self.url_of(resource), allow_redirects=False) as response:
+            async with self._session.get(
+                self.url_of(resource),
+                allow_redirects=False,
+                headers=move_token(resource, self.token),
+            ) as response:
                 body = await response.read()
                 headers = tuple(
                     (name.decode("latin-1"), value.decode("latin-1"))
@@ -291,8 +315,10 @@ class RawFetcher(_Fetcher):
     closes it.
     """
 
-    def __init__(self, base_url: URL | str, policy: RetryPolicy | None = None) -> None:
-        super().__init__(base_url, policy)
+    def __init__(
+        self, base_url: URL | str, policy: RetryPolicy | None = None, token: str | None = None
+    ) -> None:
+        super().__init__(base_url, policy, token)
         self._reader: asyncio.StreamReader | None = None
         self._writer: asyncio.StreamWriter | None = None
 
@@ -318,7 +344,7 @@ class RawFetcher(_Fetcher):
             self._reader, self._writer = await asyncio.open_connection(host, self.base_url.port)
         reader, writer = self._reader, self._writer
         assert reader is not None
-        writer.write(thesis_request(resource, self.host_header))
+        writer.write(thesis_request(resource, self.host_header, self.token))
         await writer.drain()
         parser = ReplyReader()
         received = bytearray()

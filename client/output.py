@@ -76,11 +76,26 @@ class RunStats:
 
     frames: int = 0
     malformed: int = 0
+    """Replies that could not be framed or lack a part their resource needs."""
+    refused: int = 0
+    """Well-framed replies whose status is not 200 (403, 404, a 503 retried to the end)."""
+    repeats: int = 0
+    """Replies carrying the camera frame already used (same TickCount and image)."""
     retries: int = 0
+    """Connection errors retried."""
+    busy_retries: int = 0
+    """429/503 replies asked again."""
+    kept_bad: int = 0
+    """Bad replies saved all the same (``record`` keeps every reply's bytes)."""
     without_image: int = 0
     """Well-formed text replies (``laser.txt``) that have no image to fuse."""
     started: float = field(default_factory=time.perf_counter)
     interrupted: bool = False
+
+    @property
+    def bad(self) -> int:
+        """Replies that count against ``--max-errors``: malformed ones and HTTP refusals."""
+        return self.malformed + self.refused
 
     @property
     def elapsed_s(self) -> float:
@@ -93,14 +108,18 @@ class RunStats:
         elapsed = self.elapsed_s
         return self.frames / elapsed if elapsed > 0 else 0.0
 
-    def summary(self, out_dir: Path) -> str:
-        """One line: frames, where, how fast, what was skipped."""
+    def summary(self, out_dir: Path, what: str = "frames") -> str:
+        """One line: frames (or ``what``), where, how fast, what was skipped and retried."""
         state = " (interrupted)" if self.interrupted else ""
         text = f", {self.without_image} replies without an image" if self.without_image else ""
+        if self.kept_bad:
+            text += f" ({self.kept_bad} bad replies saved all the same)"
         return (
-            f"wrote {self.frames} frames to {out_dir} in {self.elapsed_s:.1f} s "
+            f"wrote {self.frames} {what} to {out_dir} in {self.elapsed_s:.1f} s "
             f"({self.fps:.1f} fps); {self.malformed} malformed replies skipped, "
-            f"{self.retries} connection retries{text}{state}"
+            f"{self.refused} HTTP refusals, {self.repeats} repeated frames skipped, "
+            f"{self.retries} connection retries, {self.busy_retries} 429/503 retries"
+            f"{text}{state}"
         )
 
 

@@ -2,64 +2,92 @@
 
 from __future__ import annotations
 
-import asyncio
 import json
 import time
 from pathlib import Path
 
-from client.config import EXIT_INTERRUPTED, ClientConfig, UsageError
-from client.fetch import RawFetcher, parse_server_url
+from client.config import ClientConfig, UsageError
+from client.fetch import Fetched, RawFetcher, parse_server_url
 from client.output import Progress, RunStats
-from client.session import count_malformed, plan_of, require_out, run_session
+from client.pacing import Pacer, RepeatFilter
+from client.session import count_malformed, exit_code, plan_of, require_out, run_session
 from protocol.errors import ProtocolError
 
 RECORD_INDEX = "record.jsonl"
 
 
-async def _record(config: ClientConfig, out: Path, stats: RunStats) -> None:
-    plan, total = plan_of(config)
-    progress = Progress(total, "morduc-client record")
-    started = time.monotonic()
-    try:
-        async with RawFetcher(parse_server_url(config.url or ""), config.retry_policy) as fetcher:
-            with (out / RECORD_INDEX).open("w", encoding="utf-8") as index:
-                for count, resource in enumerate(plan, start=1):
-                    now = time.monotonic()
-                    if config.duration is not None and now - started >= config.duration:
-                        break
-                    if config.rate is not None:
-                        await asyncio.sleep(max(0.0, started + (count - 1) / config.rate - now))
-                    try:
-                        fetched = await fetcher.fetch(resource)
-                    except ProtocolError as err:
-                        count_malformed(stats, config, resource.name, err)
-                        continue
-                    finally:
-                        stats.retries = fetcher.retried
-                    raw = fetched.raw or b""
-                    path = out / f"{count:06d}_{resource.name}.http"
-                    path.write_bytes(raw)
-                    problem = None
-                    try:
-                        fetched.reply.check(resource)
-                    except ProtocolError as err:
-                        problem = str(err)
-                        count_malformed(stats, config, path.name, err)
-                    line = {
-                        "index": count,
-                        "file": path.name,
-                        "resource": resource.name,
-                        "status": fetched.reply.status,
-                        "bytes": len(raw),
-                        "fetch_ms": round(fetched.elapsed_s * 1000, 2),
-                        "problem": problem,
-                    }
-                    index.write(json.dumps(line) + "\n")
-                    index.flush()
-                    stats.frames += 1
-                    progress.update(stats)
-    finally:
-        progress.close()
+class _Recorder:
+    """One recording: each reply's bytes to a file and a line in ``record.jsonl``."""
+
+    def __init__(self, config: ClientConfig, out: Path, stats: RunStats) -> None:
+        self.config = config
+        self.out = out
+        self.stats = stats
+        self.pacer = Pacer(config.rate)
+        self.repeats = RepeatFilter()
+
+    async def main(self) -> None:
+        config, stats = self.config, self.stats
+        plan, total = plan_of(config)
+        progress = Progress(total, "morduc-client record")
+        started = time.monotonic()
+        url = parse_server_url(config.url or "")
+        try:
+            async with RawFetcher(url, config.retry_policy, config.token) as fetcher:
+                with (self.out / RECORD_INDEX).open("w", encoding="utf-8") as index:
+                    for count, resource in enumerate(plan, start=1):
+                        if config.duration is not None and (
+                            time.monotonic() - started >= config.duration
+                        ):
+                            break
+                        await self.pacer.wait(resource)
+                        try:
+                            fetched = await fetcher.fetch(resource)
+                        except ProtocolError as err:
+                            count_malformed(stats, config, resource.name, err)
+                            continue
+                        finally:
+                            stats.retries = fetcher.retried
+                            stats.busy_retries = fetcher.busy_retried
+                        self.pacer.observe(fetched.reply)
+                        line = self.save(count, fetched)
+                        if line is not None:
+                            index.write(json.dumps(line) + "\n")
+                            index.flush()
+                        progress.update(stats)
+        finally:
+            progress.close()
+
+    def save(self, count: int, fetched: Fetched) -> dict[str, object] | None:
+        """Write one reply's bytes, unless it repeats the frame saved last; its
+        ``record.jsonl`` line (with its problem, if any)."""
+        raw = fetched.raw or b""
+        resource, reply = fetched.resource, fetched.reply
+        problem = None
+        try:
+            reply.check(resource)
+        except ProtocolError as err:
+            problem = err
+        if problem is None and self.repeats.is_repeat(resource, reply):
+            self.stats.repeats += 1
+            return None
+        path = self.out / f"{count:06d}_{resource.name}.http"
+        path.write_bytes(raw)
+        if problem is None:
+            self.repeats.use(resource, reply)
+            self.stats.frames += 1
+        else:
+            self.stats.kept_bad += 1
+            count_malformed(self.stats, self.config, path.name, problem)
+        return {
+            "index": count,
+            "file": path.name,
+            "resource": resource.name,
+            "status": reply.status,
+            "bytes": len(raw),
+            "fetch_ms": round(fetched.elapsed_s * 1000, 2),
+            "problem": None if problem is None else str(problem),
+        }
 
 
 def run_record(config: ClientConfig) -> int:
@@ -73,6 +101,6 @@ def run_record(config: ClientConfig) -> int:
     except OSError as err:
         raise UsageError(f"cannot write to --out {out}: {err.strerror or err}") from err
     stats = RunStats()
-    code = run_session("record", _record(config, out, stats), stats)
-    print(stats.summary(out).replace("frames", "replies", 1))
-    return EXIT_INTERRUPTED if stats.interrupted else code
+    code = run_session("record", _Recorder(config, out, stats).main(), stats)
+    print(stats.summary(out, "replies"))
+    return exit_code(stats, code)

@@ -10,11 +10,19 @@ import sys
 import time
 from collections.abc import Iterator
 
-from client.config import EXIT_FAILED, EXIT_INTERRUPTED, EXIT_OK, ClientConfig
+from client.config import ClientConfig
 from client.fetch import Fetched, HttpFetcher, parse_server_url
 from client.output import FrameWriter, MjpegServer, Progress, RunStats
+from client.pacing import Pacer, RepeatFilter
 from client.pipeline import process_reply
-from client.session import count_malformed, frame_writer, plan_of, require_out, run_session
+from client.session import (
+    count_malformed,
+    exit_code,
+    frame_writer,
+    plan_of,
+    require_out,
+    run_session,
+)
 from protocol.errors import ProtocolError
 from protocol.resources import Resource, Service
 
@@ -32,7 +40,11 @@ class _Run:
         self.writer = writer
         self.stats = stats
         self.stop = asyncio.Event()
-        self.fetcher = HttpFetcher(parse_server_url(config.url or ""), config.retry_policy)
+        self.fetcher = HttpFetcher(
+            parse_server_url(config.url or ""), config.retry_policy, config.token
+        )
+        self.pacer = Pacer(config.rate)
+        self.repeats = RepeatFilter()
         self.mjpeg: MjpegServer | None = None
 
     def malformed(self, what: str, err: Exception) -> None:
@@ -40,18 +52,16 @@ class _Run:
         count_malformed(self.stats, self.config, what, err)
 
     async def produce(self, queue: asyncio.Queue[Fetched | None], plan: Iterator[Resource]) -> None:
-        """Fetch the plan's resources, paced by ``rate``, until done, stopped or out of time."""
+        """Fetch the plan's resources, paced, until done, stopped or out of time."""
         config = self.config
         started = time.monotonic()
         try:
-            for count, resource in enumerate(plan):
+            for resource in plan:
                 if self.stop.is_set():
                     break
-                now = time.monotonic()
-                if config.duration is not None and now - started >= config.duration:
+                if config.duration is not None and time.monotonic() - started >= config.duration:
                     break
-                if config.rate is not None:
-                    await asyncio.sleep(max(0.0, started + count / config.rate - now))
+                await self.pacer.wait(resource)
                 try:
                     fetched = await self.fetcher.fetch(resource)
                 except ProtocolError as err:
@@ -59,15 +69,22 @@ class _Run:
                     continue
                 finally:
                     self.stats.retries = self.fetcher.retried
+                    self.stats.busy_retries = self.fetcher.busy_retried
+                self.pacer.observe(fetched.reply)
                 await queue.put(fetched)
         finally:
             await queue.put(None)
 
     async def consume(self, queue: asyncio.Queue[Fetched | None], progress: Progress) -> None:
-        """Fuse and write each fetched reply."""
+        """Fuse and write each fetched reply whose frame was not fused already."""
         config = self.config
         while (fetched := await queue.get()) is not None:
             try:
+                fetched.reply.check(fetched.resource)
+                if self.repeats.is_repeat(fetched.resource, fetched.reply):
+                    self.stats.repeats += 1
+                    logger.debug("%s: frame already fused, not again", fetched.resource.name)
+                    continue
                 frame = await asyncio.to_thread(
                     process_reply,
                     fetched.reply,
@@ -79,6 +96,7 @@ class _Run:
             except ProtocolError as err:
                 self.malformed(fetched.resource.name, err)
                 continue
+            self.repeats.use(fetched.resource, fetched.reply)
             await asyncio.to_thread(self.writer.write, frame.jpeg, frame.record)
             self.stats.frames += 1
             progress.update(self.stats)
@@ -132,8 +150,4 @@ def run_live(config: ClientConfig) -> int:
     with frame_writer(out) as writer:
         code = run_session("run", _Run(config, writer, stats).main(plan, total), stats)
     print(stats.summary(out))
-    if stats.interrupted:
-        return EXIT_INTERRUPTED
-    if code == EXIT_OK and stats.malformed and not stats.frames:
-        return EXIT_FAILED  # e.g. a web server that is not a Morduc server
-    return code
+    return exit_code(stats, code)

@@ -11,9 +11,17 @@ from collections.abc import Coroutine, Iterator
 from pathlib import Path
 from typing import Any
 
-from client.config import EXIT_FAILED, EXIT_OK, ClientConfig, GiveUpError, UsageError
+from client.config import (
+    EXIT_FAILED,
+    EXIT_INTERRUPTED,
+    EXIT_OK,
+    ClientConfig,
+    GiveUpError,
+    UsageError,
+)
 from client.fetch import FetchError, drive_plan, parse_server_url
 from client.output import FrameWriter, RunStats
+from protocol.errors import StatusError
 from protocol.resources import Resource
 
 logger = logging.getLogger(__name__)
@@ -67,11 +75,31 @@ def run_session(name: str, session: Coroutine[Any, Any, None], stats: RunStats) 
 
 
 def count_malformed(stats: RunStats, config: ClientConfig, what: str, err: object) -> None:
-    """Log and count one malformed reply; :class:`GiveUpError` past ``--max-errors``."""
-    stats.malformed += 1
-    logger.warning("malformed %s: %s", what, err)
-    if stats.malformed > config.max_errors:
+    """Log and count one bad reply: an HTTP refusal (:class:`StatusError`) or a malformed one.
+
+    Both count against ``--max-errors``; past it, :class:`GiveUpError`.
+    """
+    if isinstance(err, StatusError):
+        stats.refused += 1
+        logger.warning("refused %s: %s", what, err)
+    else:
+        stats.malformed += 1
+        logger.warning("malformed %s: %s", what, err)
+    if stats.bad > config.max_errors:
         raise GiveUpError(
-            f"giving up after {stats.malformed} malformed replies "
-            f"(--max-errors {config.max_errors}); last: {err}"
+            f"giving up after {stats.bad} bad replies ({stats.malformed} malformed, "
+            f"{stats.refused} HTTP refusals; --max-errors {config.max_errors}); last: {err}"
         )
+
+
+def exit_code(stats: RunStats, code: int) -> int:
+    """The exit code of a fetching or replaying session that returned ``code``.
+
+    130 when interrupted; 1 when replies came but none was usable (e.g. a web server that is
+    not a Morduc server), as when the session itself failed.
+    """
+    if stats.interrupted:
+        return EXIT_INTERRUPTED
+    if code == EXIT_OK and stats.bad and not stats.frames:
+        return EXIT_FAILED
+    return code

@@ -10,6 +10,7 @@ from protocol.errors import (
     ProtocolError,
     ReplyError,
     ResourceError,
+    StatusError,
     TelegramError,
 )
 from protocol.headers import (
@@ -41,6 +42,7 @@ __all__ = [
     "Resource",
     "ResourceError",
     "Service",
+    "StatusError",
     "TelegramError",
     "build_data_header",
     "build_resource",

@@ -21,5 +21,13 @@ class ReplyError(ProtocolError):
     """A raw HTTP reply that cannot be framed or lacks a part its resource needs."""
 
 
+class StatusError(ReplyError):
+    """A well-framed reply whose status is not 200: the server refused (403, 404, 429, 503)."""
+
+    def __init__(self, message: str, status: int) -> None:
+        super().__init__(message)
+        self.status = status
+
+
 class TelegramError(ProtocolError):
     """A SICK LMS200 serial telegram that cannot be built or decoded."""

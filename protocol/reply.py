@@ -12,7 +12,7 @@ import re
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
 
-from protocol.errors import HeaderError, ReplyError
+from protocol.errors import HeaderError, ReplyError, StatusError
 from protocol.headers import (
     LaserData,
     Odometry,
@@ -113,7 +113,7 @@ class MorducReply:
         """Raise :class:`ReplyError` unless this reply carries every part ``resource`` needs."""
         name = resource.name
         if self.status != 200:
-            raise ReplyError(f"{name}: status {self.status} {self.reason}".rstrip())
+            raise StatusError(f"{name}: status {self.status} {self.reason}".rstrip(), self.status)
         parts = resource.parts
         try:
             if parts.odometry and self.odometry is None:

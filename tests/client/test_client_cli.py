@@ -138,7 +138,7 @@ def test_max_errors_gives_up_with_one_line(
         )
     err = capsys.readouterr().err.strip().splitlines()
     assert code == 1
-    assert err[-1].startswith("morduc-client run: giving up after 2 malformed replies")
+    assert err[-1].startswith("morduc-client run: giving up after 2 bad replies (2 malformed,")
     assert "Traceback" not in "\n".join(err)
 
 
@@ -293,3 +293,23 @@ def test_replay_matches_the_live_run(tmp_path: Path) -> None:
     assert main(["replay", str(tmp_path / "record"), "--out", str(tmp_path / "replay")]) == 0
     for name in ("frame_000001.jpg", "frame_000002.jpg"):
         assert (tmp_path / "run" / name).read_bytes() == (tmp_path / "replay" / name).read_bytes()
+
+
+@pytest.mark.parametrize("command", ["run", "record"])
+def test_token_goes_with_each_move_and_only_with_moves(command: str, tmp_path: Path) -> None:
+    with fakes.ScriptedServer([]) as server:
+        argv = ["--url", server.url, "--moves", "fow,none", "--token", "s3cret-T0ken"]
+        code = main([command, *argv, "--out", str(tmp_path), *FAST])
+        requests = list(server.requests)
+    assert code == 0 and len(requests) == 2
+    assert requests[0].startswith(b"GET /datilaserandimg.fow.jpg ")
+    assert b"\r\nX-Morduc-Token: s3cret-T0ken\r\n" in requests[0]
+    assert b"X-Morduc-Token" not in requests[1]
+
+
+def test_a_token_that_could_split_the_request_is_refused(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    argv = ["run", "--url", "http://127.0.0.1:9", "--token", "a\r\nX: y", "--out", str(tmp_path)]
+    assert main(argv) == 2
+    assert "token: the token must be printable ASCII without spaces" in capsys.readouterr().err

@@ -61,17 +61,18 @@ def test_a_port_out_of_range_in_the_url_names_the_url(capsys: pytest.CaptureFixt
     )
 
 
+@pytest.mark.parametrize(("command", "what"), [("run", "frames"), ("record", "replies")])
 def test_a_web_server_that_answers_html_fails_the_run(
-    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+    command: str, what: str, tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
     with fakes.ScriptedServer([], default=HTML) as server:
         code = main(
-            ["run", "--url", server.url, "--frames", "2", "--out", str(tmp_path),
+            [command, "--url", server.url, "--frames", "2", "--out", str(tmp_path),
              "--retries", "0", "--timeout", "5"]
         )
     captured = capsys.readouterr()
     assert code == 1
-    assert "wrote 0 frames" in captured.out and "2 malformed replies skipped" in captured.out
+    assert f"wrote 0 {what}" in captured.out and "2 malformed replies skipped" in captured.out
     assert "Traceback" not in captured.err
 
 

@@ -29,7 +29,7 @@ def simulated_server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Simul
 
 
 def test_run_fuses_the_simulated_robot_s_frames(
-    simulated_server: SimulatedServer, tmp_path: Path
+    simulated_server: SimulatedServer, tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
     out = tmp_path / "run"
     code = main(
@@ -49,13 +49,18 @@ def test_run_fuses_the_simulated_robot_s_frames(
     )
     assert code == 0
     records = [json.loads(line) for line in (out / INDEX_NAME).read_text().splitlines()]
-    assert [r["resource"] for r in records] == [
+    moved = [
         "datilaserandimg.fow.jpg",
         "datilaserandimg.fow.jpg",
         "datilaserandimg.lft.jpg",
         "datilaserandimg.jpg",
         "datilaserandimg.rgh.jpg",
     ]
+    # A move's reply is always a frame captured after it; the still frame is a repeat (and
+    # not written) only when a loaded server captured nothing new in the 200 ms since.
+    if "1 repeated frames skipped" in capsys.readouterr().out:
+        moved.remove("datilaserandimg.jpg")
+    assert [r["resource"] for r in records] == moved
     assert all(r["augmented"] and r["laser"]["count"] == 181 for r in records)
     xs = [r["odometry"]["x_mm"] for r in records]
     assert xs[1] > xs[0] > -1  # the robot drove forward
@@ -79,10 +84,8 @@ def test_record_then_replay_gives_the_same_frames(
                 "record",
                 "--url",
                 simulated_server.url,
-                "--frames",
-                "3",
-                "--rate",
-                "5",
+                "--moves",
+                "lft,rgh,lft",  # each move's reply is a fresh frame, however loaded the server
                 "--out",
                 str(recorded),
             ]
@@ -97,6 +100,17 @@ def test_record_then_replay_gives_the_same_frames(
         json.loads(line) for line in (tmp_path / "replay" / INDEX_NAME).read_text().splitlines()
     ]
     assert len(records) == 3 and all(r["augmented"] for r in records)
+
+
+@pytest.mark.slow
+def test_a_scripted_drive_without_a_rate_stays_within_the_server_s_move_rate(
+    simulated_server: SimulatedServer, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    moves = ",".join(["lft", "rgh"] * 12)  # more moves than the server's burst of 10
+    code = main(["record", "--url", simulated_server.url, "--moves", moves, "--out", str(tmp_path)])
+    assert code == 0
+    summary = capsys.readouterr().out
+    assert "wrote 24 replies" in summary and "0 429/503 retries" in summary, summary
 
 
 def test_demo_options_are_valid_and_the_drive_is_about_60_frames() -> None:

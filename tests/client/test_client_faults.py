@@ -11,6 +11,7 @@ import importlib.util
 import itertools
 import json
 import logging
+import re
 import socket
 import subprocess
 import sys
@@ -66,8 +67,17 @@ DROP = Answer(b"", close=True)
 """Close the connection without a reply."""
 
 
+def with_tick(data: bytes, tick: int) -> bytes:
+    """``data`` with its ``Server: Morduc/`` TickCount set to ``tick`` (a new camera frame)."""
+    return re.sub(rb"(Server: Morduc/)\d+", rb"\g<1>%d" % tick, data, count=1)
+
+
 class RawScriptedServer:
-    """A raw asyncio TCP server on 127.0.0.1 in its own thread, answering from a script."""
+    """A raw asyncio TCP server on 127.0.0.1 in its own thread, answering from a script.
+
+    Each answer carries its request's own TickCount, as a live server's frames do, so that
+    the client does not take the same recorded reply for a repeated frame.
+    """
 
     def __init__(self, script: list[Answer], default: Answer = Answer(GOOD)) -> None:
         self.script = list(script)
@@ -96,7 +106,7 @@ class RawScriptedServer:
                     return
                 self.paths.append(head.split(b" ", 2)[1].decode("latin-1"))
                 answer = self.script.pop(0) if self.script else self.default
-                writer.write(answer.data)
+                writer.write(with_tick(answer.data, len(self.paths)))
                 await writer.drain()
                 if answer.close:
                     return

@@ -167,7 +167,7 @@ async def test_busy_statuses_are_retried_then_passed_on() -> None:
         async with RawFetcher(server.url, FAST) as fetcher:
             fetched = await fetcher.fetch(FOW)
         assert fetched.attempts == 2 and fetched.reply.status == 200
-    with fakes.ScriptedServer([], default=busy) as server:
+    with fakes.ScriptedServer([], default=busy.replace(b"After: 1", b"After: 0")) as server:
         async with RawFetcher(server.url, FAST) as fetcher:
             fetched = await fetcher.fetch(FOW)
         assert fetched.reply.status == 503 and fetched.attempts == FAST.retries + 1

@@ -50,10 +50,15 @@ def test_frame_writer_numbers_frames_and_flushes_each_line(tmp_path: Path) -> No
 
 
 def test_summary_line_says_what_happened(tmp_path: Path) -> None:
-    stats = RunStats(frames=3, malformed=1, retries=2, interrupted=True)
+    stats = RunStats(
+        frames=3, malformed=1, refused=4, repeats=5, retries=2, busy_retries=6, interrupted=True
+    )
     line = stats.summary(tmp_path)
     assert line.startswith(f"wrote 3 frames to {tmp_path} in ")
-    assert "1 malformed replies skipped, 2 connection retries (interrupted)" in line
+    assert (
+        "1 malformed replies skipped, 4 HTTP refusals, 5 repeated frames skipped, "
+        "2 connection retries, 6 429/503 retries (interrupted)"
+    ) in line
 
 
 async def test_mjpeg_stream_serves_the_latest_frame() -> None:
