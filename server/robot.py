@@ -1,9 +1,12 @@
 """The robot: owns the sources, runs the frame loop, holds the latest Snapshot, makes moves.
 
 One Snapshot per camera frame holds everything a reply can need from one instant: the
-stereo JPEG (encoded once, shared by every request and stream viewer), the other views
-(encoded lazily, once), the laser samples, the odometry. Handlers only pick parts of a
-Snapshot; capture, encoding and stepping run on worker threads, never on the event loop.
+frame, the laser samples, the odometry, and its views' JPEGs, each encoded when first asked
+for and then shared by every request and stream viewer (a frame nobody asks for is never
+encoded; a camera that gives the same image again gets the same JPEG again). The loop
+captures only while someone asks (:mod:`server.demand`); idle, it still reads the laser at
+the laser's own rate. Handlers only pick parts of a Snapshot; capture, encoding and stepping
+run on worker threads, never on the event loop.
 """
 
 from __future__ import annotations
@@ -25,6 +28,7 @@ from protocol.headers import NO_RETURN, TICK_WRAP, LaserData, Odometry
 from protocol.laserscan import LaserScan
 from protocol.resources import Move
 from server import images
+from server.demand import Demand
 from server.errors import DeviceError
 from server.sources.base import CameraSource, DriveSource, DriveState, LaserSource, StereoFrame
 
@@ -32,6 +36,15 @@ log = logging.getLogger(__name__)
 
 View = Literal["stereo", "left", "laser", "laserimg"]
 VIEWS: tuple[View, ...] = ("stereo", "left", "laser", "laserimg")
+ENCODE_COUNTERS: dict[View, str] = {
+    "stereo": "jpeg_encodes",
+    "left": "jpeg_encodes_left",
+    "laser": "jpeg_encodes_laser",
+    "laserimg": "jpeg_encodes_laserimg",
+}
+"""The ``/status.json`` counter of each view's encodes."""
+IMAGE_VIEWS: frozenset[View] = frozenset({"stereo", "left"})
+"""Views made from the camera image alone: the same image again reuses their JPEG."""
 CAMERA_RETRY_S = (0.1, 0.2, 0.5, 1.0)
 """Back-off between attempts to read a camera that failed."""
 
@@ -54,7 +67,6 @@ class Snapshot:
     laser-only capture began: a move waits for a snapshot taken after its step."""
     tick_count_ms: int
     frame: StereoFrame | None
-    stereo_jpeg: bytes | None
     laser: LaserData | None
     laser_age_ms: float | None
     laser_stale: bool
@@ -63,7 +75,7 @@ class Snapshot:
     drive: DriveState
     camera_error: str | None = None
     laser_error: str | None = None
-    _views: dict[str, asyncio.Future[bytes]] = field(default_factory=dict, repr=False)
+    _views: dict[View, asyncio.Future[bytes]] = field(default_factory=dict, repr=False)
     replies: dict[str, tuple[bytes, dict[str, str]]] = field(default_factory=dict, repr=False)
     """Body and headers per resource name (and ``scan.json`` source), built once per
     snapshot by the handlers."""
@@ -138,7 +150,18 @@ class Robot:
         self._camera_error = "no frame yet"
         self.idle_period_s = 1.0 / 30.0
         """How often laser-only snapshots are taken while the camera is down."""
+        self.demand = Demand()
+        """Who asks for frames; the loop sleeps while nobody does."""
+        self.capturing = False
+        """Whether the loop is taking snapshots now (someone asks)."""
+        self._stale_seq = 0
+        """Snapshots up to this one were taken before the loop last slept: not served."""
         self._frame_times: list[float] = []
+        self._last_rate = 0.0
+        self._laser_now: tuple[LaserData | None, float | None, str | None] = (None, None, None)
+        """The primary laser's latest read: scan, its stamp, error (capture or idle)."""
+        self._image_views: dict[View, tuple[npt.NDArray[np.uint8], asyncio.Future[bytes]]] = {}
+        """The last encode of each image-only view, with the image it was made from."""
 
     # -- life cycle ---------------------------------------------------------------------
     async def start(self) -> None:
@@ -183,16 +206,20 @@ class Robot:
             return dict(self.counters)
 
     def frame_rate(self) -> float:
-        """Snapshots per second over the last few seconds."""
+        """Snapshots per second over the last few seconds of capture (idle: the last run's)."""
         times = self._frame_times
         if len(times) < 2 or times[-1] == times[0]:
-            return 0.0
+            return self._last_rate
         return (len(times) - 1) / (times[-1] - times[0])
 
     # -- the frame loop -----------------------------------------------------------------
     async def _frame_loop(self) -> None:
         loop = asyncio.get_running_loop()
         while not self._stopped:
+            if not self.demand.wanted():
+                await self._idle(loop)
+                continue
+            self.capturing = True
             try:
                 snapshot = await loop.run_in_executor(self._capture_pool, self._capture)
             except RuntimeError:
@@ -205,6 +232,25 @@ class Robot:
                 await asyncio.sleep(0.1)
                 continue
             self._publish(snapshot)
+
+    async def _idle(self, loop: asyncio.AbstractEventLoop) -> None:
+        """Nobody asks: no frames until someone does; the laser is read at its own rate."""
+        self.capturing = False
+        self._stale_seq = self._seq
+        self._last_rate = self.frame_rate()
+        self._frame_times.clear()
+        self.count("idle_periods")
+        log.debug("nobody asks for frames: capture sleeps")
+        source = self.laser.primary
+        while not self._stopped and not self.demand.wanted():
+            if source is not None:
+                try:
+                    await loop.run_in_executor(self._capture_pool, self._read_primary)
+                except RuntimeError:
+                    if self._stopped:  # the pool shut down under us
+                        return
+                    raise
+            await self.demand.sleep(source.period_s if source is not None else None)
 
     def _publish(self, snapshot: Snapshot) -> None:
         self.latest = snapshot
@@ -220,12 +266,9 @@ class Robot:
         started = time.monotonic()
         frame: StereoFrame | None = None
         camera_error: str | None = None
-        jpeg: bytes | None = None
         if started >= self._camera_retry_at:
             try:
                 frame = self.camera.read()
-                jpeg = images.encode_jpeg(frame.image, self.jpeg_quality)
-                self.count("jpeg_encodes")
                 self._camera_failures = 0
             except Exception as err:  # any backend failure: retry with back-off
                 frame = None
@@ -266,7 +309,6 @@ class Robot:
             taken=frame.stamp if frame is not None else started,
             tick_count_ms=self.tick_count_ms(),
             frame=frame,
-            stereo_jpeg=jpeg,
             laser=laser,
             laser_age_ms=age,
             laser_stale=age is None or age > self.laser_max_age_ms,
@@ -278,18 +320,23 @@ class Robot:
         )
 
     def _read_primary(self) -> tuple[LaserData | None, float | None, str | None]:
+        """The primary laser's scan, its age (ms) and error now (worker thread)."""
         source = self.laser.primary
         if source is None:
             return None, None, None
+        self.count("laser_reads")
         try:
             reading = source.read()
         except Exception as err:  # any backend failure: this snapshot has no laser
             self.count("laser_errors")
             if not isinstance(err, DeviceError | OSError):
                 log.exception("laser %s failed", source.name)
-            return None, None, f"laser {source.name} failed: {err}"
+            self._laser_now = (None, None, f"laser {source.name} failed: {err}")
+            return self._laser_now
         if reading is None:
-            return None, None, f"no laser scan yet from {source.name}"
+            self._laser_now = (None, None, f"no laser scan yet from {source.name}")
+            return self._laser_now
+        self._laser_now = (reading.laser, reading.stamp, None)
         return reading.laser, max(0.0, (time.monotonic() - reading.stamp) * 1000.0), None
 
     def _next_seq(self) -> int:
@@ -300,13 +347,18 @@ class Robot:
     async def wait_snapshot(
         self, after_seq: int | None = None, newer_than: float | None = None, timeout: float = 5.0
     ) -> Snapshot:
-        """The latest snapshot, or the first one after ``after_seq`` / taken after a time."""
+        """The latest snapshot, or the first one after ``after_seq`` / taken after a time.
+
+        Asking keeps the loop capturing; after it slept, the first snapshot taken since is
+        awaited (a fresh frame, not the one from before the sleep).
+        """
+        self.demand.ask()
         deadline = time.monotonic() + timeout
         while True:
             latest = self.latest
-            if latest is not None and (after_seq is None or latest.seq > after_seq) and (
-                newer_than is None or latest.taken >= newer_than
-            ):
+            if latest is not None and latest.seq > self._stale_seq and (
+                after_seq is None or latest.seq > after_seq
+            ) and (newer_than is None or latest.taken >= newer_than):
                 return latest
             if self._stopped or self._next is None:
                 raise RobotStoppedError()
@@ -314,7 +366,8 @@ class Robot:
             if remaining <= 0:
                 raise UnavailableError(f"no new frame within {timeout:g} s")
             try:
-                await asyncio.wait_for(asyncio.shield(self._next), remaining)
+                with self.demand.waiting():
+                    await asyncio.wait_for(asyncio.shield(self._next), remaining)
             except TimeoutError:
                 continue
 
@@ -340,16 +393,19 @@ class Robot:
         return await self.wait_snapshot(newer_than=done, timeout=self.move_timeout_s)
 
     async def view_jpeg(self, snapshot: Snapshot, view: View) -> bytes:
-        """JPEG bytes of one view of ``snapshot``, encoded at most once per snapshot."""
-        if view == "stereo":
-            if snapshot.stereo_jpeg is None:
-                raise UnavailableError(f"camera unavailable: {snapshot.camera_error or 'no frame'}")
-            return snapshot.stereo_jpeg
+        """JPEG bytes of one view of ``snapshot``, encoded when first asked for, then shared.
+
+        An image-only view of the same image as the previous encode reuses its JPEG.
+        """
         future = snapshot._views.get(view)
         if future is None:
             self._check_view(snapshot, view)
-            loop = asyncio.get_running_loop()
-            future = loop.run_in_executor(self._work_pool, self._render_view, snapshot, view)
+            future = self._reused_view(snapshot, view)
+            if future is None:
+                loop = asyncio.get_running_loop()
+                future = loop.run_in_executor(self._work_pool, self._render_view, snapshot, view)
+                if view in IMAGE_VIEWS and snapshot.frame is not None:
+                    self._image_views[view] = (snapshot.frame.image, future)
             snapshot._views[view] = future
         try:
             return await asyncio.shield(future)
@@ -358,9 +414,18 @@ class Robot:
                 raise RobotStoppedError() from None
             raise
 
+    def _reused_view(self, snapshot: Snapshot, view: View) -> asyncio.Future[bytes] | None:
+        previous = self._image_views.get(view)
+        if previous is None or snapshot.frame is None or previous[0] is not snapshot.frame.image:
+            return None
+        if previous[1].cancelled():
+            return None
+        self.count("jpeg_reuses")
+        return previous[1]
+
     @staticmethod
     def _check_view(snapshot: Snapshot, view: View) -> None:
-        if view in ("left", "laserimg") and snapshot.frame is None:
+        if view in ("stereo", "left", "laserimg") and snapshot.frame is None:
             raise UnavailableError(f"camera unavailable: {snapshot.camera_error or 'no frame'}")
         if view in ("laser", "laserimg") and snapshot.laser is None:
             raise UnavailableError(snapshot.laser_error or "no laser scan yet")
@@ -368,7 +433,9 @@ class Robot:
     def _render_view(self, snapshot: Snapshot, view: View) -> bytes:
         image: npt.NDArray[np.uint8]
         frame, laser = snapshot.frame, snapshot.laser
-        if view == "left" and frame is not None:
+        if view == "stereo" and frame is not None:
+            image = frame.image
+        elif view == "left" and frame is not None:
             image = images.split_eyes(frame.image)[0]
         elif view == "laser" and laser is not None:
             height = frame.image.shape[0] if frame is not None else 480
@@ -378,8 +445,9 @@ class Robot:
             image = images.laserimg(frame.image, laser)
         else:  # pragma: no cover - _check_view guards every case
             raise UnavailableError(f"view {view} unavailable")
-        self.count(f"jpeg_encodes_{view}")
-        return images.encode_jpeg(image, self.jpeg_quality)
+        jpeg = images.encode_jpeg(image, self.jpeg_quality)
+        self.count(ENCODE_COUNTERS[view])
+        return jpeg
 
     def status(self) -> dict[str, Any]:
         """The robot's part of ``/status.json``."""
@@ -391,6 +459,7 @@ class Robot:
         return {
             "tick_count_ms": self.tick_count_ms(),
             "frame_rate_hz": round(self.frame_rate(), 2),
+            "capturing": self.capturing,
             "sources": {
                 "camera": self.camera.name,
                 "laser": laser_source.name if laser_source is not None else None,
@@ -398,14 +467,31 @@ class Robot:
                 "drive": self.drive.name,
             },
             "camera_error": snap.camera_error if snap else None,
-            "laser": {
-                "age_ms": None if snap is None or snap.laser_age_ms is None
-                else round(snap.laser_age_ms, 1),
-                "stale": snap.laser_stale if snap else True,
-                "error": snap.laser_error if snap else None,
-                "min_mm": snap.laser.min_mm if snap and snap.laser else None,
-                "device": stats,
-            },
+            "camera": {"device": self.camera.stats()},
+            "laser": {**self._laser_status(snap), "device": stats},
             "odometry": snap.odometry().to_dict() if snap else None,
             "counters": self.counter_values(),
+        }
+
+    def _laser_status(self, snap: Snapshot | None) -> dict[str, Any]:
+        """The laser of the replies now: the primary's latest read (read while idle too)
+        where it is the replies' laser, else the latest snapshot's, aged to now."""
+        now = time.monotonic()
+        laser: LaserData | None
+        age: float | None
+        if self.laser.mode in ("primary", "both") and self.laser.primary is not None:
+            laser, stamp, error = self._laser_now
+            age = None if stamp is None else max(0.0, (now - stamp) * 1000.0)
+        elif snap is not None:
+            laser, error = snap.laser, snap.laser_error
+            age = None if snap.laser_age_ms is None else (
+                snap.laser_age_ms + max(0.0, now - snap.taken) * 1000.0
+            )
+        else:
+            laser, age, error = None, None, None
+        return {
+            "age_ms": None if age is None else round(age, 1),
+            "stale": age is None or age > self.laser_max_age_ms,
+            "error": error,
+            "min_mm": laser.min_mm if laser is not None else None,
         }

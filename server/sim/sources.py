@@ -2,7 +2,10 @@
 
 ``open_sim`` builds a :class:`SimRig`: one :class:`SimRobot` and the three sources. The
 camera paces ``read`` to its frame rate (so the server's frame loop runs at the camera's
-rate, as with a real camera); ``capture`` renders at once.
+rate, as with a real camera); ``capture`` takes a frame at once. The world stands still, so
+the camera renders only when the robot's pose changed, or after ``refresh_s`` (a real
+sensor's noise would change the image by then); otherwise the last image is given again,
+stamped now.
 """
 
 from __future__ import annotations
@@ -12,14 +15,17 @@ import time
 from dataclasses import dataclass, replace
 from pathlib import Path
 from types import TracebackType
-from typing import Self
+from typing import Any, Self
+
+import numpy as np
+import numpy.typing as npt
 
 from protocol.resources import Move
 from server.errors import DeviceError
 from server.sim.laser import LaserSpec
 from server.sim.render import CameraSpec
 from server.sim.robot import RobotSpec, SimRobot
-from server.sim.scene import DEFAULT_SCENE, Scene, load_scene
+from server.sim.scene import DEFAULT_SCENE, Pose, Scene, load_scene
 from server.sources.base import (
     CameraModel,
     CameraSource,
@@ -32,6 +38,8 @@ from server.sources.base import (
 )
 
 DEFAULT_FPS = 30.0
+DEFAULT_REFRESH_S = 1.0
+"""A standing robot's view is rendered again after this long."""
 
 
 class _Closable:
@@ -55,17 +63,30 @@ class SimCamera(_Closable, CameraSource):
         The robot whose pose the camera sees from.
     fps
         ``read`` returns at most this many frames per second; ``None`` or 0 means unpaced.
+    refresh_s
+        An unchanged pose gives the last image again for at most this long; 0 renders
+        every frame.
     """
 
     name = "sim"
 
-    def __init__(self, robot: SimRobot, fps: float | None = DEFAULT_FPS) -> None:
+    def __init__(
+        self, robot: SimRobot, fps: float | None = DEFAULT_FPS, refresh_s: float = DEFAULT_REFRESH_S
+    ) -> None:
         if fps is not None and fps < 0:
             raise ValueError(f"fps must not be negative, got {fps}")
+        if refresh_s < 0:
+            raise ValueError(f"refresh_s must not be negative, got {refresh_s}")
         self.robot = robot
         self.period_s = 1.0 / fps if fps else 0.0
+        self.refresh_s = refresh_s
         self._next = time.monotonic()
         self._pace_lock = threading.Lock()
+        self._render_lock = threading.Lock()
+        self._last: tuple[Pose, float, npt.NDArray[np.uint8]] | None = None
+        """The last render: pose, when, image (read-only, shared by the frames)."""
+        self.renders = 0
+        self.reuses = 0
 
     @property
     def model(self) -> CameraModel:
@@ -73,10 +94,25 @@ class SimCamera(_Closable, CameraSource):
         return self.robot.camera_model
 
     def capture(self) -> StereoFrame:
-        """Render the frame now, without pacing."""
+        """The frame now, without pacing: rendered anew only if the pose changed (or the
+        last render is ``refresh_s`` old), else the last image again."""
         self._check_open("camera")
-        stamp = time.monotonic()
-        return StereoFrame(image=self.robot.render_stereo(), stamp=stamp)
+        stamp = time.monotonic()  # before the pose is read: a step after it is not in view
+        pose = self.robot.true_pose
+        with self._render_lock:
+            last = self._last
+            if last is not None and last[0] == pose and stamp - last[1] < self.refresh_s:
+                self.reuses += 1
+                return StereoFrame(image=last[2], stamp=stamp)
+            image = self.robot.renderer.render(pose)
+            image.flags.writeable = False
+            self._last = (pose, stamp, image)
+            self.renders += 1
+        return StereoFrame(image=image, stamp=stamp)
+
+    def stats(self) -> dict[str, Any]:
+        """Renders and reused images so far."""
+        return {"renders": self.renders, "reuses": self.reuses}
 
     def read(self) -> StereoFrame:
         """Wait for the next frame time, then capture."""

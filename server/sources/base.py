@@ -10,7 +10,7 @@ from __future__ import annotations
 import abc
 from dataclasses import dataclass
 from types import TracebackType
-from typing import Self
+from typing import Any, Self
 
 import numpy as np
 import numpy.typing as npt
@@ -80,11 +80,19 @@ class Source(abc.ABC):  # noqa: B024 - a life cycle, not an interface of its own
 
 
 class CameraSource(Source):
-    """A stereo camera. ``read`` blocks until the next frame; raises ``DeviceError``."""
+    """A stereo camera. ``read`` blocks until the next frame; raises ``DeviceError``.
+
+    ``read`` may return the same image object again when nothing in view changed: the robot
+    then reuses that image's JPEG.
+    """
 
     @abc.abstractmethod
     def read(self) -> StereoFrame:
         """Capture the next side-by-side frame."""
+
+    def stats(self) -> dict[str, Any]:
+        """The camera's own counters for ``/status.json`` (none by default)."""
+        return {}
 
     @property
     def model(self) -> CameraModel | None:
@@ -94,6 +102,10 @@ class CameraSource(Source):
 
 class LaserSource(Source):
     """A planar range sensor in the Morduc form (181 one-degree bearings, mm)."""
+
+    period_s: float = 0.1
+    """How often the sensor has a new scan (the LMS200 at 38,400 baud: about 10 a
+    second); the robot reads it this often while no one asks for frames."""
 
     @abc.abstractmethod
     def read(self) -> LaserReading | None:

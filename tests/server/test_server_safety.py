@@ -26,7 +26,7 @@ Client = TestClient[Any, web.Application]
 
 def snapshot(samples: list[int], collisions: int = 0, stale: bool = False) -> Snapshot:
     return Snapshot(
-        seq=1, taken=0.0, tick_count_ms=0, frame=None, stereo_jpeg=None,
+        seq=1, taken=0.0, tick_count_ms=0, frame=None,
         laser=LaserData(tuple(samples)), laser_age_ms=10.0, laser_stale=stale,
         stereo_scan=None, stereo_laser=None, drive=DriveState(0.0, 0.0, 0.0, collisions),
     )

@@ -131,3 +131,35 @@ def test_steps_and_sensor_reads_from_two_threads() -> None:
         state = rig.drive.state()
         assert -180.0 < state.theta_deg <= 180.0
         assert state.theta_deg == pytest.approx(-60.0, abs=0.5)
+
+
+def test_a_standing_robot_is_not_rendered_again_a_moved_one_is() -> None:
+    with open_sim("lab", fps=None, width=160, height=120) as rig:
+        first = rig.camera.capture()
+        again = rig.camera.capture()
+        assert again.image is first.image and again.stamp > first.stamp
+        assert rig.camera.stats() == {"renders": 1, "reuses": 1}
+        with pytest.raises(ValueError, match="read-only"):
+            first.image[0, 0, 0] = 1  # shared by every frame of this pose: never written
+        rig.drive.step(Move.LEFT)
+        turned = rig.camera.capture()
+        assert turned.image is not first.image
+        assert not np.array_equal(turned.image, first.image)
+        assert rig.camera.stats()["renders"] == 2
+
+
+def test_a_standing_robot_is_rendered_again_after_refresh_s() -> None:
+    with open_sim("lab", fps=None, width=160, height=120) as rig:
+        rig.camera.refresh_s = 0.05
+        first = rig.camera.capture()
+        time.sleep(0.06)
+        later = rig.camera.capture()
+        assert later.image is not first.image
+        np.testing.assert_array_equal(later.image, first.image)  # the world stood still
+        rig.camera.refresh_s = 0.0
+        assert rig.camera.capture().image is not rig.camera.capture().image
+
+
+def test_negative_refresh_is_refused() -> None:
+    with open_sim("empty", fps=None) as rig, pytest.raises(ValueError, match="refresh_s"):
+        type(rig.camera)(rig.robot, refresh_s=-1.0)
