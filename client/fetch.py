@@ -106,7 +106,7 @@ def drive_plan(
 
 
 def thesis_request(resource: Resource, host: str, token: str | None = None) -> bytes:
-    """The client's request exactly as the thesis prints it (PROTOCOL.md section 2), with
+    """The client's request exactly as the thesis prints it (docs/protocol.md section 2), with
     the move token on a move when one is given."""
     path = build_resource(resource)
     lines = [f"GET {path} HTTP/1.1", f"Host: {host}", f"User-agent: {USER_AGENT}"]
