@@ -755,6 +755,7 @@ class StreamReader:
         self.max_length = max_length
         self._min_length = 2 if address & 0x80 else 1
         self._buffer = bytearray()
+        self._buffer_offset = 0
         self.garbage_bytes = 0
         self.bad_length = 0
         self.bad_crc = 0
@@ -767,9 +768,15 @@ class StreamReader:
         """Bytes held back waiting for the rest of a frame."""
         return len(self._buffer)
 
+    @property
+    def fed(self) -> int:
+        """Bytes fed so far, over the reader's whole life (the stream offset of the next)."""
+        return self._buffer_offset + len(self._buffer)
+
     def reset(self) -> None:
         """Forget buffered bytes (after a port is reopened); counters are kept."""
         self.garbage_bytes += len(self._buffer)
+        self._buffer_offset += len(self._buffer)
         self._buffer.clear()
 
     def stats(self) -> dict[str, int]:
@@ -783,26 +790,38 @@ class StreamReader:
             "naks": self.naks,
         }
 
-    def _skip(self, buf: bytearray, start: int, end: int, events: list[Event]) -> None:
+    def _skip(
+        self, buf: bytearray, start: int, end: int, events: list[tuple[Event, int]]
+    ) -> None:
         if buf.find(ACK, start, end) < 0 and buf.find(NAK, start, end) < 0:
             self.garbage_bytes += end - start
             return
+        base = self._buffer_offset
         for index in range(start, end):
             byte = buf[index]
             if byte == ACK:
                 self.acks += 1
-                events.append(ACKNOWLEDGED)
+                events.append((ACKNOWLEDGED, base + index))
             elif byte == NAK:
                 self.naks += 1
-                events.append(NOT_ACKNOWLEDGED)
+                events.append((NOT_ACKNOWLEDGED, base + index))
             else:
                 self.garbage_bytes += 1
 
     def feed(self, data: bytes | bytearray | memoryview) -> list[Event]:
         """Add bytes from the line; return the events they complete."""
+        return [event for event, _ in self.feed_located(data)]
+
+    def feed_located(self, data: bytes | bytearray | memoryview) -> list[tuple[Event, int]]:
+        """Like :meth:`feed`, each event with the stream offset of its first byte.
+
+        Offsets count every byte fed since the reader was made (see :attr:`fed`), so a
+        caller that notes when each chunk arrived knows when each telegram began.
+        """
         buf = self._buffer
         buf += data
-        events: list[Event] = []
+        base = self._buffer_offset
+        events: list[tuple[Event, int]] = []
         size = len(buf)
         pos = 0
         address = self.address
@@ -843,11 +862,12 @@ class StreamReader:
                 self.garbage_bytes += 1
                 pos += 1
                 continue
-            events.append(Telegram._from_body(body, address, length))
+            events.append((Telegram._from_body(body, address, length), base + pos))
             self.telegrams += 1
             pos = body_end + CRC_SIZE
         if pos:
             del buf[:pos]
+            self._buffer_offset += pos
         return events
 
 

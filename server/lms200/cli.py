@@ -14,18 +14,19 @@ from __future__ import annotations
 import argparse
 import json
 import logging
+import math
 import signal
 import sys
 import threading
 from collections.abc import Sequence
 from types import FrameType
 
-from protocol.headers import build_data_header
+from protocol.headers import BEYOND_MAX, NO_RETURN, NO_RETURN_CODES, build_data_header
 from protocol.lms200 import BAUD_MODES, OperatingMode, Units
 from server.cliargs import EXIT_USAGE, OneLineParser, fraction, seconds
 from server.errors import DeviceError, DeviceTimeoutError, SourceSpecError
 from server.lms200.driver import LMS200Config, LMS200Driver, LMS200PortError
-from server.lms200.emulator import Faults, LMS200Emulator, ScanProvider, room_scan
+from server.lms200.emulator import DAZZLE, Faults, LMS200Emulator, ScanProvider, room_scan
 
 logger = logging.getLogger(__name__)
 
@@ -41,6 +42,28 @@ def _baud(text: str) -> int:
         raise argparse.ArgumentTypeError(f"{text!r} is not one of {sorted(BAUD_MODES)}") from None
     if value not in BAUD_MODES:
         raise argparse.ArgumentTypeError(f"{value} is not one of {sorted(BAUD_MODES)}")
+    return value
+
+
+def _milliseconds(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a number of milliseconds: {text!r}") from None
+    if not (math.isfinite(value) and value >= 0):
+        raise argparse.ArgumentTypeError(f"must be a number of milliseconds >= 0, got {text!r}")
+    return value
+
+
+def _error_code(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        value = -1
+    if value not in NO_RETURN_CODES:
+        raise argparse.ArgumentTypeError(
+            f"{text!r} is not an LMS200 no-return code ({BEYOND_MAX}..{NO_RETURN})"
+        )
     return value
 
 
@@ -68,6 +91,26 @@ def _parser() -> argparse.ArgumentParser:
     emulate.add_argument("--disconnect-for", type=seconds, default=1.0, metavar="S")
     emulate.add_argument("--power-cycle-on-return", action="store_true")
     emulate.add_argument("--seed", type=int, default=0)
+    emulate.add_argument(
+        "--delay-ms",
+        type=_milliseconds,
+        default=0.0,
+        metavar="MS",
+        help="time between a scan's measurement and its first byte on the line",
+    )
+    emulate.add_argument(
+        "--error-rate",
+        type=fraction,
+        default=0.0,
+        help="share of measured values replaced by --error-code (1: every value)",
+    )
+    emulate.add_argument(
+        "--error-code",
+        type=_error_code,
+        default=DAZZLE,
+        metavar="CODE",
+        help=f"the no-return code injected ({BEYOND_MAX}..{NO_RETURN}; {DAZZLE}: dazzle)",
+    )
 
     probe = commands.add_parser("probe", help="print a scanner's status and one scan")
     probe.add_argument("url", help="serial URL: /dev/ttyUSB0, socket://host:port, a pty path")
@@ -106,6 +149,9 @@ def _emulate(args: argparse.Namespace) -> int:
         disconnect_every_s=args.disconnect_every,
         disconnect_for_s=args.disconnect_for,
         seed=args.seed,
+        delay_ms=args.delay_ms,
+        error_rate=args.error_rate,
+        error_code=args.error_code,
     )
     emulator = LMS200Emulator(
         scan_provider(args.scene),

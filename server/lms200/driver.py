@@ -14,6 +14,7 @@ import contextlib
 import logging
 import threading
 import time
+from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 from types import TracebackType
@@ -219,6 +220,9 @@ class LMS200Driver:
         self._closed = False
         self._fail_fast = False
         self._last_telegram = -1e9
+        self._reading_port: Any = None
+        self._arrivals: deque[tuple[int, float]] = deque(maxlen=4096)
+        """(stream offset after a chunk, when it was read), for the scans' stamps."""
 
     # --- life cycle ----------------------------------------------------------------------
 
@@ -403,7 +407,6 @@ class LMS200Driver:
                     ) from err
                 self._port = port
                 self._port_baud = baud
-                self._reader.reset()
                 self._lost.clear()
         finally:
             self._hold = False
@@ -452,18 +455,24 @@ class LMS200Driver:
                 port = self._port
                 if self._hold or port is None:
                     continue
+                if port is not self._reading_port:
+                    # Only this thread touches the stream reader: a new port starts afresh.
+                    self._reading_port = port
+                    self._reader.reset()
+                    self._arrivals.clear()
                 try:
                     data = port.read(port.in_waiting or 1)
                 except (serial.SerialException, OSError, TypeError, AttributeError) as err:
                     self._port_lost(err)
                     continue
             if data:
-                self._dispatch(data)
+                self._dispatch(data, time.monotonic())
 
-    def _dispatch(self, data: bytes) -> None:
+    def _dispatch(self, data: bytes, arrived: float) -> None:
         reader = self._reader
         rejected = reader.bad_crc + reader.bad_length
-        events = reader.feed(data)
+        events = reader.feed_located(data)
+        self._arrivals.append((reader.fed, arrived))
         if reader.bad_crc + reader.bad_length > rejected:
             with self._cond:
                 pending = self._pending
@@ -472,11 +481,11 @@ class LMS200Driver:
                 if pending is not None and pending.acked and pending.expect == Reply.VALUES:
                     pending.damaged = True
                     self._cond.notify_all()
-        for event in events:
+        for event, start in events:
             if isinstance(event, Telegram):
-                self._last_telegram = time.monotonic()
+                self._last_telegram = arrived
                 if event.command == Reply.VALUES:
-                    self._on_values(event)
+                    self._on_values(event, self._began_at(start))
                 with self._cond:
                     pending = self._pending
                     if (
@@ -497,7 +506,24 @@ class LMS200Driver:
                         self._pending.nak = True
                         self._cond.notify_all()
 
-    def _on_values(self, telegram: Telegram) -> None:
+    def _began_at(self, start: int) -> float:
+        """When the telegram whose first byte is at stream offset ``start`` began to arrive.
+
+        Each chunk read at time ``t`` and ending at offset ``end`` says the telegram began
+        no later than ``t`` less the line time of its bytes up to ``end``; the earliest of
+        these bounds is the estimate. Chunks before the telegram are forgotten.
+        """
+        arrivals = self._arrivals
+        while arrivals and arrivals[0][0] <= start:
+            arrivals.popleft()
+        baud = self._port_baud
+        began = min(
+            (arrived - wire_time_s(end - start, baud) for end, arrived in arrivals),
+            default=time.monotonic(),
+        )
+        return began
+
+    def _on_values(self, telegram: Telegram, measured: float) -> None:
         try:
             values = MeasuredValues.from_telegram(telegram)
             laser = values.to_laser_data(self._variant)
@@ -506,7 +532,7 @@ class LMS200Driver:
             self._counters.last_error = f"unreadable scan: {err}"
             logger.debug("LMS200 scan dropped: %s", err)
             return
-        reading = LaserReading(laser, time.monotonic())
+        reading = LaserReading(laser, measured)
         with self._cond:
             self._latest = reading
             self._latest_values = values

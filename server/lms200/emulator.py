@@ -28,7 +28,7 @@ from types import TracebackType
 from typing import Self
 
 from protocol.errors import TelegramError
-from protocol.headers import LASER_SAMPLES, LaserData
+from protocol.headers import LASER_SAMPLES, NO_RETURN_CODES, LaserData
 from protocol.lms200 import (
     ACK,
     BAUD_MODES,
@@ -56,6 +56,8 @@ from protocol.lms200 import (
 logger = logging.getLogger(__name__)
 
 ScanProvider = Callable[[], LaserData]
+DAZZLE = 8190
+"""The LMS200's code for a value it could not measure because it was dazzled."""
 _BAUD_BY_MODE = {mode: baud for baud, mode in BAUD_MODES.items()}
 _TERMIOS_RATES = {
     getattr(termios, f"B{rate}"): rate for rate in BAUD_MODES if hasattr(termios, f"B{rate}")
@@ -89,6 +91,12 @@ class Faults:
     chance its CRC is damaged; ``drop_rate``: chance one of its bytes is lost;
     ``disconnect_every_s``/``disconnect_for_s``: the device vanishes (the pty and its link
     are removed) for a while, then returns at the same path. ``seed`` makes runs repeatable.
+
+    Faults of the scan itself: ``delay_ms``, the time between a scan's measurement and its
+    first byte on the line (a slow device or a buffering adapter; replies to other commands
+    are not delayed, and a delay beyond the poll reply timeout makes polls time out);
+    ``error_rate``, the chance each measured value is replaced by ``error_code`` (one of the
+    no-return codes 8183..8191, default 8190, dazzle): 1.0 replaces every value.
     """
 
     garbage_rate: float = 0.0
@@ -97,16 +105,33 @@ class Faults:
     disconnect_every_s: float | None = None
     disconnect_for_s: float = 1.0
     seed: int = 0
+    delay_ms: float = 0.0
+    error_rate: float = 0.0
+    error_code: int = DAZZLE
 
     def __post_init__(self) -> None:
-        for name in ("garbage_rate", "corrupt_rate", "drop_rate"):
+        for name in ("garbage_rate", "corrupt_rate", "drop_rate", "error_rate"):
             value = getattr(self, name)
             if not 0.0 <= value <= 1.0:
                 raise ValueError(f"{name} must be within 0..1, got {value!r}")
+        if not (math.isfinite(self.delay_ms) and self.delay_ms >= 0):
+            raise ValueError(f"delay_ms must be a finite number >= 0, got {self.delay_ms!r}")
+        if self.error_code not in NO_RETURN_CODES:
+            raise ValueError(
+                f"error_code must be one of the LMS200 codes {NO_RETURN_CODES.start}.."
+                f"{NO_RETURN_CODES.stop - 1}, got {self.error_code!r}"
+            )
         if self.disconnect_every_s is not None and self.disconnect_every_s <= 0:
             raise ValueError(f"disconnect_every_s must be positive, got {self.disconnect_every_s}")
         if self.disconnect_for_s < 0:
             raise ValueError(f"disconnect_for_s must be >= 0, got {self.disconnect_for_s}")
+
+
+@dataclass(frozen=True, slots=True)
+class _Until:
+    """In the output queue: the line stays idle until ``at`` (``time.monotonic()``)."""
+
+    at: float
 
 
 class LMS200Emulator:
@@ -145,7 +170,7 @@ class LMS200Emulator:
         self._variant = variant or Variant()
         self._random = random.Random(self.faults.seed)
         self._reader = StreamReader(address=HOST_ADDRESS)
-        self._out: deque[bytes | Callable[[], None]] = deque()
+        self._out: deque[bytes | Callable[[], None] | _Until] = deque()
         self._line_busy_until = 0.0
         self._next_scan = 0.0
         self._master: int | None = None
@@ -172,6 +197,8 @@ class LMS200Emulator:
                 "corrupted",
                 "dropped",
                 "disconnects",
+                "delayed_scans",
+                "error_values",
             ),
             0,
         )
@@ -343,6 +370,8 @@ class LMS200Emulator:
             self._disconnect_now(faults.disconnect_for_s)
 
     def _wait_s(self, now: float) -> float:
+        if self._out and isinstance(self._out[0], _Until):
+            return max(0.0005, self._out[0].at - now)
         if self._out:
             return max(0.0005, self._line_busy_until - now - _PACING_QUANTUM_S)
         if self._mode is OperatingMode.CONTINUOUS:
@@ -441,10 +470,27 @@ class LMS200Emulator:
         )
 
     def _send_scan(self) -> None:
-        laser = self.scan_provider()
+        laser = self._with_errors(self.scan_provider())
         values = MeasuredValues.from_laser_data(laser, self._variant, self.units)
         self._counters["scans_out"] += 1
+        if self.faults.delay_ms > 0:
+            self._counters["delayed_scans"] += 1
+            self._out.append(_Until(time.monotonic() + self.faults.delay_ms / 1000.0))
         self._send(values.to_telegram())
+
+    def _with_errors(self, laser: LaserData) -> LaserData:
+        """``laser`` with each value replaced by the error code at ``error_rate``."""
+        rate, code = self.faults.error_rate, self.faults.error_code
+        if rate <= 0:
+            return laser
+        rng = self._random
+        samples = tuple(
+            code if rate >= 1 or rng.random() < rate else sample for sample in laser.samples
+        )
+        self._counters["error_values"] += sum(
+            1 for new, old in zip(samples, laser.samples, strict=True) if new != old
+        )
+        return LaserData(samples)
 
     def _send(self, telegram: Telegram) -> None:
         frame = bytearray(telegram.build())
@@ -469,6 +515,12 @@ class LMS200Emulator:
         self._line_busy_until = max(self._line_busy_until, now)
         while self._out:
             head = self._out[0]
+            if isinstance(head, _Until):
+                if now < head.at:
+                    return
+                self._out.popleft()
+                self._line_busy_until = max(self._line_busy_until, now)
+                continue
             if callable(head):
                 if now < self._line_busy_until - _PACING_QUANTUM_S:
                     return
