@@ -17,6 +17,7 @@ from typing import Any
 from client.config import EXIT_USAGE, ClientConfig, UsageError, load_config
 from client.decode import resource_arg
 from client.fusion import FusionOptions
+from client.pipeline import MAX_FRAME_PIXELS
 from client.record import run_record
 from client.replay import run_replay
 from client.run import IMAGE_SERVICES, run_live
@@ -39,6 +40,19 @@ def _command(name: str, func: Command) -> Callable[[argparse.Namespace], int]:
     return handler
 
 
+def with_default(text: str, value: object) -> str:
+    """``text (default X)``, or ``text (...; default X)`` when it ends in parentheses."""
+    if text.endswith(")"):
+        return f"{text[:-1]}; default {value})"
+    return f"{text} (default {value})"
+
+
+def _default(name: str) -> str:
+    """`` (default X)`` for a help text, from the one place the default is set."""
+    value = ClientConfig.model_fields[name].default
+    return with_default("", getattr(value, "value", value))
+
+
 def _add_common(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--out", type=Path, metavar="DIR", help="output directory")
     parser.add_argument(
@@ -48,7 +62,8 @@ def _add_common(parser: argparse.ArgumentParser) -> None:
         "--max-errors",
         type=int,
         metavar="N",
-        help="malformed replies tolerated before giving up (default 10)",
+        help="bad replies (malformed, or refused with a 4xx/5xx) tolerated before giving up"
+        + _default("max_errors"),
     )
 
 
@@ -59,14 +74,27 @@ def _add_fetching(parser: argparse.ArgumentParser, services: Sequence[Service]) 
     parser.add_argument(
         "--service",
         choices=[s.value for s in services],
-        help="the service to request (default datilaserandimg)",
+        help="the service to request" + _default("service"),
     )
     moves = parser.add_mutually_exclusive_group()
-    moves.add_argument("--moves", metavar="fow,fow,lft,...", help="one move per frame")
-    moves.add_argument("--moves-file", type=Path, metavar="F", help="a file of moves")
+    moves.add_argument(
+        "--moves",
+        metavar="fow,fow,lft,...",
+        help="one move per frame: fow, bak, lft, rgh, or none for a still frame",
+    )
+    moves.add_argument(
+        "--moves-file", type=Path, metavar="F", help="a file of moves (# starts a comment)"
+    )
     length = parser.add_mutually_exclusive_group()
-    length.add_argument("--frames", type=int, metavar="N", help="frames to fetch")
-    length.add_argument("--duration", type=float, metavar="S", help="seconds to run")
+    length.add_argument(
+        "--frames",
+        type=int,
+        metavar="N",
+        help="frames to fetch (default: one per move, else until Ctrl-C)",
+    )
+    length.add_argument(
+        "--duration", type=float, metavar="S", help="seconds to run (default: until done)"
+    )
     parser.add_argument(
         "--rate",
         type=float,
@@ -74,9 +102,24 @@ def _add_fetching(parser: argparse.ArgumentParser, services: Sequence[Service]) 
         help="at most HZ requests a second (default: the server's frame rate, seen from its "
         "TickCount steps, and moves at most 8 a second)",
     )
-    parser.add_argument("--retries", type=int, metavar="N", help="retries of a connection error")
-    parser.add_argument("--backoff", type=float, metavar="S", help="first retry delay, doubling")
-    parser.add_argument("--timeout", type=float, metavar="S", help="seconds to wait for a reply")
+    parser.add_argument(
+        "--retries",
+        type=int,
+        metavar="N",
+        help="retries of a connection error or a 429/503" + _default("retries"),
+    )
+    parser.add_argument(
+        "--backoff",
+        type=float,
+        metavar="S",
+        help="first retry delay in seconds, doubling; a Retry-After wins" + _default("backoff"),
+    )
+    parser.add_argument(
+        "--timeout",
+        type=float,
+        metavar="S",
+        help="seconds to wait for a reply" + _default("timeout"),
+    )
     parser.add_argument(
         "--token",
         metavar="TOKEN",
@@ -92,8 +135,21 @@ def _metavar(name: str, annotation: Any) -> str:
 
 
 def _add_fusion(parser: argparse.ArgumentParser) -> None:
+    frames = parser.add_argument_group("frames")
+    frames.add_argument(
+        "--jpeg-quality",
+        type=int,
+        metavar="Q",
+        help="quality of the augmented JPEGs, 1-100" + _default("jpeg_quality"),
+    )
+    frames.add_argument(
+        "--max-pixels",
+        type=int,
+        metavar="N",
+        help="refuse a camera frame that declares more pixels, before decoding it "
+        f"(default {MAX_FRAME_PIXELS}: four 1280x960 stereo frames)",
+    )
     group = parser.add_argument_group("fusion options (thesis chapter 5)")
-    group.add_argument("--jpeg-quality", type=int, metavar="Q", help="output JPEG quality")
     for name, info in FusionOptions.model_fields.items():
         annotation = info.annotation
         flag = "--" + name.replace("_", "-")
@@ -103,7 +159,7 @@ def _add_fusion(parser: argparse.ArgumentParser) -> None:
                 flag,
                 dest=f"fusion_{name}",
                 choices=choices,
-                help=f"{info.description} (default {info.default.value})",
+                help=with_default(info.description or "", info.default.value),
             )
             continue
         flag_type: Any = annotation if annotation in (int, float) else str
@@ -112,7 +168,7 @@ def _add_fusion(parser: argparse.ArgumentParser) -> None:
             dest=f"fusion_{name}",
             type=flag_type,
             metavar=_metavar(name, annotation),
-            help=f"{info.description} (default {info.default})",
+            help=with_default(info.description or "", info.default),
         )
 
 
@@ -133,7 +189,11 @@ def add_parsers(subparsers: argparse._SubParsersAction[argparse.ArgumentParser])
         metavar="P",
         help="re-serve the augmented stream for a browser on this port",
     )
-    run.add_argument("--mjpeg-host", metavar="ADDR", help="address of the MJPEG re-server")
+    run.add_argument(
+        "--mjpeg-host",
+        metavar="ADDR",
+        help="address of the MJPEG re-server" + _default("mjpeg_host"),
+    )
     _add_fusion(run)
     run.set_defaults(func=_command("run", lambda config, args: run_live(config)))
 

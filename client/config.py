@@ -17,7 +17,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_valida
 
 from client.fetch import RetryPolicy, parse_moves, read_moves_file
 from client.fusion import FusionOptions
-from client.pipeline import DEFAULT_JPEG_QUALITY
+from client.pipeline import DEFAULT_JPEG_QUALITY, MAX_FRAME_PIXELS
 from protocol.errors import ProtocolError
 from protocol.resources import Move, Resource, Service, parse_resource
 
@@ -54,6 +54,9 @@ class ClientConfig(BaseModel):
     rate: float | None = Field(None, gt=0, description="at most this many requests a second")
     out: Path | None = Field(None, description="output directory")
     jpeg_quality: int = Field(DEFAULT_JPEG_QUALITY, ge=1, le=100, description="JPEG quality")
+    max_pixels: int = Field(
+        MAX_FRAME_PIXELS, gt=0, description="frames declaring more pixels are refused"
+    )
     mjpeg_port: int | None = Field(None, ge=0, le=65535, description="MJPEG re-server port")
     mjpeg_host: str = Field("127.0.0.1", description="MJPEG re-server address")
     token: str | None = Field(
@@ -123,6 +126,7 @@ _RUN_KEYS = (
     "rate",
     "out",
     "jpeg_quality",
+    "max_pixels",
     "mjpeg_port",
     "mjpeg_host",
     "token",

@@ -66,9 +66,9 @@ def _text(path: Path, info: dict[str, Any]) -> str:
     lines = [f"{path}: {info['status']} {info['reason']} {resource}"]
     odo = info["odometry"]
     if odo is not None:
-        x = "unknown" if odo["x_mm"] is None else f"{odo['x_mm']:g}"
+        x = "unknown" if odo["x_mm"] is None else f"{odo['x_mm']:g} mm"
         lines.append(
-            f"  odometry: tick {odo['tick_count_ms']} ms, x {x} mm, y {odo['y_mm']:g} mm, "
+            f"  odometry: tick {odo['tick_count_ms']} ms, x {x}, y {odo['y_mm']:g} mm, "
             f"theta {odo['theta_deg']:g} deg, collisions 0x{odo['collisions']:04x}, "
             f"minlas {odo['min_laser_mm']} mm"
         )

@@ -24,7 +24,7 @@ from yarl import URL
 
 from client.pacing import retry_after_s
 from protocol.errors import ProtocolError, ReplyError
-from protocol.reply import MorducReply, ReplyReader
+from protocol.reply import MAX_BODY_BYTES, MorducReply, ReplyReader
 from protocol.resources import Extension, Move, Resource, Service, build_resource
 
 logger = logging.getLogger(__name__)
@@ -291,7 +291,7 @@ class HttpFetcher(_Fetcher):
                 allow_redirects=False,
                 headers=move_token(resource, self.token),
             ) as response:
-                body = await response.read()
+                body = await _read_body(response, resource.name)
                 headers = tuple(
                     (name.decode("latin-1"), value.decode("latin-1"))
                     for name, value in response.raw_headers
@@ -306,6 +306,20 @@ class HttpFetcher(_Fetcher):
                 f"{resource.name}: not an HTTP reply: {_one_line(err.message)}"
             ) from err
         return reply, None
+
+
+async def _read_body(response: aiohttp.ClientResponse, what: str) -> bytes:
+    """The body of ``response``, refused (:class:`ReplyError`) past ``MAX_BODY_BYTES``,
+    whether its ``Content-Length`` says so or the bytes keep coming."""
+    declared = response.content_length
+    if declared is not None and declared > MAX_BODY_BYTES:
+        raise ReplyError(f"{what}: Content-Length {declared} exceeds {MAX_BODY_BYTES} bytes")
+    body = bytearray()
+    async for chunk in response.content.iter_chunked(_READ_CHUNK):
+        body += chunk
+        if len(body) > MAX_BODY_BYTES:
+            raise ReplyError(f"{what}: body exceeds {MAX_BODY_BYTES} bytes")
+    return bytes(body)
 
 
 class RawFetcher(_Fetcher):
@@ -346,7 +360,7 @@ class RawFetcher(_Fetcher):
         assert reader is not None
         writer.write(thesis_request(resource, self.host_header, self.token))
         await writer.drain()
-        parser = ReplyReader()
+        parser = ReplyReader(max_body_bytes=MAX_BODY_BYTES)
         received = bytearray()
         while True:
             reply = parser.next_reply()

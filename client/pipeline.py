@@ -15,10 +15,13 @@ import numpy as np
 
 from client.fusion import Eye, FusionOptions, fuse_stereo, split_stereo
 from protocol.errors import ProtocolError, ReplyError
+from protocol.jpeg import jpeg_size
 from protocol.reply import MorducReply
 from protocol.resources import Resource, Service
 
 DEFAULT_JPEG_QUALITY = 85
+MAX_FRAME_PIXELS = 4 * 1280 * 960
+"""Frames declaring more pixels are refused before decoding: four 1280x960 stereo frames."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -33,9 +36,25 @@ def _ms(seconds: float) -> float:
     return round(seconds * 1000.0, 2)
 
 
-def decode_jpeg(body: bytes, what: str) -> np.ndarray[Any, np.dtype[np.uint8]]:
-    """Decode a JPEG body to BGR; :class:`ReplyError` if it does not decode."""
-    image = cv2.imdecode(np.frombuffer(body, dtype=np.uint8), cv2.IMREAD_COLOR)
+def decode_jpeg(
+    body: bytes, what: str, max_pixels: int = MAX_FRAME_PIXELS
+) -> np.ndarray[Any, np.dtype[np.uint8]]:
+    """Decode a JPEG body to BGR; :class:`ReplyError` if it does not decode or declares
+    more than ``max_pixels`` (read from its frame header, before decoding)."""
+    try:
+        width, height = jpeg_size(body)
+    except ReplyError as err:
+        raise ReplyError(f"{what}: {err}") from err
+    if width * height > max_pixels:
+        raise ReplyError(
+            f"{what}: JPEG of {width}x{height} pixels is over the limit of {max_pixels} "
+            "(--max-pixels)"
+        )
+    try:
+        image = cv2.imdecode(np.frombuffer(body, dtype=np.uint8), cv2.IMREAD_COLOR)
+    except cv2.error as err:
+        reason = str(err).strip().splitlines()[-1] if str(err).strip() else "OpenCV error"
+        raise ReplyError(f"{what}: JPEG of {width}x{height} does not decode: {reason}") from err
     if image is None:
         raise ReplyError(f"{what}: body of {len(body)} bytes does not decode as a JPEG")
     return np.asarray(image, dtype=np.uint8)
@@ -47,6 +66,8 @@ def process_reply(
     options: FusionOptions,
     jpeg_quality: int = DEFAULT_JPEG_QUALITY,
     fetch_s: float | None = None,
+    *,
+    max_pixels: int = MAX_FRAME_PIXELS,
 ) -> AugmentedFrame:
     """Fuse one reply into an augmented JPEG.
 
@@ -64,7 +85,7 @@ def process_reply(
     except ProtocolError as err:
         raise ReplyError(f"{name}: {err}") from err
     started = time.perf_counter()
-    image = decode_jpeg(reply.image, name)
+    image = decode_jpeg(reply.image, name, max_pixels)
     decoded = time.perf_counter()
     groups: list[dict[str, Any]] = []
     try:

@@ -75,7 +75,13 @@ def run_replay(config: ClientConfig, inputs: Sequence[str], override: Resource |
                         stats.without_image += 1
                         logger.info("%s: %s has no image to fuse", path, resource.name)
                         continue
-                    frame = process_reply(reply, resource, config.fusion, config.jpeg_quality)
+                    frame = process_reply(
+                        reply,
+                        resource,
+                        config.fusion,
+                        config.jpeg_quality,
+                        max_pixels=config.max_pixels,
+                    )
                 except (OSError, ProtocolError) as err:
                     reason = err.strerror if isinstance(err, OSError) and err.strerror else err
                     try:

@@ -92,6 +92,7 @@ class _Run:
                     config.fusion,
                     config.jpeg_quality,
                     fetched.elapsed_s,
+                    max_pixels=config.max_pixels,
                 )
             except ProtocolError as err:
                 self.malformed(fetched.resource.name, err)

@@ -15,7 +15,7 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
-from protocol._grammar import validate
+from protocol._grammar import bounded, decimal, validate
 from protocol.errors import HeaderError, LaserDataError
 
 LASER_SAMPLES = 181
@@ -179,16 +179,20 @@ def parse_server_header(text: str) -> Odometry:
     value = validate(_SERVER_LINE, text.strip(), HeaderError, "")["value"].strip()
     match = _SERVER_6.fullmatch(value) or _SERVER_5.fullmatch(value)
     if match is None:
-        raise HeaderError(f"illegal Server header {value!r}: {_SERVER_HELP}")
+        raise HeaderError(f"illegal Server header {value[:80]!r}: {_SERVER_HELP}")
     groups = match.groupdict()
     x = groups.get("x")
+
+    def number(name: str, what: str) -> float:
+        return float(bounded(groups[name], f"Server header {what}", HeaderError))
+
     return Odometry(
-        tick_count_ms=int(groups["tick"]),
-        x_mm=float(x) if x is not None else None,
-        y_mm=float(groups["y"]),
-        theta_deg=float(groups["theta"]),
-        collisions=int(groups["collisions"]),
-        min_laser_mm=int(groups["minlas"]),
+        tick_count_ms=decimal(groups["tick"], "Server header TickCount", HeaderError),
+        x_mm=number("x", "PoseX") if x is not None else None,
+        y_mm=number("y", "PoseY"),
+        theta_deg=number("theta", "PoseTheta"),
+        collisions=decimal(groups["collisions"], "Server header Collisions", HeaderError),
+        min_laser_mm=decimal(groups["minlas"], "Server header minlas", HeaderError),
     )
 
 
@@ -296,11 +300,10 @@ def _parse_samples(words: Iterable[str]) -> Iterable[int]:
     count = 0
     for index, word in enumerate(words):
         count = index + 1
-        if not word.isascii() or not word.isdigit():
-            raise LaserDataError(
-                f"laser sample {index} is {word!r}: not a non-negative integer "
-                f"(expected {LASER_SAMPLES} samples)"
-            )
-        yield int(word)
+        try:
+            sample = decimal(word, f"laser sample {index}", LaserDataError)
+        except LaserDataError as err:
+            raise LaserDataError(f"{err} (expected {LASER_SAMPLES} samples)") from None
+        yield sample
     if count != LASER_SAMPLES:
         raise LaserDataError(f"expected {LASER_SAMPLES} laser samples, got {count}")

@@ -308,6 +308,6 @@ def from_json(text: str | bytes) -> LaserScan:
     """Parse :func:`to_json` output (bare ``Infinity``/``NaN`` tokens accepted too)."""
     try:
         data = json.loads(text)
-    except (json.JSONDecodeError, UnicodeDecodeError) as err:
+    except (ValueError, UnicodeDecodeError) as err:  # ValueError: numbers past 4,300 digits
         raise ProtocolError(f"laser scan is not JSON: {err}") from err
     return LaserScan.from_dict(data)

@@ -12,6 +12,7 @@ import re
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
 
+from protocol._grammar import MAX_NUMBER_DIGITS
 from protocol.errors import HeaderError, ReplyError, StatusError
 from protocol.headers import (
     LaserData,
@@ -186,12 +187,26 @@ def build_morduc_reply(
     return build_reply(body, [*morduc_headers(resource, odometry, laser), *extra])
 
 
+@dataclass(frozen=True, slots=True)
+class _Head:
+    """A parsed status line and headers, and where the body starts."""
+
+    status: int
+    reason: str
+    version: str
+    headers: tuple[tuple[str, str], ...]
+    body_start: int
+    length: int | None
+    """The body's length; ``None`` for a body that ends with the connection."""
+
+
 class ReplyReader:
     """Incremental reader of raw HTTP replies (recorded files or a socket's bytes).
 
     ``feed`` any number of bytes, ``feed_eof`` at the end of the stream, and call
     ``next_reply`` until it returns ``None`` (it needs more bytes). Bytes after a reply stay
-    buffered for the next one (:attr:`trailing`).
+    buffered for the next one (:attr:`trailing`). Each byte is looked at once: the search
+    for the end of the header resumes where it stopped, and the header is parsed once.
     """
 
     def __init__(
@@ -201,6 +216,9 @@ class ReplyReader:
         self._eof = False
         self._max_header = max_header_bytes
         self._max_body = max_body_bytes
+        self._searched = 0
+        """How far the search for the end of the header has looked without finding it."""
+        self._head: _Head | None = None
 
     def feed(self, data: bytes) -> None:
         """Append received bytes."""
@@ -220,43 +238,56 @@ class ReplyReader:
     def next_reply(self) -> MorducReply | None:
         """The next complete reply, or ``None`` when more bytes are needed.
 
-        Raises :class:`ReplyError` for bytes that cannot be a reply, and for a reply cut
-        short by the end of the stream.
+        Raises :class:`ReplyError` for bytes that cannot be a reply, for a body over the
+        size limit (announced or received), and for a reply cut short by the end of the
+        stream.
         """
+        head = self._head if self._head is not None else self._read_head()
+        if head is None:
+            return None
+        buffer = self._buffer
+        received = len(buffer) - head.body_start
+        length = head.length
+        if length is None:
+            if received > self._max_body:
+                raise ReplyError(f"body without Content-Length exceeds {self._max_body} bytes")
+            if not self._eof:
+                return None
+            length = received
+        if received < length:
+            if self._eof:
+                raise ReplyError(f"body cut short: {received} of {length} bytes")
+            return None
+        body = bytes(buffer[head.body_start : head.body_start + length])
+        del buffer[: head.body_start + length]
+        self._head = None
+        self._searched = 0
+        return MorducReply(head.status, head.reason, head.headers, body, head.version)
+
+    def _read_head(self) -> _Head | None:
         buffer = self._buffer
         if not buffer:
             return None
         if not buffer.startswith(b"HTTP/"[: len(buffer)]):
             raise ReplyError(f"not an HTTP reply: starts {bytes(buffer[:16])!r}")
-        head_end, sep_len = _find_head_end(buffer)
+        head_end, sep_len = _find_head_end(buffer, max(0, self._searched - 3))
         if head_end < 0:
+            self._searched = len(buffer)
             if len(buffer) > self._max_header:
                 raise ReplyError(f"reply header longer than {self._max_header} bytes")
             if self._eof:
                 raise ReplyError(f"reply header cut short after {len(buffer)} bytes")
             return None
         status, reason, version, headers = _parse_head(bytes(buffer[:head_end]))
-        body_start = head_end + sep_len
         length = _content_length(headers)
         if length is None and (status < 200 or status in (204, 304)):
             length = 0
-        if length is None:
-            if _is_chunked(headers):
-                raise ReplyError("chunked transfer coding is not a Morduc reply framing")
-            if not self._eof:
-                return None
-            length = len(buffer) - body_start
-        if length > self._max_body:
+        if length is None and _is_chunked(headers):
+            raise ReplyError("chunked transfer coding is not a Morduc reply framing")
+        if length is not None and length > self._max_body:
             raise ReplyError(f"Content-Length {length} exceeds {self._max_body} bytes")
-        if len(buffer) - body_start < length:
-            if self._eof:
-                raise ReplyError(
-                    f"body cut short: {len(buffer) - body_start} of {length} bytes"
-                )
-            return None
-        body = bytes(buffer[body_start : body_start + length])
-        del buffer[: body_start + length]
-        return MorducReply(status, reason, headers, body, version)
+        self._head = _Head(status, reason, version, headers, head_end + sep_len, length)
+        return self._head
 
 
 def parse_reply(data: bytes) -> MorducReply:
@@ -272,9 +303,9 @@ def parse_reply(data: bytes) -> MorducReply:
     return reply
 
 
-def _find_head_end(buffer: bytearray) -> tuple[int, int]:
-    crlf = buffer.find(b"\r\n\r\n")
-    lf = buffer.find(b"\n\n")
+def _find_head_end(buffer: bytearray, start: int = 0) -> tuple[int, int]:
+    crlf = buffer.find(b"\r\n\r\n", start)
+    lf = buffer.find(b"\n\n", start)
     if crlf >= 0 and (lf < 0 or crlf < lf):
         return crlf, 4
     if lf >= 0:
@@ -310,10 +341,12 @@ def _content_length(headers: Sequence[tuple[str, str]]) -> int | None:
     if not values:
         return None
     if len(values) > 1:
-        raise ReplyError(f"conflicting Content-Length values {sorted(values)}")
+        raise ReplyError(f"conflicting Content-Length values {sorted(v[:24] for v in values)}")
     value = values.pop()
-    if not value.isascii() or not value.isdigit():
-        raise ReplyError(f"illegal Content-Length {value!r}: expected a decimal byte count")
+    if len(value) > MAX_NUMBER_DIGITS or not value.isascii() or not value.isdigit():
+        raise ReplyError(
+            f"illegal Content-Length {value[:24]!r}: expected a decimal byte count"
+        )
     return int(value)
 
 

@@ -3,6 +3,7 @@ is not a Morduc server and a closed pipe: one clear line, no traceback, a tellin
 
 from __future__ import annotations
 
+import argparse
 import importlib.util
 import subprocess
 import sys
@@ -11,7 +12,7 @@ from types import ModuleType
 
 import pytest
 
-from client.cli import main
+from client.cli import build_parser, main
 
 REPO = Path(__file__).resolve().parents[2]
 
@@ -98,3 +99,24 @@ def test_decode_into_a_closed_pipe_has_no_traceback() -> None:
         err = proc.stderr.read().decode()
     assert proc.wait(timeout=30) == 1
     assert "Traceback" not in err, err
+
+
+@pytest.mark.parametrize("command", ["run", "replay", "record", "decode"])
+def test_help_names_every_option_once_with_its_default(
+    command: str, capsys: pytest.CaptureFixture[str]
+) -> None:
+    parser = build_parser()
+    with pytest.raises(SystemExit):
+        parser.parse_args([command, "--help"])
+    text = " ".join(capsys.readouterr().out.split())
+    assert "(default: None)" not in text and "default None" not in text
+    sub = next(
+        action.choices[command]
+        for action in parser._actions
+        if isinstance(action, argparse._SubParsersAction)
+    )
+    for action in sub._actions:
+        assert action.help, f"{command} {action.option_strings or action.dest} has no help"
+        assert action.help.count("default") <= 1, action.help
+        assert ") (" not in action.help, action.help  # no doubled parentheses
+    assert sub.description, f"{command} has no description"

@@ -90,3 +90,32 @@ def test_console_script_exits_nonzero_without_traceback(tmp_path: Path) -> None:
     assert proc.returncode == 1
     assert "Traceback" not in proc.stderr
     assert "junk.http: not an HTTP reply" in proc.stderr
+
+
+def test_the_thesis_s_five_field_form_has_no_x(capsys: pytest.CaptureFixture[str]) -> None:
+    legacy = Path(__file__).resolve().parents[2] / "fixtures/replies/legacy"
+    assert main(["decode", str(legacy / "server_5field_datilaserandimg.jpg.http")]) == 0
+    out = capsys.readouterr().out
+    assert "tick 123456 ms, x unknown, y 0 mm," in out
+    assert "unknown mm" not in out
+
+
+def test_numbers_too_long_to_convert_are_one_line_each(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    huge = "9" * 5000
+    samples = "/".join([huge] + ["100"] * (LASER_SAMPLES - 1))
+    files = [
+        write_reply(tmp_path, "1_laser.txt.http", build_reply(f"Laser/{samples}/".encode(), [
+            ("Content-Type", "text/plain")])),
+        write_reply(tmp_path, "2_stereo.jpg.http", build_reply(JPEG, [
+            ("Server", f"Morduc/{huge}\\0\\0\\0\\0\\300"), ("Content-Type", "image/jpeg")])),
+        write_reply(tmp_path, "3_stereo.jpg.http",
+                    f"HTTP/1.1 200 OK\r\nContent-Length: {huge}\r\n\r\n".encode()),
+    ]
+    assert main(["decode", *map(str, files)]) == 1
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 3 and all(len(line) < 300 for line in err), err
+    assert "laser sample 0 has 5000 digits" in err[0]
+    assert "TickCount has 5000 digits" in err[1]
+    assert "illegal Content-Length" in err[2]
