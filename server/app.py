@@ -1,6 +1,7 @@
 """The aiohttp application: Morduc resources -> handlers -> protocol-built replies.
 
-Routes: every ``/<service>[.<move>].<ext>`` resource (GET and HEAD), ``/scan.json``,
+Routes: every ``/<service>[.<move>].<ext>`` resource (GET, and HEAD where it names no move:
+HEAD is safe, so a move answers it 405), ``/scan.json``,
 ``/stream.mjpg``, ``/status.json`` and ``/``. Anything else is a 404 with a text body naming
 the problem and the valid forms; other methods are 405. The robot and its sources live on
 the app under typed keys and are opened and closed in ``cleanup_ctx``.
@@ -38,7 +39,6 @@ from server.access import MoveAccess
 from server.config import ServerSettings
 from server.robot import VIEWS, Robot, RobotStoppedError, Snapshot, UnavailableError, View
 from server.safety import MotionGate, MotionVerdict
-from server.sources.base import DriveState
 
 log = logging.getLogger(__name__)
 
@@ -121,6 +121,8 @@ async def morduc_resource(request: web.Request) -> web.StreamResponse:
         return text(404, str(err))
     robot = state.robot
     verdict: MotionVerdict | None = None
+    if resource.move is not None and request.method != "GET":  # HEAD must not move
+        raise web.HTTPMethodNotAllowed(request.method, ["GET"])
     try:
         if resource.move is not None:
             snapshot, verdict = await move(request, state, resource.move)
@@ -136,21 +138,14 @@ async def move(
     request: web.Request, state: ServerState, move_: Move
 ) -> tuple[Snapshot, MotionVerdict]:
     """Apply one move if the client may and it is safe; the snapshot after it."""
-    gate = state.gate
     refusal = state.access.authorise(request, move_)
     if refusal is not None:
         state.counters[str(refusal.status)] += 1
         raise refusal
-    verdicts: list[MotionVerdict] = []
-
-    def allow(latest: Snapshot, now: DriveState) -> bool:
-        verdicts.append(gate.safe(move_, latest, now))
-        return verdicts[-1].allowed
-
-    snapshot = await state.robot.step(move_, allow)
-    if not verdicts[-1].allowed:
+    result = await state.robot.step(move_, state.gate)
+    if not result.verdict.allowed:
         state.counters["moves_refused"] += 1
-    return snapshot, verdicts[-1]
+    return result.snapshot, result.verdict
 
 
 async def reply(

@@ -60,9 +60,15 @@ class ServerSettings(BaseSettings):
     )
     calib: Path | None = Field(None, description="stereo calibration file for real cameras")
     safety_stop_mm: float = Field(
-        300.0, ge=0, description="refuse a forward step with an obstacle this near in the path"
+        300.0,
+        ge=0,
+        description="refuse a forward step that would bring the hull this near a laser "
+        "return in the path",
     )
-    robot_width_mm: float = Field(500.0, gt=0, description="the robot's width, for safety")
+    robot_width_mm: float | None = Field(
+        None, gt=0, description="the robot's width for the safety stop's path "
+        "(default: the drive's own, twice its radius: 500 for the simulator)",
+    )
     path_margin_mm: float = Field(
         100.0, ge=0, description="margin each side of the robot's path for the safety stop"
     )

@@ -9,8 +9,10 @@ Snapshot; capture, encoding and stepping run on worker threads, never on the eve
 from __future__ import annotations
 
 import asyncio
+import bisect
 import concurrent.futures
 import logging
+import math
 import threading
 import time
 from collections import Counter
@@ -26,11 +28,29 @@ from protocol.laserscan import LaserScan
 from protocol.resources import Move
 from server import images
 from server.errors import DeviceError
-from server.sources.base import CameraSource, DriveSource, DriveState, LaserSource, StereoFrame
+from server.safety import BLOCKED, OK, MotionGate, MotionVerdict, PosedScan, RangeScan
+from server.sources.base import (
+    CameraSource,
+    DriveSource,
+    DriveState,
+    LaserReading,
+    LaserSource,
+    StereoFrame,
+)
 
 log = logging.getLogger(__name__)
 
 View = Literal["stereo", "left", "laser", "laserimg"]
+LaserMode = Literal["primary", "stereo", "both", "fused"]
+RANGE_SENSORS: dict[LaserMode, tuple[str, ...]] = {
+    "primary": ("primary",),
+    "stereo": ("stereo",),
+    "both": ("primary", "stereo"),
+    "fused": ("primary", "stereo"),
+}
+"""Which range sensors each laser mode has: the safety stop reads every one."""
+POSE_HISTORY = 256
+"""Steps remembered, so that a scan is carried from the pose at which it was measured."""
 VIEWS: tuple[View, ...] = ("stereo", "left", "laser", "laserimg")
 CAMERA_RETRY_S = (0.1, 0.2, 0.5, 1.0)
 """Back-off between attempts to read a camera that failed."""
@@ -42,6 +62,14 @@ class RobotStoppedError(Exception):
 
 class UnavailableError(Exception):
     """A part a reply needs is not available now (the server answers 503)."""
+
+
+@dataclass(frozen=True, slots=True)
+class StepResult:
+    """A move's reply snapshot and the ``X-Morduc-Motion`` verdict."""
+
+    snapshot: Snapshot
+    verdict: MotionVerdict
 
 
 @dataclass(eq=False)
@@ -63,6 +91,9 @@ class Snapshot:
     drive: DriveState
     camera_error: str | None = None
     laser_error: str | None = None
+    range_scans: tuple[RangeScan, ...] = ()
+    """What the safety stop reads: each range sensor's latest scan, stamped with the time
+    it was measured."""
     _views: dict[str, asyncio.Future[bytes]] = field(default_factory=dict, repr=False)
     replies: dict[str, tuple[bytes, dict[str, str]]] = field(default_factory=dict, repr=False)
     """Body and headers per resource name (and ``scan.json`` source), built once per
@@ -94,7 +125,7 @@ class LaserRig:
     (per bearing the nearer valid of the two).
     """
 
-    mode: Literal["primary", "stereo", "both", "fused"]
+    mode: LaserMode
     primary: LaserSource | None
     stereo: Any = None
     """A :class:`server.stereo.source.StereoLaser` where the mode needs one."""
@@ -139,6 +170,9 @@ class Robot:
         self.idle_period_s = 1.0 / 30.0
         """How often laser-only snapshots are taken while the camera is down."""
         self._frame_times: list[float] = []
+        self._poses: list[tuple[float, DriveState]] = []
+        """(when a step ended, the drive's state after it), oldest first; written under
+        the move lock."""
 
     # -- life cycle ---------------------------------------------------------------------
     async def start(self) -> None:
@@ -218,6 +252,7 @@ class Robot:
     def _capture(self) -> Snapshot:
         """Take one snapshot (worker thread): frame, laser and odometry of one instant."""
         started = time.monotonic()
+        rig = self.laser
         frame: StereoFrame | None = None
         camera_error: str | None = None
         jpeg: bytes | None = None
@@ -241,15 +276,22 @@ class Robot:
         if frame is None:
             camera_error = self._camera_error
             time.sleep(self.idle_period_s)  # laser-only snapshots at about the frame rate
-        laser, age, laser_error = self._read_primary()
+        reading, laser_error = self._read_primary()
+        laser = reading.laser if reading is not None else None
+        age = None if reading is None else max(0.0, (time.monotonic() - reading.stamp) * 1000.0)
+        ranging: dict[str, RangeScan] = {}
+        if reading is not None and rig.primary is not None:
+            ranging["primary"] = RangeScan.from_laser_data(
+                reading.laser, reading.stamp, rig.primary.name
+            )
         scan: LaserScan | None = None
         stereo: LaserData | None = None
-        rig = self.laser
         if rig.stereo is not None and frame is not None:
             try:
-                reading = rig.stereo.update(frame)
+                stereo_reading = rig.stereo.update(frame)
                 scan = rig.stereo.latest_scan()
-                stereo = reading.laser
+                stereo = stereo_reading.laser
+                ranging["stereo"] = rig.stereo.range_scan()
                 self.count("stereo_scans")
             except (DeviceError, ValueError) as err:
                 self.count("stereo_errors")
@@ -275,22 +317,23 @@ class Robot:
             drive=self.drive.state(),
             camera_error=camera_error,
             laser_error=laser_error,
+            range_scans=tuple(ranging[k] for k in RANGE_SENSORS[rig.mode] if k in ranging),
         )
 
-    def _read_primary(self) -> tuple[LaserData | None, float | None, str | None]:
+    def _read_primary(self) -> tuple[LaserReading | None, str | None]:
         source = self.laser.primary
         if source is None:
-            return None, None, None
+            return None, None
         try:
             reading = source.read()
         except Exception as err:  # any backend failure: this snapshot has no laser
             self.count("laser_errors")
             if not isinstance(err, DeviceError | OSError):
                 log.exception("laser %s failed", source.name)
-            return None, None, f"laser {source.name} failed: {err}"
+            return None, f"laser {source.name} failed: {err}"
         if reading is None:
-            return None, None, f"no laser scan yet from {source.name}"
-        return reading.laser, max(0.0, (time.monotonic() - reading.stamp) * 1000.0), None
+            return None, f"no laser scan yet from {source.name}"
+        return reading, None
 
     def _next_seq(self) -> int:
         self._seq += 1
@@ -318,26 +361,58 @@ class Robot:
             except TimeoutError:
                 continue
 
-    async def step(
-        self, move: Move, allow: Callable[[Snapshot, DriveState], bool] | None = None
-    ) -> Snapshot:
+    async def step(self, move: Move, gate: MotionGate | None = None) -> StepResult:
         """Make one step (moves are serialised), then the first snapshot taken after it.
 
-        ``allow``, when given, sees the latest snapshot and the drive's state now (moves
-        since the snapshot included) under the move lock, and may refuse the step; the
-        latest snapshot is then the reply's.
+        ``gate``, when given, checks the step under the move lock against the latest
+        snapshot's range scans, each carried from the pose at which it was measured (the
+        pose history) to the drive's state now; a refused step leaves the latest snapshot
+        as the reply's. A step after which the odometry did not change is ``blocked``.
         """
         loop = asyncio.get_running_loop()
         async with self._move_lock:
-            if allow is not None:
+            before = await loop.run_in_executor(self._work_pool, self.drive.state)
+            if not self._poses:
+                self._poses.append((-math.inf, before))
+            if gate is not None:
                 latest = await self.wait_snapshot()
-                now = await loop.run_in_executor(self._work_pool, self.drive.state)
-                if not allow(latest, now):
-                    return latest
-            await loop.run_in_executor(self._work_pool, self.drive.step, move)
-            self.count("moves")
+                verdict = self._check(gate, move, latest, before)
+                if not verdict.allowed:
+                    return StepResult(latest, verdict)
+            after = await loop.run_in_executor(self._work_pool, self.drive.step, move)
             done = time.monotonic()
-        return await self.wait_snapshot(newer_than=done, timeout=self.move_timeout_s)
+            self._poses.append((done, after))
+            del self._poses[:-POSE_HISTORY]
+            self.count("moves")
+        moved = (after.x_mm, after.y_mm, after.theta_deg) != (
+            before.x_mm, before.y_mm, before.theta_deg
+        )
+        snapshot = await self.wait_snapshot(newer_than=done, timeout=self.move_timeout_s)
+        return StepResult(snapshot, OK if moved else BLOCKED)
+
+    def _check(
+        self, gate: MotionGate, move: Move, latest: Snapshot, now: DriveState
+    ) -> MotionVerdict:
+        checked_at = time.monotonic()
+        posed = [PosedScan(scan, self.pose_at(scan.stamp)) for scan in latest.range_scans]
+        return gate.check(
+            move,
+            posed,
+            now,
+            self.drive.geometry,
+            sensors=len(RANGE_SENSORS[self.laser.mode]),
+            ages_ms=[max(0.0, (checked_at - p.scan.stamp) * 1000.0) for p in posed],
+        )
+
+    def pose_at(self, stamp: float) -> DriveState:
+        """The odometry pose at ``time.monotonic()`` ``stamp``: after the last step that had
+        ended by then (a scan measured during a step is carried from before it, so the
+        step's travel counts against it). The oldest remembered pose before the history."""
+        history = self._poses
+        if not history:
+            return self.drive.state()
+        index = bisect.bisect_right(history, stamp, key=lambda entry: entry[0])
+        return history[max(0, index - 1)][1]
 
     async def view_jpeg(self, snapshot: Snapshot, view: View) -> bytes:
         """JPEG bytes of one view of ``snapshot``, encoded at most once per snapshot."""
@@ -404,6 +479,8 @@ class Robot:
                 "stale": snap.laser_stale if snap else True,
                 "error": snap.laser_error if snap else None,
                 "min_mm": snap.laser.min_mm if snap and snap.laser else None,
+                "stereo_min_range_mm": None if self.laser.stereo is None
+                else round(self.laser.stereo.min_range_mm),
                 "device": stats,
             },
             "odometry": snap.odometry().to_dict() if snap else None,

@@ -41,7 +41,7 @@ from server.sim.geometry import Array, WorldGeometry, disc_sweep, point_segment_
 from server.sim.laser import LaserScanner, LaserSpec
 from server.sim.render import CameraSpec, StereoRenderer
 from server.sim.scene import DEFAULT_SCENE, Pose, Scene, load_scene
-from server.sources.base import CameraModel, DriveState
+from server.sources.base import BaseGeometry, CameraModel, DriveState
 
 logger = logging.getLogger(__name__)
 
@@ -79,6 +79,16 @@ class RobotSpec:
             raise ValueError(f"steps must be positive, got {self.step_mm} mm, {self.step_deg} deg")
         if self.slip_sigma < 0:
             raise ValueError(f"slip_sigma must not be negative, got {self.slip_sigma}")
+
+    @property
+    def geometry(self) -> BaseGeometry:
+        """The hull radius, step and bumper positions, as the safety stop reads them."""
+        width = 360.0 / BUMPER_COUNT
+        return BaseGeometry(
+            radius_mm=self.radius_mm,
+            step_mm=self.step_mm,
+            bumper_angles_deg=tuple(i * width for i in range(BUMPER_COUNT)),
+        )
 
     @property
     def mm_per_pulse(self) -> float:

@@ -21,6 +21,7 @@ from server.sim.render import CameraSpec
 from server.sim.robot import RobotSpec, SimRobot
 from server.sim.scene import DEFAULT_SCENE, Scene, load_scene
 from server.sources.base import (
+    BaseGeometry,
     CameraModel,
     CameraSource,
     DriveSource,
@@ -123,6 +124,11 @@ class SimDrive(_Closable, DriveSource):
         """The odometry pose and the bumpers pressed now."""
         self._check_open("drive")
         return self.robot.state()
+
+    @property
+    def geometry(self) -> BaseGeometry:
+        """The simulated base's radius, step and 16 bumpers."""
+        return self.robot.spec.geometry
 
 
 @dataclass(slots=True)

@@ -15,7 +15,7 @@ from typing import Self
 import numpy as np
 import numpy.typing as npt
 
-from protocol.headers import LaserData
+from protocol.headers import BUMPER_MASK, LaserData, normalise_degrees
 from protocol.resources import Move
 
 
@@ -47,6 +47,38 @@ class LaserReading:
 
     laser: LaserData
     stamp: float
+
+
+@dataclass(frozen=True, slots=True)
+class BaseGeometry:
+    """The base's shape as the safety stop needs it: a round hull, its step, its bumpers.
+
+    ``bumper_angles_deg[i]`` is where bumper switch ``i`` (bit ``i`` of the collisions
+    mask) sits on the rim, degrees counter-clockwise from straight ahead.
+    """
+
+    radius_mm: float
+    step_mm: float
+    bumper_angles_deg: tuple[float, ...]
+
+    def __post_init__(self) -> None:
+        if not (self.radius_mm > 0 and self.step_mm > 0):
+            raise ValueError(
+                f"base radius and step must be positive, got {self.radius_mm}, {self.step_mm}"
+            )
+        if len(self.bumper_angles_deg) > BUMPER_MASK.bit_length():
+            raise ValueError(
+                f"{len(self.bumper_angles_deg)} bumpers: the collisions mask holds "
+                f"{BUMPER_MASK.bit_length()}"
+            )
+
+    def bumpers_toward(self, direction_deg: float, within_deg: float = 45.0) -> int:
+        """The mask of the bumpers within ``within_deg`` of ``direction_deg`` (0 ahead)."""
+        mask = 0
+        for bit, angle in enumerate(self.bumper_angles_deg):
+            if abs(normalise_degrees(angle - direction_deg)) <= within_deg:
+                mask |= 1 << bit
+        return mask
 
 
 @dataclass(frozen=True, slots=True)
@@ -101,7 +133,7 @@ class LaserSource(Source):
 
 
 class DriveSource(Source):
-    """The robot's base: one step per call, and its odometry."""
+    """The robot's base: one step per call, its odometry, and its own shape."""
 
     @abc.abstractmethod
     def step(self, move: Move) -> DriveState:
@@ -110,3 +142,8 @@ class DriveSource(Source):
     @abc.abstractmethod
     def state(self) -> DriveState:
         """The current odometry pose and bumpers."""
+
+    @property
+    @abc.abstractmethod
+    def geometry(self) -> BaseGeometry:
+        """The base's own hull radius, step length and bumper positions."""

@@ -15,6 +15,7 @@ import numpy as np
 
 from protocol.headers import AHEAD_BEARING, BEYOND_MAX, LASER_SAMPLES, NO_RETURN, LaserData
 from protocol.laserscan import READ_ERROR, LaserScan, to_laser_data
+from server.safety import RangeScan
 from server.sources.base import CameraModel, LaserReading, LaserSource, StereoFrame
 from server.stereo.scan import ScanConfig, StereoScanner
 
@@ -43,6 +44,7 @@ class StereoLaser(LaserSource):
         self._lock = threading.Lock()
         self._reading: LaserReading | None = None
         self._scan: LaserScan | None = None
+        self._range_scan: RangeScan | None = None
         self._closed = False
 
     @classmethod
@@ -78,14 +80,25 @@ class StereoLaser(LaserSource):
             to_laser_data(scan) if self.offset_mm == (0.0, 0.0) else reframe(scan, self.offset_mm)
         )
         reading = LaserReading(laser=laser, stamp=frame.stamp)
+        ranging = range_scan(scan, self.offset_mm, frame.stamp)
         with self._lock:
-            self._scan, self._reading = scan, reading
+            self._scan, self._reading, self._range_scan = scan, reading, ranging
         return reading
 
     def read(self) -> LaserReading | None:
         """The latest scan in the Morduc form, ``None`` before the first frame."""
         with self._lock:
             return self._reading
+
+    @property
+    def min_range_mm(self) -> float:
+        """Nearer than this (from the left eye) nothing can be measured: ``f * B / d_max``."""
+        return self.scanner.range_min * 1000.0
+
+    def range_scan(self) -> RangeScan | None:
+        """The latest scan as the safety stop reads it (:func:`range_scan`)."""
+        with self._lock:
+            return self._range_scan
 
     def latest_scan(self) -> LaserScan | None:
         """The latest scan as ``sensor_msgs/LaserScan`` fields, ``None`` before the first."""
@@ -95,7 +108,7 @@ class StereoLaser(LaserSource):
     def close(self) -> None:
         """Forget the latest scan; harmless twice."""
         with self._lock:
-            self._reading = self._scan = None
+            self._reading = self._scan = self._range_scan = None
         if not self._closed:
             self._closed = True
             logger.debug("stereo laser closed")
@@ -146,3 +159,41 @@ def reframe(scan: LaserScan, offset_mm: tuple[float, float]) -> LaserData:
     fallback[direction[seen]] = codes[seen]
     samples = np.where(np.isfinite(out), np.clip(np.rint(out), 0, BEYOND_MAX), fallback)
     return LaserData(tuple(int(v) for v in samples))
+
+
+def range_scan(scan: LaserScan, offset_mm: tuple[float, float], stamp: float) -> RangeScan:
+    """The scan on the laser frame's 181 bearings for the safety stop, REP 117 kept.
+
+    Like :func:`reframe`, each finite ray becomes a point moved by the offset and a bearing
+    keeps its nearest point; a ``-inf`` ray ("too near to measure") marks the bearing of its
+    ``range_min`` point as too near within that point's distance, whatever else is there; a
+    bearing with only ``NaN`` and ``+inf`` rays is unknown if any is ``NaN``, else free;
+    bearings no ray points at are outside the camera's view (not seen).
+    """
+    angles = scan.angles()
+    ranges_mm = scan.array() * 1000.0
+    near = np.isneginf(ranges_mm)
+    reach = np.where(near, scan.range_min * 1000.0, ranges_mm)
+    point = np.isfinite(reach)
+    x = reach[point] * np.cos(angles[point]) + offset_mm[0]
+    y = reach[point] * np.sin(angles[point]) + offset_mm[1]
+    index = np.rint(np.degrees(np.arctan2(y, x))).astype(np.int64) + AHEAD_BEARING
+    inside = (index >= 0) & (index < LASER_SAMPLES)
+    distance = np.hypot(x, y)
+    out = np.full(LASER_SAMPLES, np.inf)
+    seen = np.zeros(LASER_SAMPLES, bool)
+    is_near = near[point]
+    returns = inside & ~is_near
+    np.minimum.at(out, index[returns], distance[returns])
+    seen[index[inside]] = True
+    direction = np.rint(np.degrees(angles[~point])).astype(np.int64) + AHEAD_BEARING
+    looked = (direction >= 0) & (direction < LASER_SAMPLES)
+    seen[direction[looked]] = True
+    invalid = np.zeros(LASER_SAMPLES, bool)
+    invalid[direction[looked & np.isnan(ranges_mm[~point])]] = True
+    out[invalid & np.isinf(out)] = np.nan
+    near_mm = np.zeros(LASER_SAMPLES)
+    too_near = inside & is_near
+    np.maximum.at(near_mm, index[too_near], distance[too_near])
+    out[near_mm > 0] = -np.inf
+    return RangeScan("stereo", out, stamp, near_mm=near_mm, seen=seen)

@@ -13,6 +13,7 @@ from protocol.resources import Move
 from server.errors import DeviceError
 from server.robot import LaserRig, Robot, UnavailableError
 from server.sources.base import (
+    BaseGeometry,
     CameraSource,
     DriveSource,
     DriveState,
@@ -70,6 +71,10 @@ class CountingDrive(DriveSource):
     def state(self) -> DriveState:
         return DriveState(100.0 * len(self.steps), 0.0, 0.0, 0)
 
+    @property
+    def geometry(self) -> BaseGeometry:
+        return BaseGeometry(radius_mm=250.0, step_mm=100.0, bumper_angles_deg=(0.0, 180.0))
+
 
 @pytest.fixture
 async def rig() -> tuple[Robot, ScriptedCamera, ScriptedLaser, CountingDrive]:
@@ -120,7 +125,8 @@ async def test_moves_are_serialised_and_answered_after_the_step(
     rig: tuple[Robot, ScriptedCamera, ScriptedLaser, CountingDrive],
 ) -> None:
     robot, _, _, drive = rig
-    snapshots = await asyncio.gather(*(robot.step(Move.FORWARD) for _ in range(5)))
+    results = await asyncio.gather(*(robot.step(Move.FORWARD) for _ in range(5)))
+    snapshots = [result.snapshot for result in results]
     assert len(drive.steps) == 5
     # the lock is first come, first served: move k's reply shows the robot after it
     for k, snapshot in enumerate(snapshots):

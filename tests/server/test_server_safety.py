@@ -15,8 +15,16 @@ from hypothesis import strategies as st
 from protocol.headers import LASER_SAMPLES, NO_RETURN, LaserData, parse_server_header
 from protocol.resources import Move
 from server.config import load_settings
-from server.robot import Snapshot
-from server.safety import MotionGate, MotionVerdict, laser_points, nearest_in_path
+from server.safety import (
+    MotionGate,
+    MotionVerdict,
+    PosedScan,
+    RangeScan,
+    laser_points,
+    nearest_in_path,
+    path_clearance,
+)
+from server.sim.robot import RobotSpec
 from server.sources.base import DriveState
 
 from .conftest import MakeClient
@@ -24,70 +32,152 @@ from .conftest import MakeClient
 Client = TestClient[Any, web.Application]
 
 
-def snapshot(samples: list[int], collisions: int = 0, stale: bool = False) -> Snapshot:
-    return Snapshot(
-        seq=1, taken=0.0, tick_count_ms=0, frame=None, stereo_jpeg=None,
-        laser=LaserData(tuple(samples)), laser_age_ms=10.0, laser_stale=stale,
-        stereo_scan=None, stereo_laser=None, drive=DriveState(0.0, 0.0, 0.0, collisions),
-    )
-
-
-GATE = MotionGate(load_settings(safety_stop_mm=300.0, robot_width_mm=500.0, path_margin_mm=100.0))
+SETTINGS = load_settings(safety_stop_mm=300.0, path_margin_mm=100.0)
+GATE = MotionGate(SETTINGS)
+BASE = RobotSpec().geometry  # radius 250 mm, step 100 mm, 16 bumpers
+HERE = DriveState(0.0, 0.0, 0.0, 0)
 CLEAR = [NO_RETURN] * LASER_SAMPLES
 
 
+def scan(samples: list[int], stamp: float = 0.0) -> RangeScan:
+    return RangeScan.from_laser_data(LaserData(tuple(samples)), stamp, "test")
+
+
+def verdict(
+    samples: list[int],
+    move: Move = Move.FORWARD,
+    *,
+    taken: DriveState = HERE,
+    now: DriveState | None = None,
+    age_ms: float = 10.0,
+) -> MotionVerdict:
+    posed = [PosedScan(scan(samples), taken)]
+    return GATE.check(move, posed, now or taken, BASE, ages_ms=[age_ms])
+
+
 def test_clear_path_allows_forward() -> None:
-    assert GATE.safe(Move.FORWARD, snapshot(CLEAR)) == MotionVerdict(True)
+    assert verdict(CLEAR) == MotionVerdict(True)
+    assert verdict(CLEAR).header() == "ok"
 
 
-def test_obstacle_ahead_refuses_forward_with_its_distance() -> None:
+def test_obstacle_ahead_refuses_forward_with_its_distance_from_the_hull() -> None:
     samples = list(CLEAR)
-    samples[90] = 250
-    verdict = GATE.safe(Move.FORWARD, snapshot(samples))
-    assert not verdict.allowed
-    assert verdict.header() == "refused obstacle 250"
+    samples[90] = 500
+    refused = verdict(samples)
+    assert not refused.allowed
+    assert refused.header() == "refused obstacle 250"  # 500 mm from the centre, 250 from the hull
     for move in (Move.BACKWARD, Move.LEFT, Move.RIGHT):
-        assert GATE.safe(move, snapshot(samples)).allowed
+        assert verdict(samples, move).allowed
+
+
+def test_the_stop_is_measured_from_the_hull_after_the_step() -> None:
+    # radius 250 + step 100 + stop 300: a return straight ahead refuses below 650 mm
+    samples = list(CLEAR)
+    samples[90] = 650
+    assert verdict(samples).allowed
+    samples[90] = 640
+    assert verdict(samples).header() == "refused obstacle 390"
 
 
 def test_obstacle_beside_the_path_does_not_refuse() -> None:
     samples = list(CLEAR)
-    samples[10] = 2000  # x = 1970 mm to the right, y = 347 mm ahead: beside the path
+    samples[10] = 2000  # 1970 mm to the right, 347 mm ahead: beside the path
     samples[90] = 1000
-    assert GATE.safe(Move.FORWARD, snapshot(samples)).allowed
+    assert verdict(samples).allowed
 
 
-def test_corridor_geometry() -> None:
+def test_swept_path_geometry() -> None:
     ranges = np.full(LASER_SAMPLES, np.nan)
-    ranges[60] = 500.0  # 250 mm right, 433 mm ahead: inside a 350 mm half-width corridor
+    ranges[60] = 500.0  # 250 mm right, 433 mm ahead: inside a 350 mm half-width path
     ahead, left = laser_points(ranges)
     assert (ahead[60], left[60]) == (pytest.approx(433.0, abs=1.0), pytest.approx(-250.0))
-    assert nearest_in_path(ahead, left, 350.0) == pytest.approx(433.0, abs=1.0)
-    assert nearest_in_path(ahead, left, 200.0) is None
+    clearance = path_clearance(ahead, left, BASE, 350.0)
+    # from the centre one step on (333, -250): 416.5 mm, less the 250 mm radius
+    assert clearance[60] == pytest.approx(166.5, abs=1.0)
+    assert nearest_in_path(ahead, left, BASE, 350.0, 300.0) == pytest.approx(250.0, abs=1.0)
+    assert nearest_in_path(ahead, left, BASE, 200.0, 300.0) is None
+    assert nearest_in_path(ahead, left, BASE, 350.0, 150.0) is None
 
 
 def test_the_scan_is_carried_by_odometry_to_where_the_robot_is_now() -> None:
     samples = list(CLEAR)
-    samples[90] = 1000
-    seen = snapshot(samples)
-    assert GATE.safe(Move.FORWARD, seen).allowed
-    moved_on = DriveState(800.0, 0.0, 0.0, 0)  # two moves since the scan: 200 mm left ahead
-    verdict = GATE.safe(Move.FORWARD, seen, moved_on)
-    assert verdict.header() == "refused obstacle 200"
-    turned = DriveState(800.0, 0.0, 90.0, 0)  # turned left since: the obstacle is on the right
-    assert GATE.safe(Move.FORWARD, seen, turned).allowed
-    ahead, left = laser_points(LaserData(tuple(samples)).ranges_mm(), seen.drive, turned)
-    assert (ahead[90], left[90]) == (pytest.approx(0.0, abs=1e-6), pytest.approx(-200.0))
+    samples[90] = 1500
+    assert verdict(samples).allowed
+    moved_on = DriveState(900.0, 0.0, 0.0, 0)  # moves since the scan: 600 mm left ahead
+    assert verdict(samples, now=moved_on).header() == "refused obstacle 350"
+    turned = DriveState(900.0, 0.0, 90.0, 0)  # turned left since: the obstacle is on the right
+    assert verdict(samples, now=turned).allowed
+    ahead, left = laser_points(scan(samples).ranges_mm, HERE, turned)
+    assert (ahead[90], left[90]) == (pytest.approx(0.0, abs=1e-6), pytest.approx(-600.0))
     bumped = DriveState(0.0, 0.0, 0.0, 1)
-    assert GATE.safe(Move.FORWARD, snapshot(CLEAR), bumped).header() == "refused bumper"
+    assert verdict(CLEAR, now=bumped).header() == "refused bumper"
 
 
-def test_front_bumper_and_stale_laser_refuse_forward() -> None:
-    assert GATE.safe(Move.FORWARD, snapshot(CLEAR, collisions=1)).header() == "refused bumper"
-    assert GATE.safe(Move.FORWARD, snapshot(CLEAR, collisions=1 << 15)).reason == "bumper"
-    assert GATE.safe(Move.FORWARD, snapshot(CLEAR, collisions=1 << 8)).allowed  # rear bumper
-    assert GATE.safe(Move.FORWARD, snapshot(CLEAR, stale=True)).header() == "refused laser stale"
-    assert GATE.safe(Move.BACKWARD, snapshot(CLEAR, stale=True)).allowed
+def test_bumpers_and_a_stale_or_missing_laser() -> None:
+    for bit in (0, 1, 2, 14, 15):  # within 45 degrees of ahead
+        assert verdict(CLEAR, now=DriveState(0.0, 0.0, 0.0, 1 << bit)).header() == "refused bumper"
+    rear = DriveState(0.0, 0.0, 0.0, 1 << 8)
+    assert verdict(CLEAR, now=rear).allowed
+    assert verdict(CLEAR, Move.BACKWARD, now=rear).header() == "refused bumper"
+    for bit in (6, 10):  # within 45 degrees of behind
+        assert not verdict(CLEAR, Move.BACKWARD, now=DriveState(0, 0, 0, 1 << bit)).allowed
+    assert verdict(CLEAR, Move.BACKWARD, now=DriveState(0.0, 0.0, 0.0, 1 << 5)).allowed
+    assert verdict(CLEAR, Move.LEFT, now=DriveState(0.0, 0.0, 0.0, 0xFFFF)).allowed
+    assert verdict(CLEAR, age_ms=501.0).header() == "refused laser stale"
+    assert verdict(CLEAR, Move.BACKWARD, age_ms=501.0).allowed
+    assert GATE.check(Move.FORWARD, [], HERE, BASE).header() == "refused laser missing"
+    one = [PosedScan(scan(CLEAR), HERE)]
+    assert GATE.check(Move.FORWARD, one, HERE, BASE, sensors=2).header() == "refused laser missing"
+
+
+@pytest.mark.parametrize("code", [8184, 8185, 8186, 8187, 8188, 8189, 8190])
+def test_error_codes_in_the_path_are_unknown(code: int) -> None:
+    dazzled = [code] * LASER_SAMPLES
+    assert verdict(dazzled).header() == "refused laser unknown"
+    one = list(CLEAR)
+    one[90] = code
+    assert verdict(one).header() == "refused laser unknown"
+    assert verdict(one, Move.LEFT).allowed
+    assert verdict(one, Move.BACKWARD).allowed
+
+
+def test_only_beyond_maximum_and_no_echo_are_free() -> None:
+    assert verdict([8183] * LASER_SAMPLES).allowed
+    assert verdict([8191] * LASER_SAMPLES).allowed
+    # an unknown bearing behind the robot's side, carried there by moves, is out of the path
+    samples = list(CLEAR)
+    samples[0] = 8190  # straight to the right: its ray never goes ahead of the centre
+    assert verdict(samples).allowed
+
+
+def test_another_sensor_vouches_for_an_unknown_bearing() -> None:
+    dazzled = scan([8190] * LASER_SAMPLES)
+    clear = scan(CLEAR)
+    both = [PosedScan(dazzled, HERE), PosedScan(clear, HERE)]
+    assert GATE.check(Move.FORWARD, both, HERE, BASE, sensors=2).allowed
+    near = list(CLEAR)
+    near[90] = 600
+    nearer = [PosedScan(clear, HERE), PosedScan(scan(near), HERE)]
+    assert GATE.check(Move.FORWARD, nearer, HERE, BASE, sensors=2).header() == (
+        "refused obstacle 350"
+    )
+
+
+def test_too_near_to_measure_refuses_inside_the_path_only() -> None:
+    ranges = np.full(LASER_SAMPLES, np.inf)
+    near_mm = np.zeros(LASER_SAMPLES)
+    ranges[90], near_mm[90] = -np.inf, 590.0
+    too_near = RangeScan("stereo", ranges, 0.0, near_mm=near_mm)
+    posed = [PosedScan(too_near, HERE)]
+    assert GATE.check(Move.FORWARD, posed, HERE, BASE).header() == "refused laser too near"
+    ranges = np.full(LASER_SAMPLES, np.inf)
+    near_mm = np.zeros(LASER_SAMPLES)
+    ranges[0], near_mm[0] = -np.inf, 590.0  # straight to the right: never ahead of the centre
+    beside = [PosedScan(RangeScan("stereo", ranges, 0.0, near_mm=near_mm), HERE)]
+    assert GATE.check(Move.FORWARD, beside, HERE, BASE).allowed
+    # 20 degrees off the right, something within 590 mm may be 30 mm from the hull's side
+    ranges[20], near_mm[20] = -np.inf, 590.0
+    assert GATE.check(Move.FORWARD, beside, HERE, BASE).header() == "refused laser too near"
 
 
 async def test_driving_into_a_wall_stops_short(make_client: MakeClient) -> None:
@@ -103,7 +193,7 @@ async def test_driving_into_a_wall_stops_short(make_client: MakeClient) -> None:
         assert motion == "ok"
     assert refused is not None, "200 forward steps and never refused"
     kind, distance = refused.headers["X-Morduc-Motion"].split()[1:]
-    assert kind == "obstacle" and int(distance) < 300
+    assert kind == "obstacle" and 300 <= int(distance) < 400  # one step short of the stop
     odometry = parse_server_header(refused.headers["Server"])
     again = await client.get("/stereo.fow.jpg")
     assert again.headers["X-Morduc-Motion"].startswith("refused obstacle")
