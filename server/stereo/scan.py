@@ -112,6 +112,9 @@ class ScanConfig:
         are cut off.
     range_min, range_max : float
         Plausible ranges in metres.
+    near_check : bool
+        Also match the band at half width (twice the disparities) to tell "too near to
+        measure" (``-inf``) from "no match" (``NaN``) below the scanner's ``range_min``.
     """
 
     scan_row: int | None = None
@@ -131,6 +134,7 @@ class ScanConfig:
     angle_increment: float = PAPER_ANGLE_INCREMENT
     range_min: float = 0.1
     range_max: float = LMS200_RANGE_MAX
+    near_check: bool = True
 
     def __post_init__(self) -> None:
         if self.method not in REDUCERS:
@@ -415,6 +419,8 @@ class StereoScanner:
     _yaw: FloatArray = field(init=False, repr=False)
     _window: slice = field(init=False, repr=False)
     _matcher: cv2.StereoMatcher = field(init=False, repr=False)
+    _near_matcher: cv2.StereoMatcher | None = field(init=False, repr=False)
+    _near_first: int = field(init=False, repr=False)
     _lock: threading.Lock = field(init=False, repr=False, default_factory=threading.Lock)
 
     def __post_init__(self) -> None:
@@ -467,6 +473,15 @@ class StereoScanner:
                 f"{nearest:.3f} m can be matched, beyond range_max {cfg.range_max} m"
             )
         self._matcher = self._make_matcher()
+        self._near_matcher, self._near_first = None, 0
+        if cfg.near_check:
+            half_roi = (rect.valid_roi[0] // 2, rect.valid_roi[1], rect.valid_roi[2] // 2,
+                        rect.valid_roi[3])
+            near_x, _, near_w, _ = cv2.getValidDisparityROI(
+                half_roi, half_roi, 0, cfg.num_disparities, cfg.block_size
+            )
+            if near_w > 0:
+                self._near_matcher, self._near_first = self._make_matcher(), int(near_x)
         logger.info(
             "stereo scanner: row %d, band %d..%d, %d rays %.4f..%.4f rad, columns %d..%d",
             self.scan_row,
@@ -548,6 +563,14 @@ class StereoScanner:
         disparity[np.asarray(raw) < 0] = np.nan
         return disparity
 
+    def _bands(self, left: Image, right: Image) -> tuple[Image, Image]:
+        size = self.rectification.image_size
+        left = _check_image("left", left, size)
+        right = _check_image("right", right, size)
+        band_left = _grey(self.rectification.rectify_rows(left, 0, self.rows))
+        band_right = _grey(self.rectification.rectify_rows(right, 1, self.rows))
+        return band_left, band_right
+
     def window_disparities(self, left: Image, right: Image) -> FloatArray:
         """The disparities of each ray's column in the vertical window.
 
@@ -561,13 +584,37 @@ class StereoScanner:
         ndarray, shape (search_range, N)
             Pixels, NaN where the matcher found nothing.
         """
-        size = self.rectification.image_size
-        left = _check_image("left", left, size)
-        right = _check_image("right", right, size)
-        band_left = _grey(self.rectification.rectify_rows(left, 0, self.rows))
-        band_right = _grey(self.rectification.rectify_rows(right, 1, self.rows))
-        disparity = self.match(band_left, band_right)
+        disparity = self.match(*self._bands(left, right))
         return disparity[self._window][:, self.columns]
+
+    def too_near(self, band_left: Image, band_right: Image) -> npt.NDArray[np.bool_]:
+        """Which rays see something nearer than ``range_min``, shape (N,).
+
+        The rectified bands are matched again at half width, where the same search range
+        spans twice the disparities: a ray whose window agrees (as for the scan itself) on
+        a disparity beyond the full-width search range is too near to measure. Rays the
+        half-width match cannot reach (the left band) are never too near.
+        """
+        out = np.zeros(self.columns.size, bool)
+        if self._near_matcher is None:
+            return out
+        cfg, rect = self.config, self.rectification
+        half = (band_left.shape[1] // 2, band_left.shape[0])
+        small_left = cv2.resize(band_left, half, interpolation=cv2.INTER_AREA)
+        small_right = cv2.resize(band_right, half, interpolation=cv2.INTER_AREA)
+        with self._lock:
+            raw = np.asarray(self._near_matcher.compute(small_left, small_right))
+        disparity = 2.0 * raw.astype(np.float64) / _FIXED_POINT
+        disparity[raw < 0] = np.nan
+        columns = self.columns // 2
+        reachable = (columns >= self._near_first) & (columns < half[0])
+        window = disparity[self._window][:, np.clip(columns, 0, half[0] - 1)]
+        agreed = consensus_window(window, 2.0 * cfg.consensus_px, cfg.min_support)
+        ranges = disparity_to_range(agreed, rect.focal_px, self.baseline_m, rect.doffs, self._yaw)
+        nearest = reduce_window(ranges, "median")
+        with np.errstate(invalid="ignore"):
+            out[:] = reachable & (nearest < self.range_min)
+        return out
 
     def ranges_from_disparities(self, disparities: npt.ArrayLike) -> FloatArray:
         """REP 117 ranges of shape (N,) from window disparities of shape (search_range, N)."""
@@ -587,7 +634,10 @@ class StereoScanner:
 
     def scan_pair(self, left: Image, right: Image, *, scan_time: float = 0.0) -> LaserScan:
         """The scan of one pair of raw images (each (H, W) or (H, W, 3), uint8)."""
-        ranges = self.ranges_from_disparities(self.window_disparities(left, right))
+        band_left, band_right = self._bands(left, right)
+        window = self.match(band_left, band_right)[self._window][:, self.columns]
+        ranges = self.ranges_from_disparities(window)
+        ranges[self.too_near(band_left, band_right)] = -np.inf
         cfg = self.config
         return LaserScan.from_ranges(
             ranges,

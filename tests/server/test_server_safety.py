@@ -2,7 +2,12 @@
 
 from __future__ import annotations
 
+import asyncio
 import string
+import time
+from collections import deque
+from collections.abc import Awaitable, Callable
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -12,9 +17,11 @@ from aiohttp.test_utils import TestClient
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from protocol.headers import LASER_SAMPLES, NO_RETURN, LaserData, parse_server_header
+from protocol.headers import LASER_SAMPLES, NO_RETURN, LaserData
 from protocol.resources import Move
-from server.config import load_settings
+from server.app import STATE, make_app
+from server.config import ServerSettings, load_settings
+from server.robot import LaserRig, Robot
 from server.safety import (
     MotionGate,
     MotionVerdict,
@@ -24,8 +31,10 @@ from server.safety import (
     nearest_in_path,
     path_clearance,
 )
-from server.sim.robot import RobotSpec
-from server.sources.base import DriveState
+from server.sim.robot import RobotSpec, SimRobot
+from server.sim.scene import Pose
+from server.sim.sources import SimDrive, open_sim
+from server.sources.base import DriveState, LaserReading, LaserSource
 
 from .conftest import MakeClient
 
@@ -37,6 +46,8 @@ GATE = MotionGate(SETTINGS)
 BASE = RobotSpec().geometry  # radius 250 mm, step 100 mm, 16 bumpers
 HERE = DriveState(0.0, 0.0, 0.0, 0)
 CLEAR = [NO_RETURN] * LASER_SAMPLES
+NOISE_MM = 40.0
+"""The simulated laser's noise: three sigmas of 10 mm and its 10 mm resolution."""
 
 
 def scan(samples: list[int], stamp: float = 0.0) -> RangeScan:
@@ -180,27 +191,235 @@ def test_too_near_to_measure_refuses_inside_the_path_only() -> None:
     assert GATE.check(Move.FORWARD, beside, HERE, BASE).header() == "refused laser too near"
 
 
-async def test_driving_into_a_wall_stops_short(make_client: MakeClient) -> None:
-    client = await make_client(scene="corridor", move_rate=1000.0)
-    refused = None
-    for _ in range(200):
+def sim_of(client: Client) -> SimRobot:
+    drive = client.app[STATE].robot.drive
+    assert isinstance(drive, SimDrive)
+    return drive.robot
+
+
+def clearance_mm(sim: SimRobot) -> float:
+    """Truth: how far the hull is from the nearest face, whatever its height."""
+    return sim._clearance(sim.true_pose)
+
+
+async def drive_forward(client: Client, limit: int = 60) -> tuple[list[str], list[int]]:
+    """Forward steps until one is refused: the motion headers and the bumpers after each."""
+    motions: list[str] = []
+    bumpers: list[int] = []
+    sim = sim_of(client)
+    for _ in range(limit):
         response = await client.get("/datilaserandimg.fow.jpg")
         assert response.status == 200
-        motion = response.headers["X-Morduc-Motion"]
-        if motion.startswith("refused"):
-            refused = response
+        motions.append(response.headers["X-Morduc-Motion"])
+        bumpers.append(sim.bumpers())
+        if motions[-1].startswith("refused"):
             break
-        assert motion == "ok"
-    assert refused is not None, "200 forward steps and never refused"
-    kind, distance = refused.headers["X-Morduc-Motion"].split()[1:]
-    assert kind == "obstacle" and 300 <= int(distance) < 400  # one step short of the stop
-    odometry = parse_server_header(refused.headers["Server"])
+    return motions, bumpers
+
+
+async def fresh_snapshot(client: Client) -> None:
+    """Wait for a snapshot taken after now (after a teleport, say)."""
+    robot = client.app[STATE].robot
+    await robot.wait_snapshot(newer_than=time.monotonic())
+
+
+async def test_default_settings_stop_before_the_wall_measured_from_the_hull(
+    make_client: MakeClient,
+) -> None:
+    # attack: a step allowed with the centre 336 mm from a wall ran into it on the next one
+    client = await make_client(scene="corridor", move_rate=1000.0)
+    sim = sim_of(client)
+    sim.move_to(Pose(x_mm=13800.0, y_mm=0.0, theta_deg=0.0))  # 1.2 m from the east wall
+    await fresh_snapshot(client)
+    motions, bumpers = await drive_forward(client)
+    assert motions[-1].startswith("refused obstacle"), motions
+    assert set(motions[:-1]) == {"ok"} and not any(bumpers)
+    assert clearance_mm(sim) >= 300.0 - NOISE_MM
+    kind, distance = motions[-1].split()[1:]
+    assert kind == "obstacle" and 300 <= int(distance) < 400 + NOISE_MM  # less than a step more
     again = await client.get("/stereo.fow.jpg")
     assert again.headers["X-Morduc-Motion"].startswith("refused obstacle")
-    assert parse_server_header(again.headers["Server"]).x_mm == odometry.x_mm
     back = await client.get("/stereo.bak.jpg")
     assert back.headers["X-Morduc-Motion"] == "ok"
-    assert parse_server_header(back.headers["Server"]).collisions == 0
+
+
+async def test_stereo_up_close_is_too_near_not_free(make_client: MakeClient) -> None:
+    # attack: below ~0.58 m the stereo scan said 8186 ahead and the check took it as free
+    client = await make_client(scene="corridor", laser="stereo", move_rate=1000.0)
+    sim = sim_of(client)
+    status = await (await client.get("/status.json")).json()
+    assert status["robot"]["laser"]["stereo_min_range_mm"] == 486  # 384.4 px * 120 mm / 95
+    for centre_to_wall in (535.0, 436.0, 336.0):
+        sim.move_to(Pose(x_mm=15000.0 - centre_to_wall, y_mm=0.0, theta_deg=0.0))
+        await fresh_snapshot(client)
+        motion = (await client.get("/laser.fow.txt")).headers["X-Morduc-Motion"]
+        assert motion.startswith("refused"), centre_to_wall
+        if centre_to_wall > 400.0:  # nearer, beyond twice the disparities, nothing matches
+            assert motion == "refused laser too near", centre_to_wall
+        assert sim.true_pose.x_mm == 15000.0 - centre_to_wall
+    scan = await (await client.get("/scan.json?source=stereo")).json()
+    assert "-Infinity" in scan["ranges"]
+
+
+async def test_stereo_stops_short_of_the_wall(make_client: MakeClient) -> None:
+    client = await make_client(scene="corridor", laser="stereo", move_rate=1000.0)
+    sim = sim_of(client)
+    sim.move_to(Pose(x_mm=13600.0, y_mm=0.0, theta_deg=0.0))
+    await fresh_snapshot(client)
+    motions, bumpers = await drive_forward(client)
+    assert motions[-1].startswith("refused"), motions
+    assert not any(bumpers) and clearance_mm(sim) >= 300.0 - NOISE_MM
+
+
+class DazzledLaser(LaserSource):
+    """Every sample one LMS200 code, measured now."""
+
+    name = "dazzled"
+
+    def __init__(self, code: int) -> None:
+        self.code = code
+
+    def read(self) -> LaserReading:
+        return LaserReading(LaserData((self.code,) * LASER_SAMPLES), time.monotonic())
+
+
+class DelayedLaser(LaserSource):
+    """The simulator's scans delivered ``delay_s`` after they were measured, stamped then."""
+
+    name = "delayed"
+
+    def __init__(self, sim: SimRobot, delay_s: float) -> None:
+        self.sim, self.delay_s = sim, delay_s
+        self.pending: deque[LaserReading] = deque()
+        self.delivered: LaserReading | None = None
+
+    def read(self) -> LaserReading | None:
+        now = time.monotonic()
+        self.pending.append(LaserReading(self.sim.laser_scan(), now))
+        while self.pending and self.pending[0].stamp <= now - self.delay_s:
+            self.delivered = self.pending.popleft()
+        return self.delivered
+
+
+def scripted_robot(
+    laser: Callable[[SimRobot], LaserSource], scene: str = "corridor"
+) -> Callable[[ServerSettings], Awaitable[Robot]]:
+    async def factory(settings: ServerSettings) -> Robot:
+        rig = open_sim(scene, fps=settings.fps)
+        return Robot(
+            rig.camera,
+            rig.drive,
+            LaserRig("primary", laser(rig.robot)),
+            laser_max_age_ms=settings.laser_max_age_ms,
+        )
+
+    return factory
+
+
+@pytest.mark.parametrize("code", [8190, 8186, 8189])
+async def test_error_codes_are_not_free_space(aiohttp_client: Any, code: int) -> None:
+    # attack: with every sample 8190 (dazzle), 40 forward steps in a row were allowed
+    settings = load_settings(move_rate=1000.0)
+    client = await aiohttp_client(make_app(settings, scripted_robot(lambda _: DazzledLaser(code))))
+    for _ in range(3):
+        response = await client.get("/laser.fow.txt")
+        assert response.headers["X-Morduc-Motion"] == "refused laser unknown"
+    assert sim_of(client).true_pose.x_mm == 0.0
+    assert (await client.get("/laser.lft.txt")).headers["X-Morduc-Motion"] == "ok"
+
+
+async def test_a_delayed_scan_is_carried_from_the_pose_it_was_measured_at(
+    aiohttp_client: Any,
+) -> None:
+    # attack: with 250 ms of delivery delay the robot stopped 536 mm from the wall, 700 stop
+    settings = load_settings(move_rate=1000.0, safety_stop_mm=450.0, laser_max_age_ms=2000.0)
+    app = make_app(settings, scripted_robot(lambda sim: DelayedLaser(sim, 0.4)))
+    client = await aiohttp_client(app)
+    sim = sim_of(client)
+    sim.move_to(Pose(x_mm=13000.0, y_mm=0.0, theta_deg=0.0))
+    await asyncio.sleep(0.5)  # the scans delivered now were measured after the teleport
+    motions, bumpers = await drive_forward(client)
+    assert motions[-1].startswith("refused obstacle"), motions
+    assert not any(bumpers)
+    assert 450.0 - NOISE_MM <= clearance_mm(sim) <= 450.0 + 100.0 + NOISE_MM
+
+
+async def test_backward_into_a_wall_is_refused_by_the_rear_bumpers(
+    make_client: MakeClient,
+) -> None:
+    # attack: bak into a wall answered ok though the robot did not move
+    client = await make_client(scene="corridor", move_rate=1000.0)
+    sim = sim_of(client)
+    motions = []
+    for _ in range(12):  # the west wall is 1 m behind the centre: 7.5 steps
+        response = await client.get("/laser.bak.txt")
+        motions.append(response.headers["X-Morduc-Motion"])
+    assert motions[:8] == ["ok"] * 8
+    assert set(motions[8:]) == {"refused bumper"}
+    assert sim.true_pose.x_mm == pytest.approx(-750.0, abs=0.6)
+    assert (await client.get("/laser.fow.txt")).headers["X-Morduc-Motion"] == "ok"
+
+
+async def test_a_step_that_does_not_move_is_blocked(make_client: MakeClient) -> None:
+    client = await make_client(scene="corridor", move_rate=1000.0)
+    sim = sim_of(client)
+    # touching the south wall on the right, 80 degrees from behind: no rear bumper pressed
+    sim.move_to(Pose(x_mm=2000.0, y_mm=-750.0, theta_deg=10.0))
+    await fresh_snapshot(client)
+    response = await client.get("/laser.bak.txt")
+    assert response.headers["X-Morduc-Motion"] == "blocked"
+    assert sim.true_pose.x_mm == 2000.0
+    assert (await client.get("/laser.lft.txt")).headers["X-Morduc-Motion"] == "ok"
+
+
+LOW_LASER_SCENE = """
+description = "a box between the camera and a laser mounted high"
+[rig]
+camera_height_mm = 1000.0
+laser_height_mm = 1200.0
+[start]
+x_mm = 0.0
+y_mm = 0.0
+theta_deg = 0.0
+[floor]
+min_mm = [-1000.0, -1500.0]
+max_mm = [4000.0, 1500.0]
+[[walls]]
+start_mm = [4000.0, -1500.0]
+end_mm = [4000.0, 1500.0]
+height_mm = 2600.0
+texture = { seed = 4, contrast = 55.0, feature_mm = 300.0 }
+[[boxes]]
+centre_mm = [1800.0, 0.0]
+size_mm = [400.0, 1200.0]
+height_mm = 1100.0
+texture = { seed = 9, contrast = 55.0, feature_mm = 150.0 }
+"""
+
+
+@pytest.mark.parametrize("laser", ["both", "fused"])
+async def test_both_sensors_stop_for_a_box_below_the_laser_plane(
+    make_client: MakeClient, tmp_path: Path, laser: str
+) -> None:
+    # attack: boxes below the laser plane were invisible; the stereo head sees them
+    scene = tmp_path / "low.toml"
+    scene.write_text(LOW_LASER_SCENE)
+    client = await make_client(scene=str(scene), laser=laser, move_rate=1000.0)
+    motions, bumpers = await drive_forward(client)
+    assert motions[-1].startswith("refused"), motions
+    assert not any(bumpers)
+    assert clearance_mm(sim_of(client)) >= 300.0 - NOISE_MM
+
+
+async def test_head_never_moves(make_client: MakeClient) -> None:
+    # attack: curl -I .../datilaserandimg.fow.jpg moved the robot 100 mm
+    client = await make_client(scene="empty", move_rate=1000.0)
+    for name in ("datilaserandimg.fow.jpg", "stereo.bak.jpg", "laser.lft.txt"):
+        response = await client.head("/" + name)
+        assert response.status == 405
+        assert response.headers["Allow"] == "GET"
+    assert sim_of(client).true_pose == Pose(x_mm=0.0, y_mm=0.0, theta_deg=0.0)
+    assert (await client.head("/datilaserandimg.jpg")).status == 200
 
 
 async def test_moves_only_from_allowed_networks(make_client: MakeClient) -> None:
