@@ -18,7 +18,10 @@ window, so they become 8191 in the Morduc form.
 Per bearing: any plausible range (between ``range_min`` and ``range_max``) -> the reduced
 range; else a valid match farther than ``range_max`` -> ``+inf`` (no return); else one nearer
 than ``range_min`` -> ``-inf``; else (no match at all: no texture, not unique, failed the
-left-right check) -> ``NaN`` (invalid).
+left-right check) -> ``NaN`` (invalid). Nearer than ``range_min`` the search range cannot
+reach the disparity, so with ``near_check`` the band is matched again at half width (twice
+the disparities): a ray whose window agrees there on a range below ``range_min`` is ``-inf``
+("too near to measure", which the safety stop refuses) whatever the full-width match said.
 
 Beyond the paper: sub-pixel disparities from the matcher's 16x fixed point (``subpixel``),
 the uniqueness and texture thresholds, the matcher's left-right consistency check
