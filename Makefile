@@ -18,7 +18,7 @@ $(STAMP): pyproject.toml
 	@touch $(STAMP)
 
 demo: $(STAMP)
-	$(BIN)/python -m client.demo --out out/demo
+	$(BIN)/python tools/demo.py --out out/demo
 
 lint: $(STAMP)
 	$(BIN)/ruff check .

@@ -112,8 +112,8 @@ def verdict(ok: bool) -> str:
 
 def simulated_inputs(count: int) -> list[tuple[bytes, list[int]]]:
     """Frames of the simulated robot driving through the lab (server started and stopped)."""
-    from client.demo import SimulatedServer
     from protocol.reply import parse_reply
+    from server.process import SimulatedServer
 
     inputs = []
     with SimulatedServer("lab") as server:
@@ -147,7 +147,7 @@ def main() -> int:
         inputs = [synthetic_stereo_jpeg(seed) for seed in range(8)]
     else:
         source = "the simulated lab, the demo's options"
-        demo = tomllib.loads((ROOT / "client" / "demo.toml").read_text(encoding="utf-8"))
+        demo = tomllib.loads((ROOT / "tools" / "demo.toml").read_text(encoding="utf-8"))
         options = FusionOptions(**demo["fusion"])
         inputs = simulated_inputs(8)
 

@@ -34,10 +34,13 @@ REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))
 
 from client import cli  # noqa: E402
-from client.demo import DEMO_CONFIG, SimulatedServer  # noqa: E402
 from client.fusion import Mode  # noqa: E402
 from client.output import INDEX_NAME  # noqa: E402
 from protocol.reply import parse_reply  # noqa: E402
+from server.process import SimulatedServer  # noqa: E402
+
+DEMO_CONFIG = REPO / "tools" / "demo.toml"
+"""The demo's fusion options, which the goldens use too."""
 
 FIXTURES = REPO / "fixtures"
 REPLIES = FIXTURES / "replies"

@@ -2,19 +2,36 @@
 
 from __future__ import annotations
 
+import importlib.util
 import json
+import subprocess
+import sys
 import tomllib
 from collections.abc import Iterator
 from pathlib import Path
+from types import ModuleType
+from typing import Any
 
 import cv2
 import pytest
 
-from client import demo
 from client.cli import main
-from client.demo import DEMO_CONFIG, DRIVE, SimulatedServer, drive_moves
 from client.fusion import FusionOptions
 from client.output import INDEX_NAME
+from server.process import SimulatedServer
+
+REPO = Path(__file__).resolve().parents[2]
+
+
+def _load(path: Path) -> ModuleType:
+    spec = importlib.util.spec_from_file_location(f"tools_{path.stem}", path)
+    assert spec is not None and spec.loader is not None
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+demo: Any = _load(REPO / "tools" / "demo.py")
 
 pytestmark = pytest.mark.slow
 
@@ -114,15 +131,27 @@ def test_a_scripted_drive_without_a_rate_stays_within_the_server_s_move_rate(
 
 
 def test_demo_options_are_valid_and_the_drive_is_about_60_frames() -> None:
-    config = tomllib.loads(DEMO_CONFIG.read_text(encoding="utf-8"))
+    config = tomllib.loads(demo.DEMO_CONFIG.read_text(encoding="utf-8"))
     FusionOptions(**config["fusion"])
-    assert 55 <= len(DRIVE) <= 65
-    assert drive_moves(3) == "fow,fow,fow"
-    assert drive_moves(len(DRIVE) + 2).endswith("none,none")
+    assert 55 <= len(demo.DRIVE) <= 65
+    assert demo.drive_moves(3) == "fow,fow,fow"
+    assert demo.drive_moves(len(demo.DRIVE) + 2).endswith("none,none")
 
 
-def test_demo_writes_every_mode(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    assert demo.main(["--out", str(tmp_path), "--frames", "3", "--rate", "5"]) == 0
+def test_demo_writes_every_mode_and_says_what_to_try_next(tmp_path: Path) -> None:
+    # As make demo runs it: the script by its path, from anywhere.
+    done = subprocess.run(
+        [sys.executable, str(REPO / "tools" / "demo.py"), "--out", str(tmp_path), "--frames", "3"],
+        cwd=tmp_path,
+        capture_output=True,
+        text=True,
+        timeout=110,
+        check=False,
+    )
+    assert done.returncode == 0, done.stderr
     for mode in ("colors+lines", "lines", "colors"):
         assert len(list((tmp_path / mode).glob("frame_*.jpg"))) == 3
-    assert "the augmented images are in" in capsys.readouterr().out
+    lines = done.stdout.splitlines()
+    assert "demo: the augmented images are in" in lines
+    assert lines[-1] == "  .venv/bin/morduc-client teleguide --url http://127.0.0.1:8080"
+    assert lines[-2] == "  .venv/bin/morduc-server --scene lab --port 8080 &"

@@ -1,14 +1,8 @@
-"""``python -m client.demo --out out/demo``: the simulated robot, teleguided in every mode.
-
-Starts the simulated Morduc server on a free port of 127.0.0.1, waits until it answers,
-drives a scripted route through the ``lab`` scene for about 60 frames in each teleguiding
-mode (a fresh server per mode, so every mode shows the same drive), stops the server and
-prints where the augmented images are.
-"""
+"""``morduc-server`` in a child process on 127.0.0.1: for the demo, tools, tests and
+benchmarks that need a whole simulated server (a free port, started, answering, stopped)."""
 
 from __future__ import annotations
 
-import argparse
 import contextlib
 import http.client
 import os
@@ -21,26 +15,6 @@ from collections.abc import Sequence
 from pathlib import Path
 from types import TracebackType
 from typing import IO
-
-from client import cli
-from client.fusion import Mode
-
-DEMO_CONFIG = Path(__file__).with_name("demo.toml")
-"""The fusion options tuned for the simulated lab."""
-
-DRIVE = (
-    ["fow"] * 12
-    + ["lft"] * 3
-    + ["fow"] * 8
-    + ["rgh"] * 6
-    + ["fow"] * 10
-    + ["lft"] * 4
-    + ["fow"] * 6
-    + [None] * 3
-    + ["rgh"] * 3
-    + ["bak"] * 5
-)
-"""About 60 moves through the lab: ahead towards the pillar, around it, back a little."""
 
 
 class ServerError(RuntimeError):
@@ -166,72 +140,3 @@ class SimulatedServer:
         tb: TracebackType | None,
     ) -> None:
         self.stop()
-
-
-def drive_moves(frames: int) -> str:
-    """The scripted drive cut or padded (still frames) to ``frames`` moves."""
-    moves = (DRIVE + [None] * frames)[:frames]
-    return ",".join(move or "none" for move in moves)
-
-
-def main(argv: Sequence[str] | None = None) -> int:
-    """Run the demo; returns the exit code."""
-    parser = argparse.ArgumentParser(
-        prog="python -m client.demo",
-        description="Start the simulated Morduc server, teleguide it through the lab scene in "
-        "each mode and write the augmented frames under OUT/<mode>/.",
-    )
-    parser.add_argument("--out", type=Path, default=Path("out/demo"), help="output directory")
-    parser.add_argument("--frames", type=int, default=len(DRIVE), help="frames per mode")
-    parser.add_argument("--scene", default="lab", help="the simulator scene")
-    parser.add_argument("--rate", type=float, default=8.0, help="requests per second")
-    parser.add_argument(
-        "--config", type=Path, default=DEMO_CONFIG, help="client options (TOML, as for run)"
-    )
-    parser.add_argument(
-        "--mode", action="append", choices=[m.value for m in Mode], help="modes (default all)"
-    )
-    args = parser.parse_args(argv)
-    modes = args.mode or [m.value for m in Mode]
-    moves = drive_moves(args.frames)
-    written: list[tuple[str, Path, int]] = []
-    for mode in modes:
-        out = args.out / mode
-        print(f"demo: {mode}: starting the simulated server (scene {args.scene})", flush=True)
-        try:
-            with SimulatedServer(args.scene, log_path=args.out / f"server-{mode}.log") as server:
-                code = cli.main(
-                    [
-                        "run",
-                        "--url",
-                        server.url,
-                        "--moves",
-                        moves,
-                        "--rate",
-                        str(args.rate),
-                        "--out",
-                        str(out),
-                        "--mode",
-                        mode,
-                        "--config",
-                        str(args.config),
-                    ]
-                )
-        except ServerError as err:
-            print(f"demo: {err}", file=sys.stderr)
-            return 1
-        except KeyboardInterrupt:
-            print("demo: interrupted", file=sys.stderr)
-            return 130
-        if code != 0:
-            print(f"demo: the client failed in mode {mode} (exit {code})", file=sys.stderr)
-            return code
-        written.append((mode, out, len(list(out.glob("frame_*.jpg")))))
-    print("demo: the augmented images are in")
-    for mode, out, count in written:
-        print(f"  {mode:13s} {out}/frame_000001.jpg ... ({count} frames, {out}/frames.jsonl)")
-    return 0
-
-
-if __name__ == "__main__":
-    sys.exit(main())
