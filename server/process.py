@@ -115,9 +115,16 @@ class SimulatedServer:
 
     def stop(self) -> None:
         """Stop the server (SIGINT, then kill after 10 s); idempotent."""
+        self._end(signal.SIGINT)
+
+    def kill(self) -> None:
+        """Kill the server at once (SIGKILL), as a crash would; idempotent."""
+        self._end(signal.SIGKILL)
+
+    def _end(self, how: signal.Signals) -> None:
         process, self._process = self._process, None
         if process is not None and process.poll() is None:
-            process.send_signal(signal.SIGINT)
+            process.send_signal(how)
             try:
                 process.wait(timeout=10)
             except subprocess.TimeoutExpired:

@@ -12,9 +12,6 @@ import itertools
 import json
 import logging
 import re
-import socket
-import subprocess
-import sys
 import threading
 import time
 from collections.abc import Iterator
@@ -27,6 +24,7 @@ import pytest
 
 from client.cli import main
 from client.output import INDEX_NAME
+from server.process import SimulatedServer
 
 REPO = Path(__file__).resolve().parents[2]
 GOOD = (REPO / "fixtures/replies/lab/000019_datilaserandimg.jpg.http").read_bytes()
@@ -220,66 +218,19 @@ def test_a_dropped_connection_is_retried_and_counted(
 # The real server, killed and started again on the same port mid-run.
 
 
-class ServerProcess:
-    """``morduc-server`` (simulated, small images) in a child process."""
-
-    def __init__(self, port: int, log: Path) -> None:
-        self.port = port
-        self.log = log
-        self.process: subprocess.Popen[bytes] | None = None
-
-    def start(self, timeout_s: float = 30.0) -> None:
-        with self.log.open("ab") as log:
-            self.process = subprocess.Popen(
-                [
-                    sys.executable,
-                    "-m",
-                    "server.cli",
-                    "--host",
-                    "127.0.0.1",
-                    "--port",
-                    str(self.port),
-                    "--width",
-                    "160",
-                    "--height",
-                    "120",
-                ],
-                stdout=log,
-                stderr=subprocess.STDOUT,
-            )
-        deadline = time.monotonic() + timeout_s
-        while time.monotonic() < deadline:
-            if self.process.poll() is not None:
-                pytest.fail(f"morduc-server exited: {self.log.read_text()[-500:]}")
-            try:
-                socket.create_connection(("127.0.0.1", self.port), timeout=0.5).close()
-                return
-            except OSError:
-                time.sleep(0.05)
-        pytest.fail(f"morduc-server did not listen on port {self.port} in {timeout_s} s")
-
-    def kill(self) -> None:
-        process, self.process = self.process, None
-        if process is not None and process.poll() is None:
-            process.kill()
-        if process is not None:
-            process.wait(timeout=10)
-
-
 @pytest.fixture
-def server_process(tmp_path: Path, free_port: int) -> Iterator[ServerProcess]:
-    server = ServerProcess(free_port, tmp_path / "server.log")
-    server.start()
-    try:
+def server_process(tmp_path: Path, free_port: int) -> Iterator[SimulatedServer]:
+    """``morduc-server`` (simulated, small images) in a child process."""
+    small = ["--width", "160", "--height", "120"]
+    log = tmp_path / "server.log"
+    with SimulatedServer(port=free_port, log_path=log, extra_args=small) as server:
         yield server
-    finally:
-        server.kill()
 
 
 @pytest.mark.parametrize("command", ["run", "record"])
 def test_the_server_restarting_mid_run_is_retried_with_back_off(
     command: str,
-    server_process: ServerProcess,
+    server_process: SimulatedServer,
     tmp_path: Path,
     capsys: pytest.CaptureFixture[str],
     caplog: pytest.LogCaptureFixture,
