@@ -36,6 +36,7 @@ from protocol.resources import (
 )
 from server.access import MoveAccess
 from server.config import ServerSettings
+from server.listen import CONNECTIONS
 from server.robot import VIEWS, Robot, RobotStoppedError, Snapshot, UnavailableError, View
 from server.safety import MotionGate, MotionVerdict
 from server.sources.base import DriveState
@@ -242,11 +243,16 @@ async def stream_mjpg(request: web.Request) -> web.StreamResponse:
             "Pragma": "no-cache",
         }
     )
-    await response.prepare(request)
+    limit = state.settings.max_streams
+    if len(state.streams) >= limit:  # no await since the check: the count stays true
+        state.counters["streams_refused"] += 1
+        return text(503, f"too many stream viewers (at most {limit}); try again later",
+                    **{"Retry-After": "5"})
     state.streams.add(response)
     state.counters["streams"] += 1
     boundary = f"--{BOUNDARY}\r\n".encode()
     try:
+        await response.prepare(request)
         await response.write(boundary)
         seq: int | None = None
         while not robot.stopped:
@@ -279,6 +285,7 @@ async def status_json(request: web.Request) -> web.Response:
         "robot": state.robot.status(),
         "http": dict(state.counters),
         "streams": len(state.streams),
+        "connections": guard.stats() if (guard := request.app.get(CONNECTIONS)) else None,
         "settings": state.settings.model_dump(mode="json", exclude={"move_token"}),
     }
     return web.Response(text=json.dumps(body, allow_nan=False, default=_json_default),

@@ -14,8 +14,6 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from aiohttp import web
-
 from server.cliargs import OneLineParser
 from server.config import ServerSettings, SettingsError, load_settings
 from server.errors import DeviceError, SourceSpecError
@@ -63,23 +61,22 @@ def build_parser() -> argparse.ArgumentParser:
 async def serve(settings: ServerSettings, ready: asyncio.Event | None = None) -> None:
     """Run the server until SIGINT/SIGTERM; sources are opened before the port is."""
     from server.app import make_app
+    from server.listen import start_site
 
-    app = make_app(settings)
-    runner = web.AppRunner(app, handle_signals=False, access_log=None)
-    await runner.setup()
+    runner, site = await start_site(make_app(settings), settings)
     stop = asyncio.Event()
     loop = asyncio.get_running_loop()
     for sig in (signal.SIGINT, signal.SIGTERM):
         with contextlib.suppress(NotImplementedError, RuntimeError):
             loop.add_signal_handler(sig, stop.set)
     try:
-        site = web.TCPSite(runner, settings.host, settings.port, shutdown_timeout=2.0)
-        await site.start()
         for address in runner.addresses[:1]:
             host, port = address[0], address[1]
             shown = f"[{host}]" if ":" in host else host
-            print(f"morduc-server: serving http://{shown}:{port}/ (camera {settings.camera}, "
-                  f"laser {settings.laser}, scene {settings.scene})", flush=True)
+            also = " (IPv4 too)" if site.dual_stack else ""
+            print(f"morduc-server: serving http://{shown}:{port}/{also} (camera "
+                  f"{settings.camera}, laser {settings.laser}, scene {settings.scene})",
+                  flush=True)
         if ready is not None:
             ready.set()
         await stop.wait()

@@ -24,8 +24,24 @@ class ServerSettings(BaseSettings):
         env_prefix="MORDUC_", extra="forbid", frozen=True, allow_inf_nan=False
     )
 
-    host: str = Field("127.0.0.1", description="address to bind (default loopback only)")
+    host: str = Field(
+        "127.0.0.1",
+        description="address to listen on: 127.0.0.1 loopback only, 0.0.0.0 every IPv4 "
+        "address, :: every IPv6 and IPv4 address",
+    )
     port: int = Field(8080, ge=0, le=65535, description="TCP port (0 = any free port)")
+    max_connections: int = Field(
+        512, ge=1, description="open connections at most; beyond it new ones get 503 and close"
+    )
+    max_streams: int = Field(
+        32, ge=0, description="/stream.mjpg viewers at most; beyond it 503 with Retry-After"
+    )
+    header_timeout_s: float = Field(
+        5.0, gt=0, description="seconds a connection has to send a whole request head"
+    )
+    keepalive_timeout_s: float = Field(
+        5.0, gt=0, description="seconds an idle keep-alive connection stays open"
+    )
     camera: str = Field(
         "sim", description="camera source: sim | v4l2:N | v4l2:N,M | file:PATH (video or glob)"
     )

@@ -3,19 +3,26 @@
 from __future__ import annotations
 
 import asyncio
+import contextlib
+import errno
+import json
 import logging
 import socket
 import struct
-from collections.abc import AsyncIterator
+from collections.abc import AsyncIterator, Awaitable, Callable
+from dataclasses import dataclass
 from typing import Any
 
 import pytest
 from aiohttp import web
+from aiohttp.http_exceptions import BadHttpMessage
 from aiohttp.test_utils import TestClient
 
+from server import listen
 from server.access import TOKEN_FAILURE_BURST
-from server.app import STATE, make_app
+from server.app import STATE, ServerState, make_app
 from server.config import load_settings
+from server.listen import GuardedSite, ParserRejections, QuietAcceptErrors, start_site
 from tests.server.conftest import MakeClient
 
 Client = TestClient[Any, web.Application]
@@ -86,25 +93,45 @@ async def test_an_encoded_query_mark_is_part_of_the_path_and_a_404(
     assert client.app[STATE].robot.counter_values().get("moves", 0) == before
 
 
+@dataclass
+class Served:
+    """A server started as ``morduc-server`` starts it."""
+
+    app: web.Application
+    site: GuardedSite
+    port: int
+
+    @property
+    def state(self) -> ServerState:
+        return self.app[STATE]
+
+
+ServeApp = Callable[..., Awaitable[Served]]
+
+
 @pytest.fixture
-async def served(free_port: int) -> AsyncIterator[tuple[web.Application, int]]:
-    """The app served as ``morduc-server`` serves it (handlers are not cancelled when a
-    client leaves, unlike under aiohttp's test server)."""
-    app = make_app(load_settings(scene="empty", port=free_port))
-    runner = web.AppRunner(app, handle_signals=False, access_log=None)
-    await runner.setup()
-    await web.TCPSite(runner, "127.0.0.1", free_port).start()
-    try:
-        yield app, free_port
-    finally:
+async def serve_app() -> AsyncIterator[ServeApp]:
+    """``await serve_app(**settings)``: the app behind :func:`start_site` on a free port (its
+    handlers are not cancelled when a client leaves, unlike under aiohttp's test server)."""
+    runners: list[web.AppRunner] = []
+
+    async def serve(**overrides: Any) -> Served:
+        settings = load_settings(**{"scene": "empty", "port": 0, **overrides})
+        app = make_app(settings)
+        runner, site = await start_site(app, settings)
+        runners.append(runner)
+        return Served(app, site, runner.addresses[0][1])
+
+    yield serve
+    for runner in runners:
         await runner.cleanup()
 
 
 async def test_a_stream_viewer_that_leaves_is_no_error(
-    served: tuple[web.Application, int], caplog: pytest.LogCaptureFixture
+    serve_app: ServeApp, caplog: pytest.LogCaptureFixture
 ) -> None:
-    app, port = served
-    state = app[STATE]
+    served = await serve_app()
+    state, port = served.state, served.port
     caplog.set_level(logging.WARNING)
     sock = socket.socket()
     sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4096)
@@ -131,3 +158,234 @@ async def test_a_stream_viewer_that_leaves_is_no_error(
     assert state.counters["500"] == 0
     assert state.counters["streams_left"] == 1
     assert not [r for r in caplog.records if r.levelno >= logging.ERROR]
+
+
+async def connect(port: int, host: str = "127.0.0.1") -> tuple[
+    asyncio.StreamReader, asyncio.StreamWriter
+]:
+    return await asyncio.open_connection(host, port)
+
+
+async def read_to_eof(reader: asyncio.StreamReader, within: float = 10.0) -> bytes:
+    """Everything until the server closes the connection (fails if it does not)."""
+    return await asyncio.wait_for(reader.read(), within)
+
+
+GET = b"GET /laser.txt HTTP/1.1\r\nHost: x\r\n\r\n"
+
+
+async def read_reply(reader: asyncio.StreamReader) -> bytes:
+    """One whole reply with a ``Content-Length``: its head (the body is read and dropped)."""
+    head = await asyncio.wait_for(reader.readuntil(b"\r\n\r\n"), 10.0)
+    length = int(head.split(b"Content-Length: ")[1].split(b"\r\n")[0])
+    await reader.readexactly(length)
+    return head
+
+
+async def test_silent_and_half_sent_connections_are_closed_at_the_head_deadline(
+    serve_app: ServeApp,
+) -> None:
+    served = await serve_app(header_timeout_s=0.5)
+    silent = [await connect(served.port) for _ in range(20)]
+    half = [await connect(served.port) for _ in range(20)]
+    for _, writer in half:
+        writer.write(b"GET /laser.txt HTTP/1.1\r\nHost: x\r\n")
+
+    async def trickle(writer: asyncio.StreamWriter) -> None:
+        # one header byte every 0.1 s: bytes arriving do not move the deadline
+        with contextlib.suppress(ConnectionError):
+            for _ in range(100):
+                writer.write(b"X")
+                await writer.drain()
+                await asyncio.sleep(0.1)
+
+    trickles = [asyncio.create_task(trickle(writer)) for _, writer in half]
+    reader, writer = await connect(served.port)  # a real client is served meanwhile
+    writer.write(GET)
+    assert (await reader.readuntil(b"\r\n")).startswith(b"HTTP/1.1 200")
+    writer.close()
+    assert [await read_to_eof(r) for r, _ in silent] == [b""] * 20
+    for r, _ in half:
+        assert (await read_to_eof(r)).startswith(b"HTTP/1.1 408 Request Timeout")
+    for task in trickles:
+        task.cancel()
+    for _, w in silent + half:
+        w.close()
+    assert served.site.guard.counters["head_timeouts"] == 40
+    for _ in range(50):
+        if not served.site.guard.live:
+            break
+        await asyncio.sleep(0.05)
+    assert not served.site.guard.live
+
+
+async def test_whole_heads_keep_alive_and_streams_outlive_the_head_deadline(
+    serve_app: ServeApp,
+) -> None:
+    served = await serve_app(header_timeout_s=0.3, keepalive_timeout_s=30.0)
+    reader, writer = await connect(served.port)
+    for piece in (b"GET /laser.txt HTTP/1.1\r\n", b"Host: x\r\n", b"\r\n"):
+        writer.write(piece)  # a head in pieces, whole within the deadline
+        await asyncio.sleep(0.05)
+    assert (await read_reply(reader)).startswith(b"HTTP/1.1 200")
+    await asyncio.sleep(0.6)  # idle past the head deadline, inside the keep-alive one
+    writer.write(GET + GET)  # and two pipelined
+    for _ in range(2):
+        assert (await read_reply(reader)).startswith(b"HTTP/1.1 200")
+    writer.close()
+    reader, writer = await connect(served.port)
+    writer.write(b"GET /stream.mjpg?view=laser HTTP/1.1\r\nHost: x\r\n\r\n")
+    await reader.readuntil(b"\r\n\r\n")
+    frames = served.state.counters["stream_frames"]
+    deadline = asyncio.get_running_loop().time() + 1.0
+    while asyncio.get_running_loop().time() < deadline:
+        await reader.read(65536)
+    assert served.state.counters["stream_frames"] > frames
+    assert served.site.guard.counters["head_timeouts"] == 0
+    writer.close()
+
+
+async def test_an_idle_keep_alive_connection_is_closed(serve_app: ServeApp) -> None:
+    served = await serve_app(keepalive_timeout_s=0.5)
+    reader, writer = await connect(served.port)
+    writer.write(GET)
+    await read_reply(reader)
+    assert await read_to_eof(reader) == b""
+    writer.close()
+
+
+async def test_beyond_max_connections_new_ones_get_503_and_close(serve_app: ServeApp) -> None:
+    served = await serve_app(max_connections=3, header_timeout_s=30.0)
+    held = [await connect(served.port) for _ in range(3)]
+    await asyncio.sleep(0.1)
+    reader, writer = await connect(served.port)
+    refused = await read_to_eof(reader, within=2.0)
+    assert refused.startswith(b"HTTP/1.1 503")
+    assert b"Retry-After: 1" in refused
+    assert refused.endswith(b"too many connections to the robot server\n")
+    writer.close()
+    assert served.site.guard.counters["refused_full"] == 1
+    held[0][1].close()
+    await asyncio.sleep(0.2)
+    reader, writer = await connect(served.port)
+    writer.write(b"GET /status.json HTTP/1.1\r\nHost: x\r\nConnection: close\r\n\r\n")
+    answer = await read_to_eof(reader)
+    assert answer.startswith(b"HTTP/1.1 200")
+    connections = json.loads(answer.split(b"\r\n\r\n", 1)[1])["connections"]
+    assert connections == {"open": 3, "max": 3, "refused_full": 1, "head_timeouts": 0}
+    writer.close()
+    for _, w in held[1:]:
+        w.close()
+
+
+async def test_beyond_max_streams_a_viewer_gets_503_with_retry_after(
+    serve_app: ServeApp,
+) -> None:
+    served = await serve_app(max_streams=1)
+    reader, writer = await connect(served.port)
+    writer.write(b"GET /stream.mjpg?view=laser HTTP/1.1\r\nHost: x\r\n\r\n")
+    assert (await reader.readuntil(b"\r\n")).startswith(b"HTTP/1.1 200")
+    second_reader, second = await connect(served.port)
+    second.write(b"GET /stream.mjpg HTTP/1.1\r\nHost: x\r\nConnection: close\r\n\r\n")
+    answer = await read_to_eof(second_reader)
+    assert answer.startswith(b"HTTP/1.1 503")
+    assert b"Retry-After: 5" in answer
+    assert b"too many stream viewers (at most 1)" in answer
+    assert served.state.counters["streams_refused"] == 1
+    writer.close()
+    second.close()
+
+
+async def test_requests_the_parser_rejects_are_one_quiet_line(
+    serve_app: ServeApp, caplog: pytest.LogCaptureFixture
+) -> None:
+    served = await serve_app()
+    caplog.set_level(logging.DEBUG, logger="aiohttp.server")
+    for _ in range(30):
+        reader, writer = await connect(served.port)
+        writer.write(b"GET /laser.txt HTTP/1.1\r\nHost: x\r\nno colon here\r\n\r\n")
+        assert (await read_to_eof(reader)).split(b"\r\n")[0].endswith(b" 400 Bad Request")
+        writer.close()
+    records = [r for r in caplog.records if r.name == "aiohttp.server"]
+    assert len(records) <= 1  # one a while: an earlier test may have had this while's line
+    for record in records:
+        assert record.levelno == logging.WARNING
+        assert record.exc_info is None
+        assert "refused a malformed request from 127.0.0.1" in record.getMessage()
+
+
+def test_a_parser_rejection_line_names_the_reason_and_counts_the_rest() -> None:
+    quiet = ParserRejections()
+    lines = []
+    for _ in range(5):
+        try:
+            raise BadHttpMessage("Invalid header value char:\n\n  b'x'\n   ^")
+        except BadHttpMessage as err:
+            record = logging.LogRecord(
+                "aiohttp.server", logging.ERROR, __file__, 1, "Error handling request from %s",
+                ("10.1.2.3",), (type(err), err, err.__traceback__),
+            )
+        if quiet.filter(record):
+            lines.append(record)
+    assert len(lines) == 1
+    assert lines[0].getMessage() == (
+        "refused a malformed request from 10.1.2.3: Invalid header value char "
+        "(0 more since the last report)"
+    )
+    assert quiet.suppressed == 4
+    other = logging.LogRecord("aiohttp.server", logging.ERROR, __file__, 1, "boom", (), None)
+    assert quiet.filter(other) and other.levelno == logging.ERROR  # real errors stay
+
+
+def test_accept_at_the_fd_limit_is_one_line_a_while(caplog: pytest.LogCaptureFixture) -> None:
+    loop = asyncio.new_event_loop()
+    passed_on: list[dict[str, Any]] = []
+    loop.set_exception_handler(lambda _loop, context: passed_on.append(context))
+    quiet = QuietAcceptErrors(loop)
+    caplog.set_level(logging.WARNING, logger="server.listen")
+    try:
+        for _ in range(1000):
+            quiet(loop, {"message": "socket.accept() out of system resource",
+                         "exception": OSError(errno.EMFILE, "Too many open files")})
+        quiet(loop, {"message": "something else", "exception": ValueError("x")})
+    finally:
+        loop.close()
+    lines = [r for r in caplog.records if r.name == "server.listen"]
+    assert len(lines) == 1
+    assert "Too many open files" in lines[0].getMessage()
+    assert quiet.suppressed == 999
+    assert [c["message"] for c in passed_on] == ["something else"]
+
+
+def test_max_connections_is_kept_inside_the_fd_limit(
+    monkeypatch: pytest.MonkeyPatch, caplog: pytest.LogCaptureFixture
+) -> None:
+    monkeypatch.setattr(listen.resource, "getrlimit", lambda _which: (256, 256))
+    set_to: list[tuple[int, int]] = []
+    monkeypatch.setattr(listen.resource, "setrlimit", lambda _which, lim: set_to.append(lim))
+    assert listen.connection_budget(100) == 100
+    assert listen.connection_budget(512) == 256 - listen.FD_RESERVE
+    assert "beyond the file-descriptor limit 256" in caplog.text
+    monkeypatch.setattr(listen.resource, "getrlimit", lambda _which: (256, 4096))
+    assert listen.connection_budget(512) == 512
+    assert set_to[-1] == (512 + listen.FD_RESERVE, 4096)
+
+
+def _ipv6_loopback() -> bool:
+    try:
+        with socket.socket(socket.AF_INET6) as sock:
+            sock.bind(("::1", 0))
+    except OSError:
+        return False
+    return socket.has_dualstack_ipv6()
+
+
+@pytest.mark.skipif(not _ipv6_loopback(), reason="no IPv6 loopback or dual-stack sockets here")
+async def test_host_unspecified_ipv6_listens_on_ipv4_too(serve_app: ServeApp) -> None:
+    served = await serve_app(host="::")
+    assert served.site.dual_stack
+    for host in ("::1", "127.0.0.1"):
+        reader, writer = await connect(served.port, host)
+        writer.write(GET)
+        assert (await reader.readuntil(b"\r\n")).startswith(b"HTTP/1.1 200"), host
+        writer.close()

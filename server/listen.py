@@ -1,0 +1,318 @@
+"""How the server takes connections: a cap, a request-head deadline, quiet at the fd limit.
+
+aiohttp closes idle keep-alive connections (``keepalive_timeout``) but gives a connection
+that never finishes its request head all the time it wants, and takes every connection
+the kernel hands it. :class:`GuardedConnection` sits between the transport and aiohttp's
+protocol: a connection beyond ``--max-connections`` is answered 503 and closed at once;
+one that has not sent a whole request head ``--header-timeout-s`` after its first byte
+(or after it opened, when it sends nothing) is closed, with a 408 if it had begun one.
+:class:`GuardedSite` listens with it, dual-stack for ``--host ::``.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import errno
+import logging
+import resource
+import socket
+import time
+from typing import Any
+
+from aiohttp import web
+from aiohttp.http_exceptions import HttpProcessingError
+from aiohttp.web_protocol import RequestHandler
+from aiohttp.web_server import Server
+from yarl import URL
+
+from server.config import ServerSettings
+
+log = logging.getLogger(__name__)
+
+HEAD_ENDS = (b"\r\n\r\n", b"\n\n")
+"""What ends a request head (aiohttp's parser also takes bare line feeds)."""
+FD_RESERVE = 64
+"""File descriptors kept for everything but connections (sources, pools, log files)."""
+
+
+def plain_reply(status: str, body: str, *headers: str) -> bytes:
+    """A whole ``Connection: close`` text reply, for a connection aiohttp never sees."""
+    data = body.encode()
+    head = [f"HTTP/1.1 {status}", "Content-Type: text/plain", *headers, "Connection: close",
+            f"Content-Length: {len(data)}"]
+    return ("\r\n".join(head) + "\r\n\r\n").encode() + data
+
+
+FULL_REPLY = plain_reply(
+    "503 Service Unavailable", "too many connections to the robot server\n", "Retry-After: 1"
+)
+FD_LIMIT_ERRNOS = frozenset({errno.EMFILE, errno.ENFILE, errno.ENOBUFS, errno.ENOMEM})
+
+
+def head_timeout_reply(seconds: float) -> bytes:
+    """The 408 a connection gets that began a request head and did not finish it in time."""
+    return plain_reply("408 Request Timeout", f"no whole request head within {seconds:g} s\n")
+
+
+class ConnectionGuard:
+    """The live connections of one server, its cap and its request-head deadline."""
+
+    def __init__(self, max_connections: int, header_timeout_s: float) -> None:
+        self.max_connections = max_connections
+        self.header_timeout_s = header_timeout_s
+        self.live: set[GuardedConnection] = set()
+        self.counters: dict[str, int] = {"refused_full": 0, "head_timeouts": 0}
+
+    def stats(self) -> dict[str, int]:
+        """What ``/status.json`` shows of the connections."""
+        return {"open": len(self.live), "max": self.max_connections, **self.counters}
+
+
+CONNECTIONS = web.AppKey("connections", ConnectionGuard)
+
+
+class GuardedConnection(asyncio.Protocol):
+    """aiohttp's protocol for one connection, behind the cap and the head deadline."""
+
+    def __init__(self, guard: ConnectionGuard, server: Server) -> None:
+        self._guard = guard
+        self._server = server
+        self._inner: RequestHandler | None = None
+        self._transport: asyncio.Transport | None = None
+        self._deadline: asyncio.TimerHandle | None = None
+        self._began = False
+        """Whether the head now awaited has begun (some of its bytes arrived)."""
+        self._tail = b""
+
+    def connection_made(self, transport: asyncio.BaseTransport) -> None:
+        assert isinstance(transport, asyncio.Transport)
+        guard = self._guard
+        self._transport = transport
+        if len(guard.live) >= guard.max_connections:
+            guard.counters["refused_full"] += 1
+            transport.write(FULL_REPLY)
+            transport.close()
+            return
+        guard.live.add(self)
+        self._inner = self._server()
+        self._inner.connection_made(transport)
+        self._await_head()
+
+    def _await_head(self) -> None:
+        self._began = False
+        loop = asyncio.get_running_loop()
+        self._deadline = loop.call_later(self._guard.header_timeout_s, self._head_overdue)
+
+    def _head_overdue(self) -> None:
+        self._deadline = None
+        transport = self._transport
+        if transport is None or transport.is_closing():
+            return
+        self._guard.counters["head_timeouts"] += 1
+        if self._began:
+            transport.write(head_timeout_reply(self._guard.header_timeout_s))
+        transport.close()
+
+    def data_received(self, data: bytes) -> None:
+        if self._inner is None:
+            return
+        self._watch_heads(data)
+        self._inner.data_received(data)
+
+    def _watch_heads(self, data: bytes) -> None:
+        """Follow where request heads end; the deadline runs while one is incomplete."""
+        seen = self._tail + data
+        start = 0
+        while True:
+            if self._deadline is None:  # a head ended: any byte now begins the next one
+                if start >= len(seen):
+                    break
+                self._await_head()
+            self._began = self._began or start < len(seen)
+            ends = [i for i in (seen.find(end, start) for end in HEAD_ENDS) if i >= 0]
+            if not ends:
+                break
+            end = min(ends)
+            start = end + (4 if seen.startswith(b"\r\n\r\n", end) else 2)
+            if self._deadline is not None:
+                self._deadline.cancel()
+                self._deadline = None
+        self._tail = seen[max(start, len(seen) - 3):]
+
+    def eof_received(self) -> None:
+        if self._inner is not None:
+            self._inner.eof_received()
+
+    def pause_writing(self) -> None:
+        if self._inner is not None:
+            self._inner.pause_writing()
+
+    def resume_writing(self) -> None:
+        if self._inner is not None:
+            self._inner.resume_writing()
+
+    def connection_lost(self, exc: Exception | None) -> None:
+        if self._deadline is not None:
+            self._deadline.cancel()
+            self._deadline = None
+        self._transport = None
+        if self._inner is not None:
+            self._guard.live.discard(self)
+            self._inner.connection_lost(exc)
+
+
+def connection_budget(wanted: int) -> int:
+    """Connections the process can hold: ``wanted``, raising the soft fd limit if need be."""
+    soft, hard = resource.getrlimit(resource.RLIMIT_NOFILE)
+    need = wanted + FD_RESERVE
+    if soft != resource.RLIM_INFINITY and soft < need:
+        target = need if hard == resource.RLIM_INFINITY else min(need, hard)
+        try:
+            resource.setrlimit(resource.RLIMIT_NOFILE, (target, hard))
+            soft = target
+        except (ValueError, OSError):
+            pass
+    if soft != resource.RLIM_INFINITY and soft < need:
+        allowed = max(1, soft - FD_RESERVE)
+        log.warning("--max-connections %d is beyond the file-descriptor limit %d; "
+                    "taking at most %d connections", wanted, soft, allowed)
+        return allowed
+    return wanted
+
+
+class QuietAcceptErrors:
+    """A loop exception handler: accept() at the fd limit is one line a minute, counted.
+
+    asyncio reports every failed ``accept()`` through the loop's exception handler, with
+    a traceback; anything else goes on to the handler that was there before.
+    """
+
+    EVERY_S = 60.0
+
+    def __init__(self, loop: asyncio.AbstractEventLoop) -> None:
+        self._previous = loop.get_exception_handler()
+        self._last = -self.EVERY_S
+        self.suppressed = 0
+
+    def __call__(self, loop: asyncio.AbstractEventLoop, context: dict[str, Any]) -> None:
+        err = context.get("exception")
+        if isinstance(err, OSError) and err.errno in FD_LIMIT_ERRNOS and "accept" in str(
+            context.get("message", "")
+        ):
+            now = time.monotonic()
+            if now - self._last < self.EVERY_S:
+                self.suppressed += 1
+                return
+            log.warning("cannot accept connections: %s (%d more since the last report; "
+                        "raise the fd limit or lower --max-connections)",
+                        err.strerror or err, self.suppressed)
+            self._last, self.suppressed = now, 0
+            return
+        if self._previous is not None:
+            self._previous(loop, context)
+        else:
+            loop.default_exception_handler(context)
+
+
+class ParserRejections(logging.Filter):
+    """aiohttp logs every request its parser rejects at ERROR with a traceback (and answers
+    it 400): make that one WARNING line, at most one every ``EVERY_S``, counted."""
+
+    EVERY_S = 10.0
+
+    def __init__(self) -> None:
+        super().__init__()
+        self._last = -self.EVERY_S
+        self.suppressed = 0
+
+    def filter(self, record: logging.LogRecord) -> bool:
+        err = record.exc_info[1] if record.exc_info else None
+        if record.levelno < logging.ERROR or not isinstance(err, HttpProcessingError):
+            return True
+        now = time.monotonic()
+        if now - self._last < self.EVERY_S:
+            self.suppressed += 1
+            return False
+        lines = str(err.message).strip().splitlines() or ["no reason given"]
+        peer = record.args[0] if isinstance(record.args, tuple) and record.args else "unknown"
+        record.levelno, record.levelname = logging.WARNING, "WARNING"
+        record.msg = "refused a malformed request from %s: %s (%d more since the last report)"
+        record.args = (peer, lines[0].rstrip(":"), self.suppressed)
+        record.exc_info, record.exc_text = None, None
+        self._last, self.suppressed = now, 0
+        return True
+
+
+def quiet_parser_rejections() -> None:
+    """Install :class:`ParserRejections` on aiohttp's server logger (once)."""
+    server_log = logging.getLogger("aiohttp.server")
+    if not any(isinstance(f, ParserRejections) for f in server_log.filters):
+        server_log.addFilter(ParserRejections())
+
+
+class GuardedSite(web.BaseSite):
+    """A TCP site whose connections pass the :class:`ConnectionGuard`."""
+
+    __slots__ = ("_host", "_port", "guard")
+
+    def __init__(
+        self, runner: web.BaseRunner, settings: ServerSettings, guard: ConnectionGuard
+    ) -> None:
+        super().__init__(runner)
+        self._host = settings.host
+        self._port = settings.port
+        self.guard = guard
+
+    @property
+    def name(self) -> str:
+        return str(URL.build(scheme="http", host=self._host or "0.0.0.0", port=self._port))
+
+    @property
+    def dual_stack(self) -> bool:
+        """True when the site takes IPv4 and IPv6 on one socket (``--host ::``)."""
+        return self._host == "::" and socket.has_dualstack_ipv6()
+
+    async def start(self) -> None:
+        await super().start()
+        loop = asyncio.get_running_loop()
+        server = self._runner.server
+        assert server is not None
+        guard = self.guard
+
+        def factory() -> GuardedConnection:
+            return GuardedConnection(guard, server)
+
+        if self.dual_stack:
+            sock = socket.create_server(
+                ("::", self._port), family=socket.AF_INET6, backlog=self._backlog,
+                reuse_port=False, dualstack_ipv6=True,
+            )
+            sock.setblocking(False)
+            self._server = await loop.create_server(factory, sock=sock, backlog=self._backlog)
+        else:
+            self._server = await loop.create_server(
+                factory, self._host, self._port, backlog=self._backlog
+            )
+
+
+async def start_site(app: web.Application, settings: ServerSettings) -> tuple[
+    web.AppRunner, GuardedSite
+]:
+    """Set up ``app`` and listen as ``settings`` say; the runner to clean up and the site."""
+    loop = asyncio.get_running_loop()
+    loop.set_exception_handler(QuietAcceptErrors(loop))
+    quiet_parser_rejections()
+    guard = ConnectionGuard(connection_budget(settings.max_connections), settings.header_timeout_s)
+    app[CONNECTIONS] = guard
+    runner = web.AppRunner(
+        app, handle_signals=False, access_log=None, shutdown_timeout=2.0,
+        keepalive_timeout=settings.keepalive_timeout_s,
+    )
+    await runner.setup()
+    site = GuardedSite(runner, settings, guard)
+    try:
+        await site.start()
+    except BaseException:
+        await runner.cleanup()
+        raise
+    return runner, site
