@@ -17,7 +17,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_valida
 
 from client.fetch import RetryPolicy, parse_moves, read_moves_file
 from client.fusion import FusionOptions
-from client.pipeline import DEFAULT_JPEG_QUALITY
+from client.pipeline import DEFAULT_JPEG_QUALITY, MAX_FRAME_PIXELS
 from protocol.errors import ProtocolError
 from protocol.resources import Move, Resource, Service, parse_resource
 
@@ -55,6 +55,9 @@ class ClientConfig(BaseModel):
     out: Path | None = Field(None, description="output directory")
     rosbag: Path | None = Field(None, description="a new folder for a ROS 2 bag (MCAP) as well")
     jpeg_quality: int = Field(DEFAULT_JPEG_QUALITY, ge=1, le=100, description="JPEG quality")
+    max_pixels: int = Field(
+        MAX_FRAME_PIXELS, gt=0, description="frames declaring more pixels are refused"
+    )
     mjpeg_port: int | None = Field(None, ge=0, le=65535, description="MJPEG re-server port")
     mjpeg_host: str = Field("127.0.0.1", description="MJPEG re-server address")
     token: str | None = Field(
@@ -125,6 +128,7 @@ _RUN_KEYS = (
     "out",
     "rosbag",
     "jpeg_quality",
+    "max_pixels",
     "mjpeg_port",
     "mjpeg_host",
     "token",

@@ -24,8 +24,24 @@ class ServerSettings(BaseSettings):
         env_prefix="MORDUC_", extra="forbid", frozen=True, allow_inf_nan=False
     )
 
-    host: str = Field("127.0.0.1", description="address to bind (default loopback only)")
+    host: str = Field(
+        "127.0.0.1",
+        description="address to listen on: 127.0.0.1 loopback only, 0.0.0.0 every IPv4 "
+        "address, :: every IPv6 and IPv4 address",
+    )
     port: int = Field(8080, ge=0, le=65535, description="TCP port (0 = any free port)")
+    max_connections: int = Field(
+        512, ge=1, description="open connections at most; beyond it new ones get 503 and close"
+    )
+    max_streams: int = Field(
+        32, ge=0, description="/stream.mjpg viewers at most; beyond it 503 with Retry-After"
+    )
+    header_timeout_s: float = Field(
+        5.0, gt=0, description="seconds a connection has to send a whole request head"
+    )
+    keepalive_timeout_s: float = Field(
+        5.0, gt=0, description="seconds an idle keep-alive connection stays open"
+    )
     camera: str = Field(
         "sim", description="camera source: sim | v4l2:N | v4l2:N,M | file:PATH (video or glob)"
     )
@@ -60,9 +76,15 @@ class ServerSettings(BaseSettings):
     )
     calib: Path | None = Field(None, description="stereo calibration file for real cameras")
     safety_stop_mm: float = Field(
-        300.0, ge=0, description="refuse a forward step with an obstacle this near in the path"
+        300.0,
+        ge=0,
+        description="refuse a forward step that would bring the hull this near a laser "
+        "return in the path",
     )
-    robot_width_mm: float = Field(500.0, gt=0, description="the robot's width, for safety")
+    robot_width_mm: float | None = Field(
+        None, gt=0, description="the robot's width for the safety stop's path "
+        "(default: the drive's own, twice its radius: 500 for the simulator)",
+    )
     path_margin_mm: float = Field(
         100.0, ge=0, description="margin each side of the robot's path for the safety stop"
     )

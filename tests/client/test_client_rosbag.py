@@ -19,10 +19,10 @@ mcap_reader = pytest.importorskip("mcap.reader", reason="mcap is not installed")
 from rosbags.highlevel import AnyReader  # noqa: E402
 
 from client.cli import main  # noqa: E402
-from client.demo import SimulatedServer  # noqa: E402
 from client.rosbag import TOPICS, TickClock  # noqa: E402
 from protocol.headers import LASER_SAMPLES, TICK_WRAP, is_no_return  # noqa: E402
 from protocol.reply import MorducReply, parse_reply  # noqa: E402
+from server.process import SimulatedServer  # noqa: E402
 
 FIXTURES = Path(__file__).resolve().parents[2] / "fixtures" / "replies"
 
