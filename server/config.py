@@ -72,6 +72,13 @@ class ServerSettings(BaseSettings):
     path_margin_mm: float = Field(
         100.0, ge=0, description="margin each side of the robot's path for the safety stop"
     )
+    laser_latency_ms: float = Field(
+        0.0,
+        ge=0,
+        description="how long before its stamp a scan may have been measured (a delivery "
+        "delay its driver cannot see, e.g. a serial line over a network): the safety stop "
+        "checks each scan from every pose of that window",
+    )
     allow_move: str = Field(
         "127.0.0.0/8,::1", description="clients allowed to move the robot: CIDR,CIDR,..."
     )

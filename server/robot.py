@@ -443,7 +443,12 @@ class Robot:
         self, gate: MotionGate, move: Move, latest: Snapshot, now: DriveState
     ) -> MotionVerdict:
         checked_at = time.monotonic()
-        posed = [PosedScan(scan, self.pose_at(scan.stamp)) for scan in latest.range_scans]
+        window_s = gate.limits.latency_ms / 1000.0
+        posed = [
+            PosedScan(scan, pose)
+            for scan in latest.range_scans
+            for pose in self.poses_between(scan.stamp - window_s, scan.stamp)
+        ]
         return gate.check(
             move,
             posed,
@@ -457,11 +462,17 @@ class Robot:
         """The odometry pose at ``time.monotonic()`` ``stamp``: after the last step that had
         ended by then (a scan measured during a step is carried from before it, so the
         step's travel counts against it). The oldest remembered pose before the history."""
+        return self.poses_between(stamp, stamp)[0]
+
+    def poses_between(self, start: float, end: float) -> list[DriveState]:
+        """Every odometry pose the robot had from ``start`` to ``end`` (monotonic times),
+        the pose at ``start`` first (see :meth:`pose_at`)."""
         history = self._poses
         if not history:
-            return self.drive.state()
-        index = bisect.bisect_right(history, stamp, key=lambda entry: entry[0])
-        return history[max(0, index - 1)][1]
+            return [self.drive.state()]
+        first = bisect.bisect_right(history, start, key=lambda entry: entry[0])
+        last = bisect.bisect_right(history, end, key=lambda entry: entry[0])
+        return [history[max(0, first - 1)][1]] + [pose for _, pose in history[first:last]]
 
     async def view_jpeg(self, snapshot: Snapshot, view: View) -> bytes:
         """JPEG bytes of one view of ``snapshot``, encoded when first asked for, then shared.

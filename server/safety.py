@@ -115,6 +115,9 @@ class SafetyLimits:
     max_age_ms: float
     width_mm: float | None = None
     """The path's width less the margins; ``None``: the base's own (twice its radius)."""
+    latency_ms: float = 0.0
+    """How long before its stamp a scan may have been measured: the robot checks it from
+    every pose of that window (one :class:`PosedScan` each)."""
 
     @classmethod
     def from_settings(cls, settings: ServerSettings) -> SafetyLimits:
@@ -124,6 +127,7 @@ class SafetyLimits:
             margin_mm=settings.path_margin_mm,
             max_age_ms=settings.laser_max_age_ms,
             width_mm=settings.robot_width_mm,
+            latency_ms=settings.laser_latency_ms,
         )
 
     def half_width_mm(self, base: BaseGeometry) -> float:
@@ -261,7 +265,9 @@ def check_step(
     Parameters
     ----------
     scans
-        The latest scan of each range sensor with the pose at which it was measured.
+        The latest scan of each range sensor with the pose at which it was measured (a
+        scan may come several times, from each pose it may have been measured at: every
+        one must allow the step).
     now
         The drive's state now: odometry pose and bumpers.
     base, limits
@@ -279,7 +285,7 @@ def check_step(
         return OK
     if now.collisions & base.bumpers_toward(0.0, BUMPER_REACH_DEG):
         return MotionVerdict(False, "bumper")
-    if len(scans) < sensors or not scans:
+    if len({id(posed.scan) for posed in scans}) < sensors or not scans:
         return MotionVerdict(False, "laser missing")
     if any(age > limits.max_age_ms for age in ages_ms):
         return MotionVerdict(False, "laser stale")
