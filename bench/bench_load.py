@@ -11,7 +11,9 @@ from __future__ import annotations
 
 import argparse
 import asyncio
+import json
 import statistics
+import urllib.request
 from pathlib import Path
 
 from _load import LoadResult, free_port, load, start, stop
@@ -50,6 +52,13 @@ def row(name: str, result: LoadResult, urls: list[str]) -> str:
             f"{p99:>7.1f} {lat[-1]:>7.1f}")
 
 
+def motions(base: str) -> tuple[int, int]:
+    """Moves made and moves refused by the safety stop so far (``/status.json``)."""
+    with urllib.request.urlopen(base + "/status.json", timeout=10) as reply:
+        status = json.loads(reply.read())
+    return status["robot"]["counters"].get("moves", 0), status["http"].get("moves_refused", 0)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--clients", type=int, default=64)
@@ -67,8 +76,11 @@ def main() -> None:
         start_mb = rss_mb(server.pid)
         baseline = asyncio.run(load([base + p for p in READS], args.clients,
                                     args.baseline_seconds))
+        made_before, refused_before = motions(base)
         run = asyncio.run(load(plan, args.clients, args.seconds))
         end_mb = rss_mb(server.pid)
+        made, refused = (n - n0 for n, n0 in zip(motions(base), (made_before, refused_before),
+                                                 strict=True))
     finally:
         stop(server)
     reads = [u for u in plan if not any(u.endswith(m) for m in MOVES)]
@@ -80,6 +92,8 @@ def main() -> None:
     print(row("mixed: all", run, plan))
     print(row("mixed: reads", run, reads))
     print(row("mixed: moves", run, moves))
+    print(f"moves: {made} made, {refused} refused by the safety stop "
+          f"({refused / max(1, made + refused):.1%} refused)")
     read_rps = sum(len(run.by_url[u]) for u in set(reads)) / run.seconds
     print(f"errors: baseline {baseline.errors}, mixed {run.errors} (target 0); reads under "
           f"the mixed load at {read_rps / baseline.rps:.2f} of the read-only rate")
