@@ -10,6 +10,7 @@ from collections.abc import Sequence
 from typing import NoReturn
 
 from client import commands, decode
+from server.cliargs import quiet_opencv
 
 
 class _Parser(argparse.ArgumentParser):
@@ -43,6 +44,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         level=logging.WARNING - 10 * min(args.verbose, 2),
         format="%(asctime)s %(levelname)s %(name)s: %(message)s",
     )
+    quiet_opencv(args.verbose > 0)
     try:
         code: int = args.func(args)
     except KeyboardInterrupt:

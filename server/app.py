@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import asyncio
 import functools
+import html
 import json
 import logging
 import math
@@ -308,7 +309,7 @@ def _json_default(value: object) -> Any:
 INDEX_TEMPLATE = """<!doctype html>
 <html><head><meta charset="utf-8"><title>Morduc robot server</title></head>
 <body><h1>Morduc robot server</h1>
-<p>Camera {camera}, laser {laser}. Moves: append .fow .bak .lft .rgh before the extension.</p>
+<p>Camera {camera}, {laser}. Moves: append .fow .bak .lft .rgh before the extension.</p>
 <h2>Services</h2><ul>{services}</ul>
 <h2>Beyond the thesis</h2><ul>{extras}</ul>
 <p><img src="/stream.mjpg?view=stereo" alt="live stereo stream" width="640"></p>
@@ -316,13 +317,34 @@ INDEX_TEMPLATE = """<!doctype html>
 """
 
 
+LASER_WORDS = {
+    "primary": "laser {primary}",
+    "stereo": "laser: the stereo scan",
+    "both": "laser {primary} (the stereo scan beside it, in X-Stereo-Laser)",
+    "fused": "laser {primary} and the stereo scan fused (the nearer per bearing)",
+}
+"""How the index page names the laser of each :class:`LaserRig` mode."""
+NO_STEREO = "503 here: the server runs without a stereo scan (--laser stereo, both or fused)"
+STEREO_ONLY = ("/stereolaser.txt", "/scan.json?source=stereo")
+
+
+def _index_item(url: str, unavailable: dict[str, str]) -> str:
+    why = unavailable.get(url)
+    if why is not None:
+        return f"<li>{html.escape(url)} <em>({html.escape(why)})</em></li>"
+    return f'<li><a href="{html.escape(url)}">{html.escape(url)}</a></li>'
+
+
 async def index(request: web.Request) -> web.Response:
-    """``/``: a short page linking every resource."""
+    """``/``: a short page linking every resource; those that would answer 503 in the
+    running configuration are listed unlinked, with why."""
     state = request.app[STATE]
+    robot = state.robot
+    unavailable = {} if robot.laser.stereo is not None else dict.fromkeys(STEREO_ONLY, NO_STEREO)
     names = [r.name for r in all_resources() if r.move is None]
-    services = "".join(f'<li><a href="/{n}">{n}</a></li>' for n in names)
+    services = "".join(_index_item(f"/{n}", unavailable) for n in names)
     extras = "".join(
-        f'<li><a href="{u}">{u}</a></li>'
+        _index_item(u, unavailable)
         for u in (
             "/scan.json?source=laser",
             "/scan.json?source=stereo",
@@ -330,9 +352,11 @@ async def index(request: web.Request) -> web.Response:
             "/status.json",
         )
     )
-    robot = state.robot
+    primary = robot.laser.primary.name if robot.laser.primary is not None else "none"
+    laser = LASER_WORDS[robot.laser.mode].format(primary=primary)
     page = INDEX_TEMPLATE.format(
-        camera=robot.camera.name, laser=robot.laser.mode, services=services, extras=extras
+        camera=html.escape(robot.camera.name), laser=html.escape(laser), services=services,
+        extras=extras,
     )
     return web.Response(text=page, content_type="text/html")
 

@@ -14,7 +14,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from server.cliargs import OneLineParser
+from server.cliargs import OneLineParser, default_note, quiet_opencv
 from server.config import ServerSettings, SettingsError, load_settings
 from server.errors import DeviceError, SourceSpecError
 
@@ -52,8 +52,8 @@ def build_parser() -> argparse.ArgumentParser:
             type=_flag_type(info.annotation),
             choices=choices,
             default=None,
-            metavar=name.upper(),
-            help=f"{info.description} (default: {info.default})",
+            metavar=None if choices else name.upper(),
+            help=default_note(info.description or "", info.default),
         )
     return parser
 
@@ -91,6 +91,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         level=logging.WARNING - 10 * min(args.verbose, 2),
         format="%(asctime)s %(levelname)s %(name)s: %(message)s",
     )
+    quiet_opencv(args.verbose > 0)
     flags = {k: v for k, v in vars(args).items() if k in ServerSettings.model_fields}
     # A bad scene, calibration file or scan row is found while the sources open.
     from server.sim.scene import SceneError

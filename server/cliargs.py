@@ -1,9 +1,11 @@
-"""What the server's command lines share: one-line usage errors and checked number types."""
+"""What the command lines share: one-line usage errors, checked number types, help that
+states each default once, and OpenCV kept quiet (the client's command line uses it too)."""
 
 from __future__ import annotations
 
 import argparse
 import math
+import os
 from typing import NoReturn
 
 EXIT_USAGE = 2
@@ -15,6 +17,26 @@ class OneLineParser(argparse.ArgumentParser):
 
     def error(self, message: str) -> NoReturn:
         self.exit(EXIT_USAGE, f"{self.prog}: error: {message} (see --help)\n")
+
+
+class DefaultsOnceFormatter(argparse.HelpFormatter):
+    """Help that states an option's default once: appended where the help does not already
+    say it, and never for options without one ("(default: None)")."""
+
+    def _get_help_string(self, action: argparse.Action) -> str | None:
+        text = action.help or ""
+        if not action.option_strings or "default" in text.lower():
+            return text
+        if action.default is None or action.default is False or action.default is argparse.SUPPRESS:
+            return text
+        return f"{text} (default: %(default)s)"
+
+
+def default_note(description: str, default: object) -> str:
+    """``description`` with its default stated once (nothing for ``None``)."""
+    if default is None or "default" in description.lower():
+        return description
+    return f"{description} (default: {default})"
 
 
 def _number(text: str, what: str) -> float:
@@ -54,3 +76,14 @@ def fraction(text: str) -> float:
     if not 0.0 <= value <= 1.0:
         raise argparse.ArgumentTypeError(f"a rate is within 0..1, got {text}")
     return value
+
+
+def quiet_opencv(verbose: bool = False) -> None:
+    """Silence OpenCV's own log lines (``[ WARN:0@0.7] ... can't open camera by index``):
+    our one-line errors say what went wrong. ``verbose`` leaves them on."""
+    if verbose:
+        return
+    os.environ.setdefault("OPENCV_LOG_LEVEL", "SILENT")  # what cv2's import itself logs
+    import cv2
+
+    cv2.utils.logging.setLogLevel(cv2.utils.logging.LOG_LEVEL_SILENT)

@@ -48,7 +48,7 @@ class ServerSettings(BaseSettings):
     laser: str = Field(
         "sim",
         description="laser source: sim | lms200:<pyserial URL> | stereo | both[:PRIMARY] | "
-        "fused[:PRIMARY] (PRIMARY = sim or lms200:URL, default sim)",
+        "fused[:PRIMARY] (PRIMARY = sim or lms200:URL; sim when left out)",
     )
     drive: str = Field("sim", description="drive source: sim")
     scene: str = Field("lab", description="simulator scene: a built-in name or a .toml path")
@@ -56,15 +56,21 @@ class ServerSettings(BaseSettings):
     fps: float = Field(30.0, gt=0, le=240, description="camera frame rate to capture at")
     width: int = Field(640, ge=16, le=4096, description="simulated camera width per eye (px)")
     height: int = Field(480, ge=16, le=4096, description="simulated camera height (px)")
-    baseline_mm: float = Field(120.0, ge=50, le=200, description="simulated stereo baseline")
-    step_mm: float = Field(100.0, gt=0, le=2000, description="length of one fow/bak step")
-    step_deg: float = Field(10.0, gt=0, le=180, description="angle of one lft/rgh step")
+    baseline_mm: float = Field(
+        120.0, ge=50, le=200, description="simulated stereo baseline (mm)"
+    )
+    step_mm: float = Field(100.0, gt=0, le=2000, description="length of one fow/bak step (mm)")
+    step_deg: float = Field(10.0, gt=0, le=180, description="angle of one lft/rgh step (degrees)")
     jpeg_quality: int = Field(80, ge=10, le=100, description="JPEG quality of every image")
     laser_max_age_ms: float = Field(
         500.0, gt=0, description="a laser scan older than this is reported stale"
     )
-    scan_row: int | None = Field(None, ge=0, description="image row of the stereo scan")
-    scan_method: ScanMethod = Field("median", description="stereo scan reducer")
+    scan_row: int | None = Field(
+        None, ge=0, description="image row of the stereo scan (default: the principal row)"
+    )
+    scan_method: ScanMethod = Field(
+        "median", description="how the stereo scan reduces each bearing's window of disparities"
+    )
     stereo_disparities: int = Field(
         96, ge=16, le=512, multiple_of=16,
         description="stereo scan disparity search range in px (96 sees down to ~0.5 m)",
@@ -74,7 +80,11 @@ class ServerSettings(BaseSettings):
         description="where the left eye sits from the laser, 'AHEAD,LEFT' in mm "
         "(default: the simulator's mounting, else 0,0)",
     )
-    calib: Path | None = Field(None, description="stereo calibration file for real cameras")
+    calib: Path | None = Field(
+        None,
+        description="stereo calibration file of real cameras (from morduc-stereo calibrate); "
+        "checked at start-up",
+    )
     safety_stop_mm: float = Field(
         300.0,
         ge=0,
@@ -102,6 +112,15 @@ class ServerSettings(BaseSettings):
         for part in value.split(","):
             if part.strip():
                 ipaddress.ip_network(part.strip(), strict=False)
+        return value
+
+    @field_validator("calib")
+    @classmethod
+    def _calibration_file(cls, value: Path | None) -> Path | None:
+        # checked at start-up whatever the laser, not first when the stereo scan opens it
+        if value is not None and not value.is_file():
+            why = "is not a file" if value.exists() else "does not exist"
+            raise ValueError(f"calibration file {value} {why}")
         return value
 
     @field_validator("stereo_offset_mm")
@@ -153,8 +172,10 @@ def load_settings(config_file: Path | None = None, **flags: Any) -> ServerSettin
     except ValidationError as err:
         first = err.errors()[0]
         where = ".".join(str(p) for p in first["loc"]) or "settings"
+        given = first.get("input")
+        shown = str(given) if isinstance(given, Path) else given
         raise SettingsError(
-            f"bad setting {where}={first.get('input')!r}: {first['msg']}"
+            f"bad setting {where}={shown!r}: {first['msg'].removeprefix('Value error, ')}"
         ) from err
     except ValueError as err:  # a TOML file that does not parse
         raise SettingsError(f"config file {config_file}: {err}") from err

@@ -13,6 +13,9 @@ MAP_RANGE_MM = float(BEYOND_MAX)
 _BACKGROUND = (24, 24, 24)
 _FREE = (40, 70, 40)
 _RING = (90, 90, 90)
+_RING_LABEL = (170, 170, 170)
+_LABEL_FONT = cv2.FONT_HERSHEY_SIMPLEX
+_LABEL_SCALE = 0.35
 _RETURN = (0, 0, 255)
 _ROBOT = (255, 200, 0)
 
@@ -25,7 +28,8 @@ def _check_eye(image: npt.NDArray[np.uint8], name: str) -> None:
 
 
 def laser_map(laser: LaserData, width: int, height: int) -> npt.NDArray[np.uint8]:
-    """The top-down laser map: robot at bottom centre, the 181 returns, 1 m range rings.
+    """The top-down laser map: robot at bottom centre, the 181 returns, 1 m range rings
+    labelled in metres (where the rings are far enough apart for their labels).
 
     Parameters
     ----------
@@ -55,9 +59,11 @@ def laser_map(laser: LaserData, width: int, height: int) -> npt.NDArray[np.uint8
     )
     polygon = np.vstack([origin, points]).round().astype(np.int32)
     cv2.fillPoly(image, [polygon], _FREE)
+    centre = tuple(origin.round().astype(int))
     for metres in range(1, int(MAP_RANGE_MM // 1000) + 1):
         axes = (round(metres * 1000 * scale), round(metres * 1000 * scale))
-        cv2.ellipse(image, tuple(origin.round().astype(int)), axes, 0, 180, 360, _RING, 1)
+        cv2.ellipse(image, centre, axes, 0, 180, 360, _RING, 1)
+    _label_rings(image, centre, 1000 * scale)
     hits = points[valid].round().astype(np.int64)
     inside = (hits[:, 0] >= 0) & (hits[:, 0] < width) & (hits[:, 1] >= 0) & (hits[:, 1] < height)
     hits = hits[inside]
@@ -68,6 +74,28 @@ def laser_map(laser: LaserData, width: int, height: int) -> npt.NDArray[np.uint8
     robot = (origin + triangle).round().astype(np.int32)
     cv2.fillPoly(image, [robot], _ROBOT)
     return image
+
+
+def ring_labels(metre_px: float) -> list[tuple[int, str]]:
+    """The rings that carry a label, as (metres, text): every ring whose label fits in the
+    metre between two rings, else every second, ...; none when even that does not fit."""
+    rings = int(MAP_RANGE_MM // 1000)
+    (width, _), _ = cv2.getTextSize(f"{rings} m", _LABEL_FONT, _LABEL_SCALE, 1)
+    every = 1
+    while every * metre_px < width + 6:
+        every *= 2
+        if every > rings:
+            return []
+    return [(m, f"{m} m") for m in range(every, rings + 1, every)]
+
+
+def _label_rings(image: npt.NDArray[np.uint8], centre: tuple[int, int], metre_px: float) -> None:
+    """Each labelled ring's distance just inside it, on the baseline right of the robot."""
+    for metres, label in ring_labels(metre_px):
+        (width, _), _ = cv2.getTextSize(label, _LABEL_FONT, _LABEL_SCALE, 1)
+        x = centre[0] + round(metres * metre_px) - width - 3
+        cv2.putText(image, label, (x, centre[1] - 3), _LABEL_FONT, _LABEL_SCALE, _RING_LABEL, 1,
+                    cv2.LINE_AA)
 
 
 def grey_stereo(stereo: npt.NDArray[np.uint8]) -> npt.NDArray[np.uint8]:

@@ -23,7 +23,7 @@ from types import FrameType
 
 from protocol.headers import BEYOND_MAX, NO_RETURN, NO_RETURN_CODES, build_data_header
 from protocol.lms200 import BAUD_MODES, OperatingMode, Units
-from server.cliargs import EXIT_USAGE, OneLineParser, fraction, seconds
+from server.cliargs import EXIT_USAGE, OneLineParser, fraction, quiet_opencv, seconds
 from server.errors import DeviceError, DeviceTimeoutError, SourceSpecError
 from server.lms200.driver import LMS200Config, LMS200Driver, LMS200PortError
 from server.lms200.emulator import DAZZLE, Faults, LMS200Emulator, ScanProvider, room_scan
@@ -219,6 +219,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         else (logging.INFO if args.command == "emulate" else logging.CRITICAL)
     )
     logging.basicConfig(level=level, format="%(levelname)s %(name)s: %(message)s")
+    quiet_opencv(bool(args.verbose))
     try:
         if args.command == "emulate":
             return _emulate(args)

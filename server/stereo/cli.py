@@ -19,7 +19,14 @@ import numpy as np
 from protocol.errors import ProtocolError
 from protocol.headers import build_data_header
 from protocol.laserscan import to_json, to_laser_data
-from server.cliargs import EXIT_USAGE, OneLineParser, finite, positive
+from server.cliargs import (
+    EXIT_USAGE,
+    DefaultsOnceFormatter,
+    OneLineParser,
+    finite,
+    positive,
+    quiet_opencv,
+)
 from server.sources.base import CameraModel
 from server.stereo.calibration import (
     CalibrationError,
@@ -60,7 +67,7 @@ def _add_scan_options(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--left", required=True, type=Path, help="left image")
     parser.add_argument("--right", required=True, type=Path, help="right image")
     group = parser.add_argument_group("scan")
-    group.add_argument("--row", type=int, help="rectified image row (default: principal row)")
+    group.add_argument("--row", type=int, help="rectified image row (default: the principal row)")
     group.add_argument("--method", choices=REDUCERS, default="median", help="window reducer")
     group.add_argument("--matcher", choices=MATCHERS, default="bm", help="block matcher")
     group.add_argument("--block-size", type=int, default=21, help="block side (odd)")
@@ -77,24 +84,57 @@ def _add_scan_options(parser: argparse.ArgumentParser) -> None:
 
 def build_parser() -> argparse.ArgumentParser:
     """The ``morduc-stereo`` argument parser."""
-    parser = OneLineParser(prog=PROG, description=__doc__.splitlines()[0] if __doc__ else None)
+    parser = OneLineParser(
+        prog=PROG,
+        description="The stereo head's tools: calibrate it from chessboard pairs, scan one "
+        "image pair into a laser scan, evaluate a scan against ground truth, write an ideal "
+        "camera's calibration file.",
+        formatter_class=DefaultsOnceFormatter,
+    )
     parser.add_argument("-v", "--verbose", action="store_true", help="log progress")
-    commands = parser.add_subparsers(dest="command", required=True, parser_class=OneLineParser)
+    commands = parser.add_subparsers(
+        dest="command", required=True, metavar="COMMAND", parser_class=OneLineParser
+    )
 
-    calibrate = commands.add_parser("calibrate", help="stereo calibration from chessboard pairs")
+    def command(name: str, summary: str, description: str) -> argparse.ArgumentParser:
+        return commands.add_parser(
+            name, help=summary, description=description, formatter_class=DefaultsOnceFormatter
+        )
+
+    calibrate = command(
+        "calibrate",
+        "stereo calibration from chessboard pairs",
+        "Find the chessboard in each left/right pair, calibrate both eyes and the pair, and "
+        "write the calibration file that morduc-server --calib and the other commands read. "
+        "Pairs where the board is not found are listed and left out.",
+    )
     calibrate.add_argument("--left", required=True, help="glob of the left images (quote it)")
     calibrate.add_argument("--right", required=True, help="glob of the right images")
-    calibrate.add_argument("--board", type=_board, default=(9, 6), help="inner corners, e.g. 9x6")
+    calibrate.add_argument(
+        "--board", type=_board, default=(9, 6), help="inner corners COLSxROWS (default: 9x6)"
+    )
     calibrate.add_argument("--square-mm", type=positive, required=True, help="square side (mm)")
     calibrate.add_argument("--out", type=Path, required=True, help="calibration file to write")
 
-    scan = commands.add_parser("scan", help="the stereo laser scan of one pair")
+    scan = command(
+        "scan",
+        "the stereo laser scan of one pair",
+        "Rectify the rows around the scan row, block-match them and reduce each bearing's "
+        "window of disparities to a range: a summary line, --json (sensor_msgs/LaserScan) or "
+        "--data (the Morduc Laser/.../ line).",
+    )
     _add_scan_options(scan)
     out = scan.add_mutually_exclusive_group()
     out.add_argument("--json", action="store_true", help="print sensor_msgs/LaserScan JSON")
     out.add_argument("--data", action="store_true", help="print the Morduc Laser/.../ line")
 
-    evaluate = commands.add_parser("eval", help="a scan against a ground-truth disparity map")
+    evaluate = command(
+        "eval",
+        "a scan against a ground-truth disparity map",
+        "Scan one pair and compare each bearing with a ground-truth disparity image of the "
+        "left view: one line per bearing and a summary (coverage, share within tolerance, "
+        "median error).",
+    )
     _add_scan_options(evaluate)
     evaluate.add_argument("--truth", required=True, type=Path, help="left-view disparity image")
     evaluate.add_argument(
@@ -105,11 +145,17 @@ def build_parser() -> argparse.ArgumentParser:
     )
     evaluate.add_argument("--json", action="store_true", help="print the summary as JSON")
 
-    export = commands.add_parser("export-camera", help="write an ideal camera's calibration file")
+    export = command(
+        "export-camera",
+        "write an ideal camera's calibration file",
+        "Write the calibration file of an ideal, already rectified pinhole pair (no "
+        "distortion), for cameras whose intrinsics are known without calibrating them.",
+    )
     for name in ("width", "height"):
         export.add_argument(f"--{name}", type=int, required=True, help=f"image {name} (px)")
-    for name in ("fx", "fy", "baseline-mm"):
-        export.add_argument(f"--{name}", type=positive, required=True, help=f"{name} (px or mm)")
+    export.add_argument("--fx", type=positive, required=True, help="focal length in x (px)")
+    export.add_argument("--fy", type=positive, required=True, help="focal length in y (px)")
+    export.add_argument("--baseline-mm", type=positive, required=True, help="baseline (mm)")
     export.add_argument("--cx", type=finite, required=True, help="principal point x (px)")
     export.add_argument("--cy", type=finite, required=True, help="principal point y (px)")
     export.add_argument("--out", type=Path, required=True, help="calibration file to write")
@@ -262,8 +308,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         level=logging.INFO if args.verbose else logging.WARNING,
         format="%(levelname)s %(name)s: %(message)s",
     )
-    if not args.verbose:  # OpenCV's own notes and errors: ours say what went wrong, in one line
-        cv2.utils.logging.setLogLevel(cv2.utils.logging.LOG_LEVEL_SILENT)
+    quiet_opencv(args.verbose)
     try:
         return _COMMANDS[args.command](args)
     except (CalibrationError, StereoScanError, ProtocolError, OSError, cv2.error) as err:

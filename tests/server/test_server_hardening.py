@@ -7,6 +7,7 @@ import contextlib
 import errno
 import json
 import logging
+import re
 import socket
 import struct
 from collections.abc import AsyncIterator, Awaitable, Callable
@@ -389,3 +390,30 @@ async def test_host_unspecified_ipv6_listens_on_ipv4_too(serve_app: ServeApp) ->
         writer.write(GET)
         assert (await reader.readuntil(b"\r\n")).startswith(b"HTTP/1.1 200"), host
         writer.close()
+
+
+async def test_the_index_names_the_laser_source_and_links_only_what_answers(
+    make_client: MakeClient,
+) -> None:
+    client = await make_client(scene="empty")
+    page = await (await client.get("/")).text()
+    assert "Camera sim, laser sim." in page
+    assert "primary" not in page
+    links = re.findall(r'href="([^"]+)"', page)
+    assert "/laser.txt" in links and "/status.json" in links
+    assert "/stereolaser.txt" not in links and "/scan.json?source=stereo" not in links
+    assert "/stereolaser.txt <em>(503 here: the server runs without a stereo scan" in page
+    for link in links:
+        response = await client.get(link.replace("&amp;", "&"))
+        if "stream.mjpg" not in link:
+            await response.read()
+        assert response.status == 200, link
+        response.close()
+
+
+async def test_the_index_with_both_lasers_links_the_stereo_scan(make_client: MakeClient) -> None:
+    client = await make_client(scene="lab", laser="both")
+    page = await (await client.get("/")).text()
+    assert "laser sim (the stereo scan beside it, in X-Stereo-Laser)" in page
+    assert 'href="/stereolaser.txt"' in page
+    assert "503 here" not in page

@@ -28,3 +28,19 @@ def test_encode_jpeg_checks_its_input_and_names_it() -> None:
         images.encode_jpeg(np.zeros((8, 8, 3)))
     with pytest.raises(ValueError, match=r"image must be .* \(8, 8\)"):
         images.encode_jpeg(np.zeros((8, 8), np.uint8))
+
+
+def test_the_range_rings_are_labelled_in_metres() -> None:
+    width, height = 640, 480
+    picture = images.laser_map(LaserData((8191,) * 181), width, height)
+    metre_px = min(width / 2.0, float(height - 4)) / images.MAP_RANGE_MM * 1000
+    labels = images.ring_labels(metre_px)
+    assert [text for _, text in labels] == [f"{m} m" for m in range(1, 9)]
+    centre_x, baseline = width // 2, height - 2
+    for metres, _ in labels:
+        # the label sits just inside its ring, right of the robot: the only bright grey there
+        ring_x = centre_x + round(metres * metre_px)
+        box = picture[baseline - 14 : baseline - 2, ring_x - 24 : ring_x - 2]
+        assert (box.min(axis=2) > 120).sum() > 10, metres
+    assert images.ring_labels(10.0) == [(4, "4 m"), (8, "8 m")]  # crowded: every other ring
+    assert images.ring_labels(1.0) == []
