@@ -92,7 +92,9 @@ def test_a_stereo_scan_that_cannot_open_closes_the_primary_laser_opened_before_i
         return opened[-1]
 
     monkeypatch.setattr(registry, "open_primary_laser", open_primary)
-    settings = load_settings(laser="both:lms200:/dev/null", calib=str(tmp_path / "none.json"))
-    with pytest.raises(ValueError, match=r"calibration file .*none\.json does not exist"):
+    broken = tmp_path / "broken.json"
+    broken.write_text("{}")  # a file (start-up checks that), but no calibration in it
+    settings = load_settings(laser="both:lms200:/dev/null", calib=str(broken))
+    with pytest.raises(ValueError, match=r"calibration file .*broken\.json lacks image_width"):
         registry.open_sources(settings)
     assert len(opened) == 1 and opened[0].closed
