@@ -12,6 +12,7 @@ from __future__ import annotations
 import asyncio
 import email.utils
 import hashlib
+import statistics
 import time
 from collections import deque
 from collections.abc import Callable
@@ -27,7 +28,7 @@ DEFAULT_MOVE_RATE_HZ = 8.0
 MAX_FRAME_PERIOD_S = 1.0
 """TickCount steps longer than this are pauses (an idle or restarted server), not frames."""
 TICK_STEPS_KEPT = 16
-"""The frame period is the shortest of the last few TickCount steps seen."""
+"""The frame period is learnt from the last few TickCount steps seen."""
 RETRY_AFTER_MAX_S = 30.0
 """A longer ``Retry-After`` is waited for this long, then asked again."""
 _RETRY_AFTER_DIGITS = 10
@@ -41,8 +42,8 @@ class Pacer:
     With ``rate_hz`` (``--rate``) every request waits ``1 / rate_hz`` after the previous one.
     Without it a still frame waits one frame period of the server, learnt by
     :meth:`observe` from the TickCount steps of its replies (no wait until two frames were
-    seen), and a move waits at least ``1 / move_rate_hz`` as well, so a scripted drive
-    never meets the server's move rate limit.
+    seen), and a move waits at least ``1 / move_rate_hz``, so a scripted drive never meets
+    the server's move rate limit.
     """
 
     def __init__(
@@ -64,17 +65,24 @@ class Pacer:
 
     @property
     def frame_period_s(self) -> float | None:
-        """The server's frame period as seen so far, ``None`` before two frames."""
-        return min(self._steps_ms) / 1000.0 if self._steps_ms else None
+        """The server's frame period as seen so far, ``None`` before two frames.
+
+        The shortest recent TickCount step, so that a client that was slow for a while (and
+        saw every second frame) catches up; steps under half the median are a late capture
+        followed by a punctual one, not the period.
+        """
+        if not self._steps_ms:
+            return None
+        floor = statistics.median_low(self._steps_ms) / 2
+        return min(step for step in self._steps_ms if step >= floor) / 1000.0
 
     def interval_s(self, resource: Resource) -> float:
         """The least time between the previous request and one for ``resource``."""
         if self.rate_hz is not None:
             return 1.0 / self.rate_hz
-        period = self.frame_period_s or 0.0
         if resource.move is not None:
-            return max(period, 1.0 / self.move_rate_hz)
-        return period
+            return 1.0 / self.move_rate_hz
+        return self.frame_period_s or 0.0
 
     def delay_s(self, resource: Resource) -> float:
         """How long to wait now before asking for ``resource``."""

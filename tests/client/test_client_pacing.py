@@ -26,7 +26,7 @@ from client.pacing import (
 )
 from protocol.headers import Odometry
 from protocol.reply import MorducReply, build_morduc_reply, parse_reply
-from protocol.resources import parse_resource
+from protocol.resources import Resource, parse_resource
 
 
 def _load(name: str) -> ModuleType:
@@ -63,25 +63,50 @@ class FakeClock:
         return self.now
 
 
+def asked(pacer: Pacer, resource: Resource = STILL) -> None:
+    """Count a request as made now (after no wait)."""
+    asyncio.run(pacer.wait(resource))
+
+
 def test_an_explicit_rate_spaces_every_request() -> None:
-    pacer = Pacer(rate_hz=4.0)
-    assert pacer.interval_s(STILL) == pacer.interval_s(FOW) == 0.25
+    clock = FakeClock()
+    pacer = Pacer(rate_hz=4.0, clock=clock)
+    assert pacer.delay_s(STILL) == 0.0
+    asked(pacer)
+    clock.now += 0.05
+    assert pacer.delay_s(STILL) == pytest.approx(0.2)
+    assert pacer.delay_s(FOW) == pytest.approx(0.2)
+    clock.now += 0.5
+    assert pacer.delay_s(STILL) == 0.0
 
 
 def test_without_a_rate_the_frame_period_is_learnt_from_tick_count_steps() -> None:
-    pacer = Pacer()
-    assert pacer.frame_period_s is None and pacer.interval_s(STILL) == 0.0
+    clock = FakeClock()
+    pacer = Pacer(clock=clock)
+    assert pacer.frame_period_s is None and pacer.delay_s(STILL) == 0.0
+    asked(pacer)
+    assert pacer.delay_s(STILL) == 0.0  # nothing learnt yet: no wait
     for tick in (1000, 1033, 1033, 1100, 1133):  # a repeat (step 0) and a skipped frame
         pacer.observe(reply_at(tick))
     assert pacer.frame_period_s == pytest.approx(0.033)
-    assert pacer.interval_s(STILL) == pytest.approx(0.033)
+    assert pacer.delay_s(STILL) == pytest.approx(0.033)
     # Moves never faster than the server's default move rate allows.
-    assert pacer.interval_s(FOW) == pytest.approx(1.0 / DEFAULT_MOVE_RATE_HZ)
+    assert pacer.delay_s(FOW) == pytest.approx(1.0 / DEFAULT_MOVE_RATE_HZ)
     assert 1.0 / DEFAULT_MOVE_RATE_HZ > 1.0 / 10
 
 
-def test_tick_count_wraps_and_pauses_are_not_frame_periods() -> None:
+def test_the_period_survives_capture_jitter_and_a_slow_spell() -> None:
     pacer = Pacer()
+    tick = 0
+    for step in [66] * 10 + [33, 33, 48, 18]:  # every second frame, then jitter: 48 + 18
+        tick += step
+        pacer.observe(reply_at(tick))
+    assert pacer.frame_period_s == pytest.approx(0.033)
+
+
+def test_tick_count_wraps_and_pauses_are_not_frame_periods() -> None:
+    clock = FakeClock()
+    pacer = Pacer(clock=clock)
     pacer.observe(reply_at(2**32 - 10))
     pacer.observe(reply_at(40))  # wrapped: a step of 50 ms
     assert pacer.frame_period_s == pytest.approx(0.050)
@@ -90,17 +115,6 @@ def test_tick_count_wraps_and_pauses_are_not_frame_periods() -> None:
     text = MorducReply(200, "OK", (("Content-Type", "text/plain"),), b"Laser/1/")
     pacer.observe(text)  # no TickCount: nothing learnt, no error
     assert pacer.frame_period_s == pytest.approx(0.050)
-
-
-def test_the_delay_counts_from_the_previous_request() -> None:
-    clock = FakeClock()
-    pacer = Pacer(rate_hz=10.0, clock=clock)
-    assert pacer.delay_s(STILL) == 0.0
-    asyncio.run(pacer.wait(STILL))
-    clock.now += 0.04
-    assert pacer.delay_s(STILL) == pytest.approx(0.06)
-    clock.now += 0.5
-    assert pacer.delay_s(STILL) == 0.0
 
 
 def test_bad_rates_are_refused() -> None:
