@@ -25,7 +25,8 @@ from protocol.headers import BEYOND_MAX, NO_RETURN, NO_RETURN_CODES, build_data_
 from protocol.lms200 import BAUD_MODES, OperatingMode, Units
 from server.cliargs import EXIT_USAGE, OneLineParser, fraction, seconds
 from server.errors import DeviceError, DeviceTimeoutError, SourceSpecError
-from server.lms200.driver import LMS200Config, LMS200Driver, LMS200PortError
+from server.lms200.config import LMS200Config
+from server.lms200.driver import LMS200Driver, LMS200PortError
 from server.lms200.emulator import DAZZLE, Faults, LMS200Emulator, ScanProvider, room_scan
 
 logger = logging.getLogger(__name__)

@@ -1,11 +1,12 @@
-"""The LMS200 driver over pyserial: start-up, continuous or polled scans, reconnects.
+"""The LMS200 driver: two threads over pyserial around the sans-IO :class:`HostSession`.
 
 Ports are opened only through ``serial.serial_for_url``, so ``/dev/ttyUSB0``, a pty path,
-``socket://host:port`` (ser2net), ``rfc2217://`` and ``loop://`` all work. Two threads: the
-reader owns every read from the port, feeds :class:`protocol.lms200.StreamReader`, keeps the
-latest scan and hands ACK/NAK/replies to the command waiting for them; the control thread
-opens the port, runs the start-up, polls in ``poll`` mode, and reopens a lost port with
-back-off.
+``socket://host:port`` (ser2net), ``rfc2217://`` and ``loop://`` all work. The session is
+the one owner of the line's buffered bytes, and it is only touched under one condition
+lock: the reader thread hands it what it reads, the control thread starts commands on it
+and waits for their outcome. The control thread opens the port, runs the start-up, polls in
+``poll`` mode and reopens a lost port with back-off. Neither thread dies of an unexpected
+error: it is logged (with its traceback the first time), counted and recovered from.
 """
 
 from __future__ import annotations
@@ -14,12 +15,10 @@ import contextlib
 import logging
 import threading
 import time
-from collections import deque
 from collections.abc import Callable
-from dataclasses import dataclass, field, replace
+from dataclasses import replace
 from types import TracebackType
-from typing import Any, Literal, Self
-from urllib.parse import parse_qsl, urlencode
+from typing import Any, Self
 
 import serial
 
@@ -29,14 +28,10 @@ from protocol.lms200 import (
     HEADER_SIZE,
     MAX_LENGTH,
     POWER_UP_BAUD,
-    Acknowledged,
-    MeasuredValues,
     ModeReply,
-    NotAcknowledged,
     OperatingMode,
     Reply,
     StatusReply,
-    StreamReader,
     Telegram,
     Variant,
     VariantReply,
@@ -47,127 +42,41 @@ from protocol.lms200 import (
     variant_request,
     wire_time_s,
 )
-from server.errors import DeviceError, DeviceTimeoutError, SourceSpecError
+from protocol.lms200_session import HostSession, Outcome
+from server.errors import DeviceError, DeviceTimeoutError
+from server.lms200.complaints import Complaints
+from server.lms200.config import LMS200Config
 from server.sources.base import LaserReading
+
+__all__ = ["DETECT_ORDER", "LMS200Config", "LMS200Driver", "LMS200PortError"]
 
 logger = logging.getLogger(__name__)
 
-Mode = Literal["continuous", "poll"]
-OPTION_KEYS = frozenset({"baud", "target_baud", "mode", "variant", "max_age_ms"})
-"""Query keys the driver takes from a port URL; any others stay for pyserial."""
 DETECT_ORDER = (9600, 38400, 19200, 500000)
 """Rates tried, after the configured one, when the scanner does not answer."""
 _MAX_FRAME = HEADER_SIZE + MAX_LENGTH + 2
 _READ_TIMEOUT_S = 0.02
 _NAK_PAUSE_S = 0.03
+_SERIAL_ERRORS = (serial.SerialException, OSError, TypeError, AttributeError)
+"""What pyserial raises from a port that went away (closed under a read, unplugged)."""
+
+
+def _reason(err: BaseException) -> str:
+    """The operating system's reason where pyserial wraps it (its message repeats the path)."""
+    for cause in (err, err.__cause__, err.__context__):
+        if isinstance(cause, OSError) and cause.strerror and not isinstance(
+            cause, serial.SerialException
+        ):
+            return cause.strerror
+    return str(err)
 
 
 class LMS200PortError(DeviceError):
     """The serial port could not be opened, or was lost."""
 
 
-@dataclass(frozen=True, slots=True)
-class LMS200Config:
-    """Where the scanner is and how to run it.
-
-    ``url`` is what ``serial.serial_for_url`` opens. ``baud`` is the rate tried first (the
-    scanner powers up at 9600); ``target_baud`` the rate to switch to after start-up
-    (``None``: stay). ``mode`` ``continuous`` lets the scanner stream; ``poll`` asks for
-    each scan. A scan older than ``max_age_ms`` is stale.
-    """
-
-    url: str
-    baud: int = POWER_UP_BAUD
-    target_baud: int | None = None
-    mode: Mode = "continuous"
-    variant: Variant = field(default_factory=Variant)
-    max_age_ms: float = 1000.0
-    ack_timeout_s: float = 0.1
-    reply_timeout_s: float = 0.3
-    retries: int = 3
-    startup_attempts: int = 2
-    """``start(wait=True)`` gives up after this many failed start-ups (at once if no port)."""
-    detect_baud: bool = True
-    reconnect_min_s: float = 0.1
-    reconnect_max_s: float = 2.0
-    silence_s: float = 2.0
-    """Continuous mode: with no scan for this long, run the start-up again."""
-
-    def __post_init__(self) -> None:
-        if not self.url:
-            raise SourceSpecError("an LMS200 needs a port URL, e.g. lms200:/dev/ttyUSB0")
-        for name in ("baud", "target_baud"):
-            value = getattr(self, name)
-            if value is not None and value not in BAUD_MODES:
-                raise SourceSpecError(
-                    f"LMS200 {name}={value} is not a rate the scanner has; "
-                    f"choose one of {sorted(BAUD_MODES)}"
-                )
-        if self.mode not in ("continuous", "poll"):
-            raise SourceSpecError(f"LMS200 mode={self.mode!r}: expected continuous or poll")
-        if self.max_age_ms <= 0:
-            raise SourceSpecError(f"LMS200 max_age_ms={self.max_age_ms} must be positive")
-        if self.retries < 1:
-            raise SourceSpecError(f"LMS200 retries={self.retries} must be at least 1")
-
-    @classmethod
-    def from_url(cls, url: str, **overrides: Any) -> LMS200Config:
-        """Split the driver's options out of ``url``'s query; ``overrides`` win over them.
-
-        ``/dev/ttyUSB0?baud=38400&target_baud=500000&mode=poll&variant=180,100`` opens
-        ``/dev/ttyUSB0``; query keys other than :data:`OPTION_KEYS` stay in the URL.
-        """
-        base, _, query = url.partition("?")
-        options: dict[str, str] = {}
-        rest: list[tuple[str, str]] = []
-        for key, value in parse_qsl(query, keep_blank_values=True):
-            if key in OPTION_KEYS:
-                options[key] = value
-            else:
-                rest.append((key, value))
-        port_url = base + ("?" + urlencode(rest) if rest else "")
-        values: dict[str, Any] = {}
-        try:
-            if "baud" in options:
-                values["baud"] = int(options["baud"])
-            if "target_baud" in options:
-                target = options["target_baud"]
-                values["target_baud"] = int(target) if target not in ("", "none") else None
-            if "mode" in options:
-                values["mode"] = options["mode"]
-            if "variant" in options:
-                values["variant"] = Variant.parse(options["variant"])
-            if "max_age_ms" in options:
-                values["max_age_ms"] = float(options["max_age_ms"])
-        except (ValueError, TelegramError) as err:
-            raise SourceSpecError(f"illegal LMS200 option in {url!r}: {err}") from err
-        if isinstance(overrides.get("variant"), str):
-            overrides["variant"] = Variant.parse(overrides["variant"])
-        values.update(overrides)
-        return cls(url=port_url, **values)
-
-
-@dataclass(slots=True)
-class _Pending:
-    """A command waiting for its ACK and reply."""
-
-    expect: int
-    acked: bool = False
-    nak: bool = False
-    damaged: bool = False
-    reply: Telegram | None = None
-
-
-@dataclass(slots=True)
-class _Counters:
-    scans: int = 0
-    bad_scans: int = 0
-    naks: int = 0
-    timeouts: int = 0
-    refused: int = 0
-    reconnects: int = 0
-    startups: int = 0
-    last_error: str | None = None
+class _StoppedError(DeviceError):
+    """The driver is closing: the command in progress was abandoned."""
 
 
 class LMS200Driver:
@@ -194,35 +103,29 @@ class LMS200Driver:
             config = replace(config, **options)
         self.config = config
         self.on_scan = on_scan
-        self._reader = StreamReader()
+        self._session = HostSession(config.variant, config.baud)
+        self._cond = threading.Condition()
+        """Guards the session, the latest scan and the counters below."""
         self._port: Any = None
-        self._port_baud = config.baud
         self._port_lock = threading.Lock()
         self._write_lock = threading.Lock()
         self._command_lock = threading.Lock()
-        self._hold = False
-        self._cond = threading.Condition()
-        self._pending: _Pending | None = None
         self._latest: LaserReading | None = None
-        self._latest_values: MeasuredValues | None = None
-        self._variant = config.variant
-        self._counters = _Counters()
+        self._counters = dict.fromkeys(
+            ("naks", "timeouts", "refused", "reconnects", "startups", "thread_errors"), 0
+        )
+        self._last_error: str | None = None
+        self._complaints = Complaints(logger, f"LMS200 on {config.url}")
         self._changed_baud = False
         self._connected = False
-        self._ever_connected = False
         self._stop = threading.Event()
         self._io_stop = threading.Event()
         self._lost = threading.Event()
         self._first_attempt = threading.Event()
         self._first_error: DeviceError | None = None
-        self._io_thread: threading.Thread | None = None
-        self._control_thread: threading.Thread | None = None
+        self._threads: list[threading.Thread] = []
         self._closed = False
         self._fail_fast = False
-        self._last_telegram = -1e9
-        self._reading_port: Any = None
-        self._arrivals: deque[tuple[int, float]] = deque(maxlen=4096)
-        """(stream offset after a chunk, when it was read), for the scans' stamps."""
 
     # --- life cycle ----------------------------------------------------------------------
 
@@ -231,28 +134,25 @@ class LMS200Driver:
 
         A failed first start-up with ``wait`` closes the driver and raises the
         :class:`DeviceError` (``LMS200PortError`` when the port cannot be opened,
-        ``DeviceTimeoutError`` naming the command the scanner did not answer). Without
-        ``wait``, failures are retried with back-off and reported by :meth:`stats`.
+        ``DeviceTimeoutError`` naming the command the scanner did not answer, or that
+        ``timeout_s`` passed first). Without ``wait``, failures are retried with back-off
+        and reported by :meth:`stats` and :attr:`error`.
         """
         if self._closed:
             raise DeviceError(f"LMS200 driver for {self.config.url} is closed")
-        if self._io_thread is None:
+        if not self._threads:
             self._fail_fast = wait
-            self._io_thread = threading.Thread(
-                target=self._read_loop, name="lms200-reader", daemon=True
-            )
-            self._control_thread = threading.Thread(
-                target=self._control_loop, name="lms200-control", daemon=True
-            )
-            self._io_thread.start()
-            self._control_thread.start()
+            for name, target in (("reader", self._read_loop), ("control", self._control_loop)):
+                thread = threading.Thread(target=target, name=f"lms200-{name}", daemon=True)
+                self._threads.append(thread)
+                thread.start()
         if wait:
             if not self._first_attempt.wait(timeout_s):
+                last = self._last_error
                 self.close()
-                last = self._counters.last_error
                 raise DeviceTimeoutError(
-                    f"LMS200 start-up on {self.config.url} took longer than {timeout_s:g} s"
-                    + (f" (last error: {last})" if last else "")
+                    f"no LMS200 answered on {self.config.url} within {timeout_s:g} s"
+                    + (f" ({last})" if last else "")
                 )
             if self._first_error is not None:
                 error = self._first_error
@@ -268,16 +168,16 @@ class LMS200Driver:
         self._stop.set()
         with self._cond:
             self._cond.notify_all()
-        if self._control_thread is not None:
-            self._control_thread.join(timeout=10)
+        control = self._threads[1] if self._threads else None
+        if control is not None:
+            control.join(timeout=10)
         if self._connected and self._port is not None:
             self._shut_down_scanner()
         self._io_stop.set()
-        if self._io_thread is not None:
-            self._io_thread.join(timeout=5)
-        self._hold = True
         with self._port_lock:
             self._close_port()
+        for thread in self._threads:
+            thread.join(timeout=5)
         self._connected = False
         logger.info("LMS200 on %s closed", self.config.url)
 
@@ -301,7 +201,7 @@ class LMS200Driver:
                 retries=2,
                 abortable=False,
             )
-            if self._changed_baud and self._port_baud != POWER_UP_BAUD:
+            if self._changed_baud and self._session.baud != POWER_UP_BAUD:
                 self._switch_baud(POWER_UP_BAUD, abortable=False)
                 self._changed_baud = False
         except DeviceError as err:
@@ -310,7 +210,7 @@ class LMS200Driver:
     # --- what the robot reads ------------------------------------------------------------
 
     def latest(self) -> LaserReading | None:
-        """The latest scan and its ``time.monotonic()`` stamp, ``None`` before the first."""
+        """The latest scan, stamped with when it was measured; ``None`` before the first."""
         return self._latest
 
     def wait_for_scan(
@@ -329,7 +229,7 @@ class LMS200Driver:
                 self._cond.wait(remaining)
 
     def age_ms(self) -> float | None:
-        """Milliseconds since the latest scan, ``None`` before the first."""
+        """Milliseconds since the latest scan was measured, ``None`` before the first."""
         latest = self._latest
         if latest is None:
             return None
@@ -347,35 +247,38 @@ class LMS200Driver:
         return self._connected
 
     @property
+    def error(self) -> str | None:
+        """Why there are no scans now: the last error while not running, else ``None``."""
+        return None if self._connected else self._last_error
+
+    @property
     def variant(self) -> Variant:
         """The variant the scanner confirmed."""
-        return self._variant
+        return self._session.variant
 
     def stats(self) -> dict[str, Any]:
-        """Counters and state for ``/status.json`` (keys documented in the module README)."""
-        reader = self._reader.stats()
-        counters = self._counters
+        """Counters and state for ``/status.json``."""
+        with self._cond:
+            line = self._session.stats()
+            counters = dict(self._counters)
+            baud, variant = self._session.baud, self._session.variant
         age = self.age_ms()
         return {
             "url": self.config.url,
             "mode": self.config.mode,
-            "baud": self._port_baud,
-            "variant": f"{self._variant.angle},{self._variant.resolution}",
+            "baud": baud,
+            "variant": f"{variant.angle},{variant.resolution}",
             "connected": self._connected,
-            "scans": counters.scans,
+            "scans": line["scans"],
             "age_ms": None if age is None else round(age, 1),
             "stale": self.stale,
-            "dropped_frames": reader["bad_crc"] + reader["bad_length"],
-            "bad_crc": reader["bad_crc"],
-            "bad_length": reader["bad_length"],
-            "garbage_bytes": reader["garbage_bytes"],
-            "bad_scans": counters.bad_scans,
-            "naks": counters.naks,
-            "timeouts": counters.timeouts,
-            "refused": counters.refused,
-            "reconnects": counters.reconnects,
-            "startups": counters.startups,
-            "last_error": counters.last_error,
+            "dropped_frames": line["bad_crc"] + line["bad_length"],
+            "bad_crc": line["bad_crc"],
+            "bad_length": line["bad_length"],
+            "garbage_bytes": line["garbage_bytes"],
+            "bad_scans": line["bad_scans"],
+            **counters,
+            "last_error": self._last_error,
         }
 
     def status(self) -> StatusReply:
@@ -386,30 +289,28 @@ class LMS200Driver:
         except TelegramError as err:
             raise DeviceError(f"LMS200 sent an unreadable status reply: {err}") from err
 
+    def _count(self, name: str) -> None:
+        with self._cond:
+            self._counters[name] += 1
+
     # --- the port ------------------------------------------------------------------------
 
     def _open_port(self, baud: int) -> None:
-        """Open (or reopen) the port at ``baud``; the reader pauses meanwhile."""
-        self._hold = True
-        try:
-            with self._port_lock:
-                self._close_port()
-                try:
-                    port = serial.serial_for_url(
-                        self.config.url,
-                        baudrate=baud,
-                        timeout=_READ_TIMEOUT_S,
-                        write_timeout=2.0,
-                    )
-                except (serial.SerialException, OSError, ValueError) as err:
-                    raise LMS200PortError(
-                        f"cannot open LMS200 port {self.config.url}: {err}"
-                    ) from err
-                self._port = port
-                self._port_baud = baud
-                self._lost.clear()
-        finally:
-            self._hold = False
+        """Open (or reopen) the port at ``baud``; the session starts the new line afresh."""
+        with self._port_lock:
+            self._close_port()
+            try:
+                port = serial.serial_for_url(
+                    self.config.url, baudrate=baud, timeout=_READ_TIMEOUT_S, write_timeout=2.0
+                )
+            except (serial.SerialException, OSError, ValueError) as err:
+                raise LMS200PortError(
+                    f"cannot open LMS200 port {self.config.url}: {_reason(err)}"
+                ) from err
+            with self._cond:
+                self._session.new_line(baud)
+            self._port = port
+            self._lost.clear()
 
     def _close_port(self) -> None:
         port, self._port = self._port, None
@@ -417,12 +318,12 @@ class LMS200Driver:
             with contextlib.suppress(serial.SerialException, OSError):
                 port.close()
 
-    def _port_lost(self, err: BaseException) -> None:
-        """Called with ``_port_lock`` held: forget the port and wake whoever waits."""
-        if self._port is None:
+    def _port_lost(self, port: Any, err: BaseException) -> None:
+        """Called with ``_port_lock`` held: forget ``port`` if current, wake whoever waits."""
+        if port is not self._port or port is None:
             return
         logger.warning("LMS200 port %s lost: %s", self.config.url, err)
-        self._counters.last_error = f"port lost: {err}"
+        self._last_error = f"port lost: {err}"
         self._close_port()
         self._connected = False
         self._lost.set()
@@ -436,118 +337,59 @@ class LMS200Driver:
                 raise LMS200PortError(f"LMS200 port {self.config.url} is not open")
             try:
                 port.write(frame)
-            except (serial.SerialException, OSError, TypeError, AttributeError) as err:
-                self._hold = True
+            except _SERIAL_ERRORS as err:
                 with self._port_lock:
-                    self._port_lost(err)
-                self._hold = False
+                    self._port_lost(port, err)
                 raise LMS200PortError(f"writing to LMS200 port {self.config.url}: {err}") from err
 
     # --- the reader thread ---------------------------------------------------------------
 
     def _read_loop(self) -> None:
         while not self._io_stop.is_set():
-            if self._hold or self._port is None:
-                time.sleep(0.002)
-                continue
-            data = b""
-            with self._port_lock:
-                port = self._port
-                if self._hold or port is None:
-                    continue
-                if port is not self._reading_port:
-                    # Only this thread touches the stream reader: a new port starts afresh.
-                    self._reading_port = port
-                    self._reader.reset()
-                    self._arrivals.clear()
-                try:
-                    data = port.read(port.in_waiting or 1)
-                except (serial.SerialException, OSError, TypeError, AttributeError) as err:
-                    self._port_lost(err)
-                    continue
-            if data:
-                self._dispatch(data, time.monotonic())
-
-    def _dispatch(self, data: bytes, arrived: float) -> None:
-        reader = self._reader
-        rejected = reader.bad_crc + reader.bad_length
-        events = reader.feed_located(data)
-        self._arrivals.append((reader.fed, arrived))
-        if reader.bad_crc + reader.bad_length > rejected:
-            with self._cond:
-                pending = self._pending
-                # A damaged frame after the ACK of a poll is most likely its scan: ask again
-                # now rather than after the reply timeout.
-                if pending is not None and pending.acked and pending.expect == Reply.VALUES:
-                    pending.damaged = True
-                    self._cond.notify_all()
-        for event, start in events:
-            if isinstance(event, Telegram):
-                self._last_telegram = arrived
-                if event.command == Reply.VALUES:
-                    self._on_values(event, self._began_at(start))
+            try:
+                self._read_once()
+            except Exception as err:  # the reader must outlive any bug: count, log, go on
+                self._thread_failed("reader", err)
                 with self._cond:
-                    pending = self._pending
-                    if (
-                        pending is not None
-                        and pending.reply is None
-                        and event.command in (pending.expect, Reply.REFUSED)
-                    ):
-                        pending.reply = event
-                        self._cond.notify_all()
-            elif isinstance(event, Acknowledged):
-                with self._cond:
-                    if self._pending is not None:
-                        self._pending.acked = True
-                        self._cond.notify_all()
-            elif isinstance(event, NotAcknowledged):
-                with self._cond:
-                    if self._pending is not None:
-                        self._pending.nak = True
-                        self._cond.notify_all()
+                    self._session.new_line(self._session.baud)
+                self._io_stop.wait(0.05)
 
-    def _began_at(self, start: int) -> float:
-        """When the telegram whose first byte is at stream offset ``start`` began to arrive.
-
-        Each chunk read at time ``t`` and ending at offset ``end`` says the telegram began
-        no later than ``t`` less the line time of its bytes up to ``end``; the earliest of
-        these bounds is the estimate. Chunks before the telegram are forgotten.
-        """
-        arrivals = self._arrivals
-        while arrivals and arrivals[0][0] <= start:
-            arrivals.popleft()
-        baud = self._port_baud
-        began = min(
-            (arrived - wire_time_s(end - start, baud) for end, arrived in arrivals),
-            default=time.monotonic(),
-        )
-        return began
-
-    def _on_values(self, telegram: Telegram, measured: float) -> None:
-        try:
-            values = MeasuredValues.from_telegram(telegram)
-            laser = values.to_laser_data(self._variant)
-        except TelegramError as err:
-            self._counters.bad_scans += 1
-            self._counters.last_error = f"unreadable scan: {err}"
-            logger.debug("LMS200 scan dropped: %s", err)
+    def _read_once(self) -> None:
+        port = self._port
+        if port is None:
+            self._io_stop.wait(0.005)
             return
-        reading = LaserReading(laser, measured)
+        with self._port_lock:
+            if port is not self._port:
+                return
+            try:
+                data = port.read(port.in_waiting or 1)
+            except _SERIAL_ERRORS as err:
+                self._port_lost(port, err)
+                return
+        if not data:
+            return
+        arrived = time.monotonic()
         with self._cond:
-            self._latest = reading
-            self._latest_values = values
-            self._counters.scans += 1
+            if port is not self._port:  # read just before a reopen: not this line's bytes
+                return
+            scans = self._session.receive(data, arrived)
+            if scans:
+                self._latest = LaserReading(scans[-1].laser, scans[-1].measured)
             self._cond.notify_all()
         if self.on_scan is not None:
-            self.on_scan(reading)
+            for scan in scans:
+                self.on_scan(LaserReading(scan.laser, scan.measured))
+
+    def _thread_failed(self, which: str, err: Exception) -> None:
+        self._count("thread_errors")
+        self._last_error = f"{which} thread error: {type(err).__name__}: {err}"
+        if self._counters["thread_errors"] == 1:
+            logger.exception("LMS200 on %s: %s thread error (recovering)", self.config.url, which)
+        else:
+            logger.debug("LMS200 %s thread error again: %r", which, err)
 
     # --- commands ------------------------------------------------------------------------
-
-    def _timeouts(self) -> tuple[float, float]:
-        # While the scanner streams, a telegram already on its way delays the ACK and reply.
-        streaming = time.monotonic() - self._last_telegram < 0.5
-        in_the_way = wire_time_s(_MAX_FRAME, self._port_baud) if streaming else 0.0
-        return self.config.ack_timeout_s + in_the_way, self.config.reply_timeout_s + in_the_way
 
     def _command(
         self,
@@ -560,73 +402,64 @@ class LMS200Driver:
         reply_bytes: int | None = None,
     ) -> Telegram:
         """Send ``request``, wait for ACK and the ``expect`` reply; resend after NAK."""
-        frame = request.build()
         attempts = retries or self.config.retries
         acked = False
         with self._command_lock:
             for attempt in range(attempts):
-                ack_timeout, reply_timeout = self._timeouts()
-                if reply_bytes is not None:
-                    # The reply's size is known: a lost byte shows as a late reply.
-                    reply_timeout = 0.05 + 2 * wire_time_s(reply_bytes, self._port_baud)
-                pending = _Pending(expect)
-                with self._cond:
-                    self._pending = pending
-                try:
-                    self._write(frame)
-                    outcome = self._await(pending, ack_timeout, reply_timeout, abortable)
-                finally:
-                    with self._cond:
-                        self._pending = None
-                acked = acked or pending.acked
-                if outcome == "reply" and pending.reply is not None:
-                    if pending.reply.command == Reply.REFUSED:
-                        self._counters.refused += 1
+                outcome, reply, acked_now = self._exchange(
+                    request, expect, name, abortable, reply_bytes
+                )
+                acked = acked or acked_now
+                if outcome is Outcome.REPLY and reply is not None:
+                    if reply.command == Reply.REFUSED:
+                        self._count("refused")
                         raise DeviceError(f"LMS200 refused {name} (reply 0x92)")
-                    return pending.reply
-                if outcome == "nak":
-                    self._counters.naks += 1
+                    return reply
+                if outcome is Outcome.NAK:
+                    self._count("naks")
                     logger.debug("LMS200 NAK for %s (attempt %d)", name, attempt + 1)
                     time.sleep(_NAK_PAUSE_S)
-                    continue
-                if outcome == "damaged":
+                elif outcome is Outcome.DAMAGED:
                     logger.debug("LMS200 reply to %s damaged (attempt %d)", name, attempt + 1)
-                    continue
-                if outcome == "lost":
-                    raise LMS200PortError(f"LMS200 port {self.config.url} lost during {name}")
-                if outcome == "stopped":
-                    raise DeviceError(f"LMS200 driver closing: {name} abandoned")
-                self._counters.timeouts += 1
+                else:
+                    self._count("timeouts")
             what = "answer" if acked else "acknowledge"
             raise DeviceTimeoutError(
-                f"LMS200 did not {what} {name} at {self._port_baud} baud on "
+                f"LMS200 did not {what} {name} at {self._session.baud} baud on "
                 f"{self.config.url} ({attempts} attempt{'s' if attempts > 1 else ''})"
             )
 
-    def _await(
-        self, pending: _Pending, ack_timeout: float, reply_timeout: float, abortable: bool
-    ) -> str:
-        deadline = time.monotonic() + ack_timeout
-        acked = False
+    def _exchange(
+        self, request: Telegram, expect: int, name: str, abortable: bool, reply_bytes: int | None
+    ) -> tuple[Outcome, Telegram | None, bool]:
+        """One sending of ``request`` and the wait for what comes of it."""
+        session = self._session
         with self._cond:
-            while True:
-                if pending.reply is not None:
-                    return "reply"
-                if pending.nak:
-                    return "nak"
-                if pending.damaged:
-                    return "damaged"
-                if self._lost.is_set():
-                    return "lost"
-                if abortable and self._stop.is_set():
-                    return "stopped"
-                if pending.acked and not acked:
-                    acked = True
-                    deadline = time.monotonic() + reply_timeout
-                remaining = deadline - time.monotonic()
-                if remaining <= 0:
-                    return "timeout"
-                self._cond.wait(remaining)
+            now = time.monotonic()
+            baud = session.baud
+            # While the scanner streams, a telegram already on its way delays ACK and reply.
+            in_the_way = wire_time_s(_MAX_FRAME, baud) if session.streaming(now) else 0.0
+            reply_timeout = self.config.reply_timeout_s + in_the_way
+            if reply_bytes is not None:
+                # The reply's size is known: a lost byte shows as a late reply.
+                reply_timeout = 0.05 + 2 * wire_time_s(reply_bytes, baud)
+            frame = session.send(
+                request, expect, now, self.config.ack_timeout_s + in_the_way, reply_timeout
+            )
+        try:
+            self._write(frame)
+            with self._cond:
+                while (outcome := session.outcome(time.monotonic())) is None:
+                    if self._lost.is_set():
+                        raise LMS200PortError(f"LMS200 port {self.config.url} lost during {name}")
+                    if abortable and self._stop.is_set():
+                        raise _StoppedError(f"LMS200 driver closing: {name} abandoned")
+                    deadline = session.deadline()
+                    self._cond.wait(max(0.0, (deadline or 0.0) - time.monotonic()))
+                return outcome, session.reply, session.acked
+        finally:
+            with self._cond:
+                session.finish()
 
     def _switch_baud(self, baud: int, abortable: bool = True) -> None:
         reply = ModeReply.from_telegram(
@@ -646,16 +479,22 @@ class LMS200Driver:
     def _control_loop(self) -> None:
         backoff = self.config.reconnect_min_s
         failed_startups = 0
+        ever_connected = False
         while not self._stop.is_set():
             try:
                 if self._port is None:
-                    self._open_port(self._port_baud)
-                    if self._ever_connected:
-                        self._counters.reconnects += 1
+                    self._open_port(self._session.baud)
+                    if ever_connected:
+                        self._count("reconnects")
                 self._start_up()
-            except DeviceError as err:
-                self._counters.last_error = str(err)
-                logger.warning("LMS200 start-up on %s failed: %s", self.config.url, err)
+            except _StoppedError:
+                return
+            except Exception as err:  # nothing may end the control thread
+                if isinstance(err, DeviceError | TelegramError):
+                    self._last_error = str(err)
+                    self._complaints.failed(str(err))
+                else:
+                    self._thread_failed("control", err)
                 failed_startups += 1
                 if (
                     self._fail_fast
@@ -665,32 +504,38 @@ class LMS200Driver:
                         or failed_startups >= self.config.startup_attempts
                     )
                 ):
-                    self._first_error = err
+                    self._first_error = (
+                        err if isinstance(err, DeviceError) else DeviceError(self._last_error)
+                    )
                     self._first_attempt.set()
                     return
                 self._stop.wait(backoff)
                 backoff = min(backoff * 2, self.config.reconnect_max_s)
                 continue
             backoff = self.config.reconnect_min_s
-            self._connected = True
-            self._ever_connected = True
+            self._connected = ever_connected = True
             self._first_attempt.set()
-            logger.info(
-                "LMS200 on %s running: %s at %s baud, variant %s,%s",
-                self.config.url,
-                self.config.mode,
-                self._port_baud,
-                self._variant.angle,
-                self._variant.resolution,
+            variant = self._session.variant
+            self._complaints.recovered(
+                f"running: {self.config.mode} at {self._session.baud} baud, "
+                f"variant {variant.angle},{variant.resolution}"
             )
+            self._run()
+            self._connected = self._connected and not self._lost.is_set()
+
+    def _run(self) -> None:
+        try:
             if self.config.mode == "poll":
                 self._poll()
             else:
                 self._watch()
-            self._connected = self._connected and not self._lost.is_set()
+        except _StoppedError:
+            return
+        except Exception as err:  # the control loop starts up again
+            self._thread_failed("control", err)
 
     def _start_up(self) -> None:
-        self._counters.startups += 1
+        self._count("startups")
         self._connected = False
         self._find_scanner()
         variant = self.config.variant
@@ -706,9 +551,10 @@ class LMS200Driver:
                 f"LMS200 refused the variant {variant.angle},{variant.resolution} "
                 f"(it stays at {reply.variant.angle},{reply.variant.resolution})"
             )
-        self._variant = reply.variant
+        with self._cond:
+            self._session.variant = reply.variant
         target = self.config.target_baud
-        if target is not None and target != self._port_baud:
+        if target is not None and target != self._session.baud:
             self._switch_baud(target)
             self._changed_baud = target != POWER_UP_BAUD
         if self.config.mode == "continuous":
@@ -727,12 +573,12 @@ class LMS200Driver:
     def _find_scanner(self) -> None:
         """Stop continuous output, looking for the scanner's rate when it does not answer."""
         name = "stop continuous output (0x20 0x25)"
-        rates = [self._port_baud, self.config.baud]
+        rates = [self._session.baud, self.config.baud]
         if self.config.detect_baud:
             rates += DETECT_ORDER
         tried: list[int] = []
         for rate in dict.fromkeys(rates):
-            if rate != self._port_baud:
+            if rate != self._session.baud:
                 self._open_port(rate)
             tried.append(rate)
             try:
@@ -763,17 +609,19 @@ class LMS200Driver:
                     Reply.VALUES,
                     "request measured values (0x30 0x01)",
                     retries=2,
-                    reply_bytes=HEADER_SIZE + 4 + 2 * self._variant.count + 2,
+                    reply_bytes=HEADER_SIZE + 4 + 2 * self._session.variant.count + 2,
                 )
                 failures = 0
             except DeviceTimeoutError as err:
                 failures += 1
-                self._counters.last_error = str(err)
+                self._last_error = str(err)
                 if failures >= self.config.retries:
                     logger.warning("LMS200 stopped answering polls; restarting: %s", err)
                     return
+            except _StoppedError:
+                return
             except DeviceError as err:
-                self._counters.last_error = str(err)
+                self._last_error = str(err)
                 return
 
     def _watch(self) -> None:
@@ -784,8 +632,6 @@ class LMS200Driver:
             latest = self._latest
             last = max(since, latest.stamp) if latest is not None else since
             if time.monotonic() - last > self.config.silence_s:
-                self._counters.last_error = (
-                    f"no scan for {self.config.silence_s:g} s in continuous mode"
-                )
+                self._last_error = f"no scan for {self.config.silence_s:g} s in continuous mode"
                 logger.warning("LMS200 on %s went silent; restarting", self.config.url)
                 return

@@ -4,8 +4,9 @@ from __future__ import annotations
 
 from typing import Any
 
-from server.errors import SourceSpecError
-from server.lms200.driver import LMS200Config, LMS200Driver
+from server.errors import DeviceError, SourceSpecError
+from server.lms200.config import LMS200Config
+from server.lms200.driver import LMS200Driver
 from server.sources.base import LaserReading, LaserSource
 
 SCHEME = "lms200"
@@ -43,8 +44,20 @@ class LMS200Laser(LaserSource):
         return cls(LMS200Config.from_url(url, **options), wait=wait)
 
     def read(self) -> LaserReading | None:
-        """The latest scan, ``None`` before the first."""
-        return self.driver.latest()
+        """The latest scan; ``None`` before the first while the driver is starting.
+
+        While the scanner is unavailable (not running, and no scan newer than ``max_age_ms``)
+        this raises :class:`DeviceError` naming why, so the robot's 503 and ``/status.json``
+        say it rather than serve an old scan.
+        """
+        reading = self.driver.latest()
+        error = self.driver.error
+        if error is None or not self.driver.stale:
+            return reading
+        if reading is None:
+            raise DeviceError(f"no laser scan yet: {error}")
+        age_s = (self.driver.age_ms() or 0.0) / 1000.0
+        raise DeviceError(f"no laser scan for {age_s:.1f} s: {error}")
 
     def age_ms(self) -> float | None:
         """Milliseconds since the latest scan, ``None`` before the first."""

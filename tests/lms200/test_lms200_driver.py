@@ -240,15 +240,19 @@ def test_config_from_url_keeps_foreign_query_keys() -> None:
 def test_laser_source_from_spec(link: Path) -> None:
     with pytest.raises(SourceSpecError, match="expected lms200:"):
         LMS200Laser.from_spec("sim")
-    # Nothing there yet: the source starts, reports no scan, and keeps trying.
+    # Nothing there yet: the source starts, says why it has no scan, and keeps trying.
     laser = LMS200Laser.from_spec(f"lms200:{link}?baud=38400&mode=continuous")
     try:
-        assert laser.read() is None
         assert laser.age_ms() is None
         assert laser.stale
         assert _wait_until(lambda: laser.stats()["last_error"] is not None, 2.0)
+        with pytest.raises(
+            DeviceError,
+            match=f"^no laser scan yet: cannot open LMS200 port {link}: No such file or directory$",
+        ):
+            laser.read()
         with LMS200Emulator(link=link, baud=38400):
-            assert _wait_until(lambda: laser.read() is not None, 6.0), laser.stats()
+            assert _wait_until(lambda: laser.driver.latest() is not None, 6.0), laser.stats()
             reading = laser.read()
             assert reading is not None and reading.laser == room_scan()
             assert not laser.stale

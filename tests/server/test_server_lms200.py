@@ -57,9 +57,12 @@ async def test_no_scan_yet_is_503_then_stale_laser_refuses_forward(
 ) -> None:
     link = tmp_path / "ttyLMS"
     client = await make_client(laser=f"lms200:{link}?target_baud=38400", scene="empty")
-    early = await client.get("/laser.txt")
+    early = await until(client, "/laser.txt", lambda r, b: b"cannot open" in b)
     assert early.status == 503
-    assert "no laser scan yet" in await early.text()
+    text = await early.text()
+    assert "no laser scan yet: cannot open LMS200 port" in text, text
+    status = json.loads(await (await client.get("/status.json")).text())
+    assert "No such file or directory" in status["robot"]["laser"]["error"]
     with LMS200Emulator(room_scan, link) as lms:
         await until(client, "/laser.txt", lambda r, _: r.status == 200)
         ok = await client.get("/laser.fow.txt")
