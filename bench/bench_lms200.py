@@ -1,8 +1,10 @@
 """LMS200: telegrams parsed per second by the stream reader, scans per second from the driver.
 
-Prints each figure beside its target: parsing under 1% of a core at 75 scans/s, and the
-driver delivering at least 95% of the line's own limit (bytes per telegram x 10 bits / baud;
-in continuous mode the mirror's 75 Hz caps it too). Runs in about 30 s.
+Prints each figure beside its target: parsing under 1% of a core at 75 scans/s, a line
+flooded with frame starts costing under 10% of a core at 38400 baud (beside the byte-by-byte
+CRC of the same reader as the baseline), and the driver delivering at least 95% of the
+line's own limit (bytes per telegram x 10 bits / baud; in continuous mode the mirror's 75 Hz
+caps it too). Runs in about 40 s.
 """
 
 from __future__ import annotations
@@ -17,6 +19,7 @@ from protocol.lms200 import (
     MeasuredValues,
     StreamReader,
     Telegram,
+    crc16,
     wire_time_s,
 )
 from server.lms200.driver import LMS200Driver
@@ -55,6 +58,33 @@ def bench_reader(count: int) -> None:
         f"  CPU at {SCANS_PER_S:g} scans/s: {share:.2f}% of a core (target < 1%)"
         f" {'OK' if share < 1 else 'MISSED'}"
     )
+
+
+FLOODS = {
+    "02 80 2C 03 (LEN 812)": bytes.fromhex("02802c03"),
+    "02 80 2C 03 B0 (LEN 812, a reply code)": bytes.fromhex("02802c03b0"),
+}
+"""Frame starts an attacker or a broken line repeats: each claims the longest telegram."""
+
+
+def _flood_cpu_s(reader: StreamReader, line: bytes, chunk: int) -> float:
+    started = time.process_time()
+    for offset in range(0, len(line), chunk):
+        reader.feed(line[offset : offset + chunk])
+    return time.process_time() - started
+
+
+def bench_noisy_line(baud: int, seconds: float, chunk: int = 8) -> None:
+    line_bytes = int(baud / 10 * seconds)
+    for name, pattern in FLOODS.items():
+        line = (pattern * (line_bytes // len(pattern) + 1))[:line_bytes]
+        fast = _flood_cpu_s(StreamReader(), line, chunk) / seconds * 100
+        baseline = _flood_cpu_s(StreamReader(checksum=crc16), line, chunk) / seconds * 100
+        print(
+            f"flood {name} at {baud} baud, {chunk}-byte reads: {fast:.2f}% of a core; "
+            f"byte-by-byte CRC {baseline:.2f}% ({baseline / max(fast, 1e-9):.1f}x) "
+            f"(target < 10%) {'OK' if fast < 10 else 'MISSED'}"
+        )
 
 
 def bench_driver(baud: int, mode: str, seconds: float) -> None:
@@ -96,6 +126,7 @@ def main() -> None:
     parser.add_argument("--telegrams", type=int, default=5000)
     args = parser.parse_args()
     bench_reader(args.telegrams)
+    bench_noisy_line(38400, args.seconds)
     for baud, mode in ((38400, "continuous"), (500000, "continuous"), (500000, "poll")):
         bench_driver(baud, mode, args.seconds)
 

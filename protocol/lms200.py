@@ -20,6 +20,9 @@ from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass
 from typing import ClassVar, Final
 
+import numpy as np
+import numpy.typing as npt
+
 from protocol.errors import TelegramError
 from protocol.headers import BEYOND_MAX, LASER_SAMPLES, NO_RETURN, LaserData
 
@@ -125,6 +128,51 @@ def crc16(data: bytes | bytearray | memoryview) -> int:
         register = table[register] ^ (previous << 8 | byte)
         previous = byte
     return register
+
+
+def _crc_by_position(size: int) -> npt.NDArray[np.uint16]:
+    """Row ``i``, column ``b``: what byte ``b`` adds to the CRC with ``size - 1 - i`` after it.
+
+    The register is linear over GF(2): byte ``j`` of ``n`` enters twice, as the low byte
+    shifted ``n-1-j`` times and as the next word's high byte shifted ``n-2-j`` times.
+    """
+    low = np.arange(256, dtype=np.uint32)
+    high = low << 8
+    rows = np.empty((size, 256), dtype=np.uint32)
+    rows[0] = low
+    shifted_high = np.zeros(256, dtype=np.uint32)
+    for k in range(1, size):
+        low = _shift_array(low)
+        shifted_high = high if k == 1 else _shift_array(shifted_high)
+        rows[k] = low ^ shifted_high
+    return rows[::-1].astype(np.uint16)
+
+
+def _shift_array(register: npt.NDArray[np.uint32]) -> npt.NDArray[np.uint32]:
+    register = register << 1
+    carry = (register & 0x10000) != 0
+    register = np.where(carry, register ^ CRC_POLYNOMIAL, register)
+    return register & 0xFFFF
+
+
+_LONGEST_BODY: Final = HEADER_SIZE + MAX_LENGTH
+_CRC_ROWS: Final = _crc_by_position(_LONGEST_BODY).ravel()
+_CRC_ROW_STARTS: Final = np.arange(_LONGEST_BODY, dtype=np.intp) * 256
+_VECTOR_FROM: Final = 48
+"""Bodies at least this long are checked with the position table (below it, byte by byte)."""
+
+
+def crc16_fast(data: bytes | bytearray | memoryview) -> int:
+    """:func:`crc16`, computed from a table of each byte's contribution at its position.
+
+    One vectorised lookup and XOR reduction instead of a Python step per byte, for bodies
+    up to the longest telegram; what the stream reader checks every frame start with.
+    """
+    size = len(data)
+    if size < _VECTOR_FROM or size > _LONGEST_BODY:
+        return crc16(data)
+    index = _CRC_ROW_STARTS[_LONGEST_BODY - size :] + np.frombuffer(data, dtype=np.uint8)
+    return int(np.bitwise_xor.reduce(_CRC_ROWS[index]))
 
 
 def wire_time_s(n_bytes: int, baud: int) -> float:
@@ -743,22 +791,33 @@ class StreamReader:
     """Turns a noisy byte stream into telegrams and ACK/NAK events, incrementally.
 
     ``feed(data)`` returns the events completed so far, in order. Between frames it slides to
-    ``STX`` + the expected ``address``, rejects a LEN outside ``1..max_length`` and a bad
-    CRC, and restarts the search one byte after a rejected start, so a frame hidden in
+    ``STX`` + the expected ``address``, rejects a LEN outside ``1..max_length``, a command
+    code on the wrong side of 0x80 for the sender (both before waiting for the body) and a
+    bad CRC, and restarts the search one byte after a rejected start, so a frame hidden in
     garbage is still found. It never invents a frame; an ACK or NAK byte outside a frame is
     reported as such. Counters: ``garbage_bytes`` (bytes discarded), ``bad_length``,
-    ``bad_crc`` (rejected frame starts) and ``telegrams``.
+    ``bad_command``, ``bad_crc`` (rejected frame starts, see :attr:`rejected`) and
+    ``telegrams``. ``checksum`` is the CRC function (the reference :func:`crc16` for
+    comparison; the default computes the same faster).
     """
 
-    def __init__(self, address: int = LMS_ADDRESS, max_length: int = MAX_LENGTH) -> None:
+    def __init__(
+        self,
+        address: int = LMS_ADDRESS,
+        max_length: int = MAX_LENGTH,
+        checksum: Callable[[bytearray], int] = crc16_fast,
+    ) -> None:
         self.address = _check_byte("address", address)
         self.max_length = max_length
+        self.checksum = checksum
         self._min_length = 2 if address & 0x80 else 1
+        self._command_bit = address & 0x80
         self._buffer = bytearray()
         self._buffer_offset = 0
         self.garbage_bytes = 0
         self.bad_length = 0
         self.bad_crc = 0
+        self.bad_command = 0
         self.telegrams = 0
         self.acks = 0
         self.naks = 0
@@ -767,6 +826,11 @@ class StreamReader:
     def pending(self) -> int:
         """Bytes held back waiting for the rest of a frame."""
         return len(self._buffer)
+
+    @property
+    def rejected(self) -> int:
+        """Frame starts rejected so far (bad length, command or CRC)."""
+        return self.bad_length + self.bad_command + self.bad_crc
 
     @property
     def fed(self) -> int:
@@ -786,6 +850,7 @@ class StreamReader:
             "garbage_bytes": self.garbage_bytes,
             "bad_length": self.bad_length,
             "bad_crc": self.bad_crc,
+            "bad_command": self.bad_command,
             "acks": self.acks,
             "naks": self.naks,
         }
@@ -825,7 +890,8 @@ class StreamReader:
         size = len(buf)
         pos = 0
         address = self.address
-        table = _SHIFT_TABLE
+        checksum = self.checksum
+        command_bit = self._command_bit
         while pos < size:
             stx = buf.find(STX, pos)
             stop = size if stx < 0 else stx
@@ -848,16 +914,17 @@ class StreamReader:
                 self.garbage_bytes += 1
                 pos += 1
                 continue
+            if size - pos > HEADER_SIZE and buf[pos + HEADER_SIZE] & 0x80 != command_bit:
+                # Replies carry codes 0x80 and up, requests codes below: not a frame start.
+                self.bad_command += 1
+                self.garbage_bytes += 1
+                pos += 1
+                continue
             body_end = pos + HEADER_SIZE + length
             if size < body_end + CRC_SIZE:
                 break
             body = buf[pos:body_end]
-            register = 0
-            previous = 0
-            for byte in body:
-                register = table[register] ^ (previous << 8 | byte)
-                previous = byte
-            if register != buf[body_end] | buf[body_end + 1] << 8:
+            if checksum(body) != buf[body_end] | buf[body_end + 1] << 8:
                 self.bad_crc += 1
                 self.garbage_bytes += 1
                 pos += 1

@@ -97,12 +97,12 @@ class HostSession:
     def receive(self, data: bytes, arrived: float) -> list[Scan]:
         """Bytes read from the line at time ``arrived``; returns the scans they complete."""
         reader = self.reader
-        rejected = reader.bad_crc + reader.bad_length
+        rejected = reader.rejected
         events = reader.feed_located(data)
         self._arrivals.append((reader.fed, arrived))
         exchange = self._exchange
         if (
-            reader.bad_crc + reader.bad_length > rejected
+            reader.rejected > rejected
             and exchange is not None
             and exchange.acked
             and exchange.expect == Reply.VALUES

@@ -9,6 +9,7 @@ from hypothesis import strategies as st
 from protocol.errors import TelegramError
 from protocol.headers import BEYOND_MAX, NO_RETURN, LaserData
 from protocol.lms200 import (
+    HEADER_SIZE,
     LMS_ADDRESS,
     MAX_LENGTH,
     MeasuredValues,
@@ -23,6 +24,7 @@ from protocol.lms200 import (
     VariantReply,
     baud_request,
     crc16,
+    crc16_fast,
     decode_reply,
     decode_variant_request,
     mode_request,
@@ -194,3 +196,9 @@ def test_mode_variant_refused_status_replies() -> None:
         decode_reply(Telegram(0xB7, b"", LMS_ADDRESS, 0))
     with pytest.raises(TelegramError, match="needs 5 data bytes"):
         VariantReply.from_telegram(Telegram(0xBB, b"\x01", LMS_ADDRESS, 0))
+
+
+@given(st.binary(min_size=0, max_size=HEADER_SIZE + MAX_LENGTH + 40))
+def test_the_fast_crc_is_the_reference_crc(data: bytes) -> None:
+    assert crc16_fast(data) == crc16(data)
+    assert crc16_fast(bytearray(data)) == crc16(data)

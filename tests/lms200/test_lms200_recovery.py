@@ -21,8 +21,9 @@ from server.lms200.source import LMS200Laser
 
 pytestmark = pytest.mark.timeout(60)
 
-FLOOD = bytes.fromhex("02802c03")
-"""STX, the scanner's address and LEN 812: every four bytes a frame start to check."""
+FLOOD = bytes.fromhex("02802c03b0")
+"""STX, the scanner's address, LEN 812 and a reply code: every five bytes a frame start whose
+CRC must be checked over 816 bytes."""
 
 
 def _wait_until(condition: Callable[[], bool], timeout_s: float = 5.0) -> bool:
@@ -44,7 +45,7 @@ class _Flood:
         link.symlink_to(os.ttyname(self.slave))
         self.link = link
         self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._run, name="lms200-test-flood")
+        self._thread = threading.Thread(target=self._run, name="lms200-test-flood", daemon=True)
         self._thread.start()
 
     def _run(self) -> None:
@@ -57,6 +58,8 @@ class _Flood:
                 continue
 
     def close(self) -> None:
+        if self._stop.is_set():
+            return
         self._stop.set()
         self._thread.join()
         self.link.unlink()
@@ -81,6 +84,7 @@ def test_a_flood_during_restarts_leaves_a_driver_that_recovers(tmp_path: Path) -
         assert driver.stats()["thread_errors"] == 0
     finally:
         driver.close()
+        flood.close()
 
 
 def test_the_reader_survives_an_error_of_its_own(

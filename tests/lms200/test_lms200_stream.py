@@ -60,9 +60,9 @@ def test_bad_length_and_foreign_address_are_skipped() -> None:
 
 
 def test_a_frame_hidden_after_a_false_start_is_found() -> None:
-    # 02 80 with a plausible LEN swallows the real frame; the CRC fails and the reader
-    # restarts one byte later, inside the swallowed bytes.
-    false_start = bytes((STX, LMS_ADDRESS, 0x05, 0x00))
+    # 02 80 with a plausible LEN and reply code swallows the real frame; the CRC fails and
+    # the reader restarts one byte later, inside the swallowed bytes.
+    false_start = bytes((STX, LMS_ADDRESS, 0x05, 0x00, 0xA0))
     reader = StreamReader()
     assert reader.feed(false_start + REPLY.build() + SCAN.build()) == [REPLY, SCAN]
     assert reader.bad_crc == 1
@@ -78,9 +78,10 @@ def test_reset_drops_a_partial_frame() -> None:
 
 
 _NOISE = st.binary(max_size=64).map(lambda raw: bytes(b for b in raw if b not in (STX, ACK, NAK)))
+# A scanner's codes are 0x80 and up (a request's code + 0x80, or 0x90..0x92).
 _FRAMES = st.builds(
     lambda command, data, status: Telegram(command, data, LMS_ADDRESS, status),
-    st.integers(0, 255),
+    st.integers(0x80, 255),
     st.binary(max_size=400),
     st.integers(0, 255),
 )
@@ -102,7 +103,7 @@ def test_garbage_interleaved_with_frames_yields_exactly_the_frames(
         events += reader.feed(stream[start : start + chunk])
     assert events == [telegram for _, telegram in pieces]
     assert reader.garbage_bytes == sum(len(noise) for noise, _ in pieces) + len(tail)
-    assert reader.bad_crc == reader.bad_length == 0
+    assert reader.rejected == 0
 
 
 @settings(max_examples=200, deadline=None)
@@ -112,3 +113,17 @@ def test_never_invents_a_frame(noise: bytes) -> None:
     for telegram in frames(reader.feed(noise)):
         # Whatever came out was really in the input, CRC and all.
         assert telegram.build() in noise
+
+
+def test_a_flood_of_frame_starts_is_skipped_and_the_frame_after_it_found() -> None:
+    # STX, address, LEN 812: with a command byte that no scanner sends, rejected at once.
+    naive = bytes.fromhex("02802c03") * 500
+    # ... and with a reply code after LEN, rejected by its CRC once 818 bytes are in.
+    adaptive = bytes.fromhex("02802c03b0") * 400
+    for flood, counter in ((naive, "bad_command"), (adaptive, "bad_crc")):
+        reader = StreamReader()
+        line = flood + bytes(820) + SCAN.build()
+        got = [event for i in range(0, len(line), 64) for event in reader.feed(line[i : i + 64])]
+        assert frames(got) == [SCAN]
+        assert reader.stats()[counter] >= len(flood) // 5
+        assert reader.rejected == reader.bad_command + reader.bad_crc + reader.bad_length
