@@ -8,15 +8,16 @@ fusion options under ``[fusion]``), else the defaults. Bad input is a :class:`Us
 from __future__ import annotations
 
 import argparse
+import re
 import tomllib
 from pathlib import Path
 from typing import Any
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationError
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
 
 from client.fetch import RetryPolicy, parse_moves, read_moves_file
 from client.fusion import FusionOptions
-from client.pipeline import DEFAULT_JPEG_QUALITY
+from client.pipeline import DEFAULT_JPEG_QUALITY, MAX_FRAME_PIXELS
 from protocol.errors import ProtocolError
 from protocol.resources import Move, Resource, Service, parse_resource
 
@@ -24,6 +25,8 @@ EXIT_OK = 0
 EXIT_FAILED = 1
 EXIT_USAGE = 2
 EXIT_INTERRUPTED = 130
+_TOKEN = re.compile(r"[\x21-\x7e]+")
+"""A header value that cannot split the request: visible ASCII, no spaces."""
 
 
 class UsageError(ValueError):
@@ -51,13 +54,28 @@ class ClientConfig(BaseModel):
     rate: float | None = Field(None, gt=0, description="at most this many requests a second")
     out: Path | None = Field(None, description="output directory")
     jpeg_quality: int = Field(DEFAULT_JPEG_QUALITY, ge=1, le=100, description="JPEG quality")
+    max_pixels: int = Field(
+        MAX_FRAME_PIXELS, gt=0, description="frames declaring more pixels are refused"
+    )
     mjpeg_port: int | None = Field(None, ge=0, le=65535, description="MJPEG re-server port")
     mjpeg_host: str = Field("127.0.0.1", description="MJPEG re-server address")
-    max_errors: int = Field(10, ge=0, description="malformed replies tolerated before giving up")
+    token: str | None = Field(
+        None, description="the server's move token, sent as X-Morduc-Token with each move"
+    )
+    max_errors: int = Field(
+        10, ge=0, description="bad replies (malformed or refused) tolerated before giving up"
+    )
     retries: int = Field(5, ge=0, description="retries of a connection error")
     backoff: float = Field(0.2, ge=0, description="first retry delay in s, doubling")
     timeout: float = Field(10.0, gt=0, description="seconds to wait for one reply")
     fusion: FusionOptions = Field(default_factory=FusionOptions)
+
+    @field_validator("token")
+    @classmethod
+    def _visible_ascii(cls, token: str | None) -> str | None:
+        if token is not None and not _TOKEN.fullmatch(token):
+            raise ValueError("the token must be printable ASCII without spaces")
+        return token
 
     @property
     def retry_policy(self) -> RetryPolicy:
@@ -108,8 +126,10 @@ _RUN_KEYS = (
     "rate",
     "out",
     "jpeg_quality",
+    "max_pixels",
     "mjpeg_port",
     "mjpeg_host",
+    "token",
     "max_errors",
     "retries",
     "backoff",

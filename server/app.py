@@ -1,6 +1,7 @@
 """The aiohttp application: Morduc resources -> handlers -> protocol-built replies.
 
-Routes: every ``/<service>[.<move>].<ext>`` resource (GET and HEAD), ``/scan.json``,
+Routes: every ``/<service>[.<move>].<ext>`` resource (GET, and HEAD where it names no move:
+HEAD is safe, so a move answers it 405), ``/scan.json``,
 ``/stream.mjpg``, ``/status.json`` and ``/``. Anything else is a 404 with a text body naming
 the problem and the valid forms; other methods are 405. The robot and its sources live on
 the app under typed keys and are opened and closed in ``cleanup_ctx``.
@@ -10,6 +11,7 @@ from __future__ import annotations
 
 import asyncio
 import functools
+import html
 import json
 import logging
 import math
@@ -36,9 +38,9 @@ from protocol.resources import (
 )
 from server.access import MoveAccess
 from server.config import ServerSettings
+from server.listen import CONNECTIONS
 from server.robot import VIEWS, Robot, RobotStoppedError, Snapshot, UnavailableError, View
 from server.safety import MotionGate, MotionVerdict
-from server.sources.base import DriveState
 
 log = logging.getLogger(__name__)
 
@@ -121,6 +123,8 @@ async def morduc_resource(request: web.Request) -> web.StreamResponse:
         return text(404, str(err))
     robot = state.robot
     verdict: MotionVerdict | None = None
+    if resource.move is not None and request.method != "GET":  # HEAD must not move
+        raise web.HTTPMethodNotAllowed(request.method, ["GET"])
     try:
         if resource.move is not None:
             snapshot, verdict = await move(request, state, resource.move)
@@ -136,21 +140,14 @@ async def move(
     request: web.Request, state: ServerState, move_: Move
 ) -> tuple[Snapshot, MotionVerdict]:
     """Apply one move if the client may and it is safe; the snapshot after it."""
-    gate = state.gate
     refusal = state.access.authorise(request, move_)
     if refusal is not None:
         state.counters[str(refusal.status)] += 1
         raise refusal
-    verdicts: list[MotionVerdict] = []
-
-    def allow(latest: Snapshot, now: DriveState) -> bool:
-        verdicts.append(gate.safe(move_, latest, now))
-        return verdicts[-1].allowed
-
-    snapshot = await state.robot.step(move_, allow)
-    if not verdicts[-1].allowed:
+    result = await state.robot.step(move_, state.gate)
+    if not result.verdict.allowed:
         state.counters["moves_refused"] += 1
-    return snapshot, verdicts[-1]
+    return result.snapshot, result.verdict
 
 
 async def reply(
@@ -249,11 +246,16 @@ async def stream_mjpg(request: web.Request) -> web.StreamResponse:
             "Pragma": "no-cache",
         }
     )
-    await response.prepare(request)
+    limit = state.settings.max_streams
+    if len(state.streams) >= limit:  # no await since the check: the count stays true
+        state.counters["streams_refused"] += 1
+        return text(503, f"too many stream viewers (at most {limit}); try again later",
+                    **{"Retry-After": "5"})
     state.streams.add(response)
     state.counters["streams"] += 1
     boundary = f"--{BOUNDARY}\r\n".encode()
     try:
+        await response.prepare(request)
         await response.write(boundary)
         seq: int | None = None
         while not robot.stopped:
@@ -286,6 +288,7 @@ async def status_json(request: web.Request) -> web.Response:
         "robot": state.robot.status(),
         "http": dict(state.counters),
         "streams": len(state.streams),
+        "connections": guard.stats() if (guard := request.app.get(CONNECTIONS)) else None,
         "settings": state.settings.model_dump(mode="json", exclude={"move_token"}),
     }
     return web.Response(text=json.dumps(body, allow_nan=False, default=_json_default),
@@ -306,7 +309,7 @@ def _json_default(value: object) -> Any:
 INDEX_TEMPLATE = """<!doctype html>
 <html><head><meta charset="utf-8"><title>Morduc robot server</title></head>
 <body><h1>Morduc robot server</h1>
-<p>Camera {camera}, laser {laser}. Moves: append .fow .bak .lft .rgh before the extension.</p>
+<p>Camera {camera}, {laser}. Moves: append .fow .bak .lft .rgh before the extension.</p>
 <h2>Services</h2><ul>{services}</ul>
 <h2>Beyond the thesis</h2><ul>{extras}</ul>
 <p><img src="/stream.mjpg?view=stereo" alt="live stereo stream" width="640"></p>
@@ -314,13 +317,34 @@ INDEX_TEMPLATE = """<!doctype html>
 """
 
 
+LASER_WORDS = {
+    "primary": "laser {primary}",
+    "stereo": "laser: the stereo scan",
+    "both": "laser {primary} (the stereo scan beside it, in X-Stereo-Laser)",
+    "fused": "laser {primary} and the stereo scan fused (the nearer per bearing)",
+}
+"""How the index page names the laser of each :class:`LaserRig` mode."""
+NO_STEREO = "503 here: the server runs without a stereo scan (--laser stereo, both or fused)"
+STEREO_ONLY = ("/stereolaser.txt", "/scan.json?source=stereo")
+
+
+def _index_item(url: str, unavailable: dict[str, str]) -> str:
+    why = unavailable.get(url)
+    if why is not None:
+        return f"<li>{html.escape(url)} <em>({html.escape(why)})</em></li>"
+    return f'<li><a href="{html.escape(url)}">{html.escape(url)}</a></li>'
+
+
 async def index(request: web.Request) -> web.Response:
-    """``/``: a short page linking every resource."""
+    """``/``: a short page linking every resource; those that would answer 503 in the
+    running configuration are listed unlinked, with why."""
     state = request.app[STATE]
+    robot = state.robot
+    unavailable = {} if robot.laser.stereo is not None else dict.fromkeys(STEREO_ONLY, NO_STEREO)
     names = [r.name for r in all_resources() if r.move is None]
-    services = "".join(f'<li><a href="/{n}">{n}</a></li>' for n in names)
+    services = "".join(_index_item(f"/{n}", unavailable) for n in names)
     extras = "".join(
-        f'<li><a href="{u}">{u}</a></li>'
+        _index_item(u, unavailable)
         for u in (
             "/scan.json?source=laser",
             "/scan.json?source=stereo",
@@ -328,9 +352,11 @@ async def index(request: web.Request) -> web.Response:
             "/status.json",
         )
     )
-    robot = state.robot
+    primary = robot.laser.primary.name if robot.laser.primary is not None else "none"
+    laser = LASER_WORDS[robot.laser.mode].format(primary=primary)
     page = INDEX_TEMPLATE.format(
-        camera=robot.camera.name, laser=robot.laser.mode, services=services, extras=extras
+        camera=html.escape(robot.camera.name), laser=html.escape(laser), services=services,
+        extras=extras,
     )
     return web.Response(text=page, content_type="text/html")
 

@@ -24,15 +24,31 @@ class ServerSettings(BaseSettings):
         env_prefix="MORDUC_", extra="forbid", frozen=True, allow_inf_nan=False
     )
 
-    host: str = Field("127.0.0.1", description="address to bind (default loopback only)")
+    host: str = Field(
+        "127.0.0.1",
+        description="address to listen on: 127.0.0.1 loopback only, 0.0.0.0 every IPv4 "
+        "address, :: every IPv6 and IPv4 address",
+    )
     port: int = Field(8080, ge=0, le=65535, description="TCP port (0 = any free port)")
+    max_connections: int = Field(
+        512, ge=1, description="open connections at most; beyond it new ones get 503 and close"
+    )
+    max_streams: int = Field(
+        32, ge=0, description="/stream.mjpg viewers at most; beyond it 503 with Retry-After"
+    )
+    header_timeout_s: float = Field(
+        5.0, gt=0, description="seconds a connection has to send a whole request head"
+    )
+    keepalive_timeout_s: float = Field(
+        5.0, gt=0, description="seconds an idle keep-alive connection stays open"
+    )
     camera: str = Field(
         "sim", description="camera source: sim | v4l2:N | v4l2:N,M | file:PATH (video or glob)"
     )
     laser: str = Field(
         "sim",
         description="laser source: sim | lms200:<pyserial URL> | stereo | both[:PRIMARY] | "
-        "fused[:PRIMARY] (PRIMARY = sim or lms200:URL, default sim)",
+        "fused[:PRIMARY] (PRIMARY = sim or lms200:URL; sim when left out)",
     )
     drive: str = Field("sim", description="drive source: sim")
     scene: str = Field("lab", description="simulator scene: a built-in name or a .toml path")
@@ -40,15 +56,21 @@ class ServerSettings(BaseSettings):
     fps: float = Field(30.0, gt=0, le=240, description="camera frame rate to capture at")
     width: int = Field(640, ge=16, le=4096, description="simulated camera width per eye (px)")
     height: int = Field(480, ge=16, le=4096, description="simulated camera height (px)")
-    baseline_mm: float = Field(120.0, ge=50, le=200, description="simulated stereo baseline")
-    step_mm: float = Field(100.0, gt=0, le=2000, description="length of one fow/bak step")
-    step_deg: float = Field(10.0, gt=0, le=180, description="angle of one lft/rgh step")
+    baseline_mm: float = Field(
+        120.0, ge=50, le=200, description="simulated stereo baseline (mm)"
+    )
+    step_mm: float = Field(100.0, gt=0, le=2000, description="length of one fow/bak step (mm)")
+    step_deg: float = Field(10.0, gt=0, le=180, description="angle of one lft/rgh step (degrees)")
     jpeg_quality: int = Field(80, ge=10, le=100, description="JPEG quality of every image")
     laser_max_age_ms: float = Field(
         500.0, gt=0, description="a laser scan older than this is reported stale"
     )
-    scan_row: int | None = Field(None, ge=0, description="image row of the stereo scan")
-    scan_method: ScanMethod = Field("median", description="stereo scan reducer")
+    scan_row: int | None = Field(
+        None, ge=0, description="image row of the stereo scan (default: the principal row)"
+    )
+    scan_method: ScanMethod = Field(
+        "median", description="how the stereo scan reduces each bearing's window of disparities"
+    )
     stereo_disparities: int = Field(
         96, ge=16, le=512, multiple_of=16,
         description="stereo scan disparity search range in px (96 sees down to ~0.5 m)",
@@ -58,11 +80,21 @@ class ServerSettings(BaseSettings):
         description="where the left eye sits from the laser, 'AHEAD,LEFT' in mm "
         "(default: the simulator's mounting, else 0,0)",
     )
-    calib: Path | None = Field(None, description="stereo calibration file for real cameras")
-    safety_stop_mm: float = Field(
-        300.0, ge=0, description="refuse a forward step with an obstacle this near in the path"
+    calib: Path | None = Field(
+        None,
+        description="stereo calibration file of real cameras (from morduc-stereo calibrate); "
+        "checked at start-up",
     )
-    robot_width_mm: float = Field(500.0, gt=0, description="the robot's width, for safety")
+    safety_stop_mm: float = Field(
+        300.0,
+        ge=0,
+        description="refuse a forward step that would bring the hull this near a laser "
+        "return in the path",
+    )
+    robot_width_mm: float | None = Field(
+        None, gt=0, description="the robot's width for the safety stop's path "
+        "(default: the drive's own, twice its radius: 500 for the simulator)",
+    )
     path_margin_mm: float = Field(
         100.0, ge=0, description="margin each side of the robot's path for the safety stop"
     )
@@ -80,6 +112,15 @@ class ServerSettings(BaseSettings):
         for part in value.split(","):
             if part.strip():
                 ipaddress.ip_network(part.strip(), strict=False)
+        return value
+
+    @field_validator("calib")
+    @classmethod
+    def _calibration_file(cls, value: Path | None) -> Path | None:
+        # checked at start-up whatever the laser, not first when the stereo scan opens it
+        if value is not None and not value.is_file():
+            why = "is not a file" if value.exists() else "does not exist"
+            raise ValueError(f"calibration file {value} {why}")
         return value
 
     @field_validator("stereo_offset_mm")
@@ -131,8 +172,10 @@ def load_settings(config_file: Path | None = None, **flags: Any) -> ServerSettin
     except ValidationError as err:
         first = err.errors()[0]
         where = ".".join(str(p) for p in first["loc"]) or "settings"
+        given = first.get("input")
+        shown = str(given) if isinstance(given, Path) else given
         raise SettingsError(
-            f"bad setting {where}={first.get('input')!r}: {first['msg']}"
+            f"bad setting {where}={shown!r}: {first['msg'].removeprefix('Value error, ')}"
         ) from err
     except ValueError as err:  # a TOML file that does not parse
         raise SettingsError(f"config file {config_file}: {err}") from err

@@ -2,19 +2,36 @@
 
 from __future__ import annotations
 
+import importlib.util
 import json
+import subprocess
+import sys
 import tomllib
 from collections.abc import Iterator
 from pathlib import Path
+from types import ModuleType
+from typing import Any
 
 import cv2
 import pytest
 
-from client import demo
 from client.cli import main
-from client.demo import DEMO_CONFIG, DRIVE, SimulatedServer, drive_moves
 from client.fusion import FusionOptions
 from client.output import INDEX_NAME
+from server.process import SimulatedServer
+
+REPO = Path(__file__).resolve().parents[2]
+
+
+def _load(path: Path) -> ModuleType:
+    spec = importlib.util.spec_from_file_location(f"tools_{path.stem}", path)
+    assert spec is not None and spec.loader is not None
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+demo: Any = _load(REPO / "tools" / "demo.py")
 
 pytestmark = pytest.mark.slow
 
@@ -29,7 +46,7 @@ def simulated_server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Simul
 
 
 def test_run_fuses_the_simulated_robot_s_frames(
-    simulated_server: SimulatedServer, tmp_path: Path
+    simulated_server: SimulatedServer, tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
     out = tmp_path / "run"
     code = main(
@@ -49,13 +66,18 @@ def test_run_fuses_the_simulated_robot_s_frames(
     )
     assert code == 0
     records = [json.loads(line) for line in (out / INDEX_NAME).read_text().splitlines()]
-    assert [r["resource"] for r in records] == [
+    moved = [
         "datilaserandimg.fow.jpg",
         "datilaserandimg.fow.jpg",
         "datilaserandimg.lft.jpg",
         "datilaserandimg.jpg",
         "datilaserandimg.rgh.jpg",
     ]
+    # A move's reply is always a frame captured after it; the still frame is a repeat (and
+    # not written) only when a loaded server captured nothing new in the 200 ms since.
+    if "1 repeated frames skipped" in capsys.readouterr().out:
+        moved.remove("datilaserandimg.jpg")
+    assert [r["resource"] for r in records] == moved
     assert all(r["augmented"] and r["laser"]["count"] == 181 for r in records)
     xs = [r["odometry"]["x_mm"] for r in records]
     assert xs[1] > xs[0] > -1  # the robot drove forward
@@ -79,10 +101,8 @@ def test_record_then_replay_gives_the_same_frames(
                 "record",
                 "--url",
                 simulated_server.url,
-                "--frames",
-                "3",
-                "--rate",
-                "5",
+                "--moves",
+                "lft,rgh,lft",  # each move's reply is a fresh frame, however loaded the server
                 "--out",
                 str(recorded),
             ]
@@ -99,16 +119,39 @@ def test_record_then_replay_gives_the_same_frames(
     assert len(records) == 3 and all(r["augmented"] for r in records)
 
 
+@pytest.mark.slow
+def test_a_scripted_drive_without_a_rate_stays_within_the_server_s_move_rate(
+    simulated_server: SimulatedServer, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    moves = ",".join(["lft", "rgh"] * 12)  # more moves than the server's burst of 10
+    code = main(["record", "--url", simulated_server.url, "--moves", moves, "--out", str(tmp_path)])
+    assert code == 0
+    summary = capsys.readouterr().out
+    assert "wrote 24 replies" in summary and "0 429/503 retries" in summary, summary
+
+
 def test_demo_options_are_valid_and_the_drive_is_about_60_frames() -> None:
-    config = tomllib.loads(DEMO_CONFIG.read_text(encoding="utf-8"))
+    config = tomllib.loads(demo.DEMO_CONFIG.read_text(encoding="utf-8"))
     FusionOptions(**config["fusion"])
-    assert 55 <= len(DRIVE) <= 65
-    assert drive_moves(3) == "fow,fow,fow"
-    assert drive_moves(len(DRIVE) + 2).endswith("none,none")
+    assert 55 <= len(demo.DRIVE) <= 65
+    assert demo.drive_moves(3) == "fow,fow,fow"
+    assert demo.drive_moves(len(demo.DRIVE) + 2).endswith("none,none")
 
 
-def test_demo_writes_every_mode(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    assert demo.main(["--out", str(tmp_path), "--frames", "3", "--rate", "5"]) == 0
+def test_demo_writes_every_mode_and_says_what_to_try_next(tmp_path: Path) -> None:
+    # As make demo runs it: the script by its path, from anywhere.
+    done = subprocess.run(
+        [sys.executable, str(REPO / "tools" / "demo.py"), "--out", str(tmp_path), "--frames", "3"],
+        cwd=tmp_path,
+        capture_output=True,
+        text=True,
+        timeout=110,
+        check=False,
+    )
+    assert done.returncode == 0, done.stderr
     for mode in ("colors+lines", "lines", "colors"):
         assert len(list((tmp_path / mode).glob("frame_*.jpg"))) == 3
-    assert "the augmented images are in" in capsys.readouterr().out
+    lines = done.stdout.splitlines()
+    assert "demo: the augmented images are in" in lines
+    assert lines[-1] == "  .venv/bin/morduc-client teleguide --url http://127.0.0.1:8080"
+    assert lines[-2] == "  .venv/bin/morduc-server --scene lab --port 8080 &"
