@@ -136,23 +136,22 @@ def _crc_by_position(size: int) -> npt.NDArray[np.uint16]:
     The register is linear over GF(2): byte ``j`` of ``n`` enters twice, as the low byte
     shifted ``n-1-j`` times and as the next word's high byte shifted ``n-2-j`` times.
     """
-    low = np.arange(256, dtype=np.uint32)
+    low: npt.NDArray[np.int64] = np.arange(256, dtype=np.int64)
     high = low << 8
-    rows = np.empty((size, 256), dtype=np.uint32)
+    rows = np.empty((size, 256), dtype=np.int64)
     rows[0] = low
-    shifted_high = np.zeros(256, dtype=np.uint32)
     for k in range(1, size):
         low = _shift_array(low)
-        shifted_high = high if k == 1 else _shift_array(shifted_high)
-        rows[k] = low ^ shifted_high
+        high = _shift_array(high) if k > 1 else high
+        rows[k] = low ^ high
     return rows[::-1].astype(np.uint16)
 
 
-def _shift_array(register: npt.NDArray[np.uint32]) -> npt.NDArray[np.uint32]:
-    register = register << 1
-    carry = (register & 0x10000) != 0
-    register = np.where(carry, register ^ CRC_POLYNOMIAL, register)
-    return register & 0xFFFF
+def _shift_array(register: npt.NDArray[np.int64]) -> npt.NDArray[np.int64]:
+    shifted: npt.NDArray[np.int64] = register << 1
+    carry = (shifted & 0x10000) != 0
+    out: npt.NDArray[np.int64] = np.where(carry, shifted ^ CRC_POLYNOMIAL, shifted) & 0xFFFF
+    return out
 
 
 _LONGEST_BODY: Final = HEADER_SIZE + MAX_LENGTH
