@@ -1,9 +1,9 @@
 """The aiohttp application: Morduc resources -> handlers -> protocol-built replies.
 
 Routes: every ``/<service>[.<move>].<ext>`` resource (GET and HEAD), ``/scan.json``,
-``/stream.mjpg``, ``/status.json`` and ``/``. Anything else is a 404 with a text body naming
-the problem and the valid forms; other methods are 405. The robot and its sources live on
-the app under typed keys and are opened and closed in ``cleanup_ctx``.
+``/stream.mjpg``, ``/camera.json``, ``/status.json`` and ``/``. Anything else is a 404 with a
+text body naming the problem and the valid forms; other methods are 405. The robot and its
+sources live on the app under typed keys and are opened and closed in ``cleanup_ctx``.
 """
 
 from __future__ import annotations
@@ -21,6 +21,7 @@ from typing import Any
 
 from aiohttp import web
 
+from protocol.camera import CAMERA_MODEL_PATH, StereoHeadModel, build_camera_model
 from protocol.errors import ResourceError
 from protocol.headers import build_data_header
 from protocol.laserscan import LaserScan, to_json
@@ -36,6 +37,7 @@ from protocol.resources import (
 )
 from server.access import MoveAccess
 from server.config import ServerSettings
+from server.head import no_model_reason, published_camera_model
 from server.robot import VIEWS, Robot, RobotStoppedError, Snapshot, UnavailableError, View
 from server.safety import MotionGate, MotionVerdict
 from server.sources.base import DriveState
@@ -59,6 +61,7 @@ class ServerState:
     counters: Counter[str] = field(default_factory=Counter)
     streams: set[web.StreamResponse] = field(default_factory=set)
     started: float = field(default_factory=time.monotonic)
+    camera_model: StereoHeadModel | None = None
 
 
 STATE = web.AppKey("state", ServerState)
@@ -269,6 +272,16 @@ async def stream_mjpg(request: web.Request) -> web.StreamResponse:
     return response
 
 
+async def camera_json(request: web.Request) -> web.Response:
+    """``/camera.json``: the stereo head's intrinsics and mounting (404 when unknown)."""
+    state = request.app[STATE]
+    if state.camera_model is None:
+        return text(404, no_model_reason(state.settings))
+    return web.Response(
+        text=build_camera_model(state.camera_model), content_type="application/json"
+    )
+
+
 async def status_json(request: web.Request) -> web.Response:
     """``/status.json``: sources, frame rate, laser age, counters."""
     state = request.app[STATE]
@@ -278,6 +291,9 @@ async def status_json(request: web.Request) -> web.Response:
         "http": dict(state.counters),
         "streams": len(state.streams),
         "settings": state.settings.model_dump(mode="json", exclude={"move_token"}),
+        "camera_model": (
+            state.camera_model.model_dump(mode="json") if state.camera_model else None
+        ),
     }
     return web.Response(text=json.dumps(body, allow_nan=False, default=_json_default),
                         content_type="application/json")
@@ -311,6 +327,7 @@ async def index(request: web.Request) -> web.Response:
             "/scan.json?source=laser",
             "/scan.json?source=stereo",
             *(f"/stream.mjpg?view={v}" for v in VIEWS),
+            CAMERA_MODEL_PATH,
             "/status.json",
         )
     )
@@ -338,12 +355,14 @@ def make_app(
     async def robot_ctx(app: web.Application) -> AsyncIterator[None]:
         robot = await factory(settings)
         try:
+            camera_model = await asyncio.to_thread(published_camera_model, settings, robot.camera)
             await robot.start()
             app[STATE] = ServerState(
                 settings=settings,
                 robot=robot,
                 access=MoveAccess(settings),
                 gate=MotionGate(settings),
+                camera_model=camera_model,
             )
             yield
         finally:
@@ -357,6 +376,7 @@ def make_app(
     app.router.add_get("/status.json", status_json)
     app.router.add_get("/scan.json", scan_json)
     app.router.add_get("/stream.mjpg", stream_mjpg)
+    app.router.add_get(CAMERA_MODEL_PATH, camera_json)
     app.router.add_get("/{name}", morduc_resource)
     return app
 

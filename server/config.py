@@ -59,6 +59,18 @@ class ServerSettings(BaseSettings):
         "(default: the simulator's mounting, else 0,0)",
     )
     calib: Path | None = Field(None, description="stereo calibration file for real cameras")
+    head_forward_mm: float | None = Field(
+        None, description="the stereo head's optical centre ahead of the laser, mm (with --calib; "
+        "default: the simulator's mounting)"
+    )
+    head_height_mm: float | None = Field(
+        None, gt=0, description="the stereo head's optical centre above the floor, mm (with "
+        "--calib; default: the simulator's)"
+    )
+    laser_height_mm: float | None = Field(
+        None, ge=0, description="the laser plane above the floor, mm (with --calib; default: "
+        "the simulator's)"
+    )
     safety_stop_mm: float = Field(
         300.0, ge=0, description="refuse a forward step with an obstacle this near in the path"
     )

@@ -39,6 +39,7 @@ class Sources:
 
 def _sim(settings: ServerSettings, holder: dict[str, Any]) -> Any:
     if "sim" not in holder:
+        from server.head import sim_mounting
         from server.sim.sources import open_sim
 
         holder["sim"] = open_sim(
@@ -50,6 +51,7 @@ def _sim(settings: ServerSettings, holder: dict[str, Any]) -> Any:
             baseline_mm=settings.baseline_mm,
             step_mm=settings.step_mm,
             step_deg=settings.step_deg,
+            **sim_mounting(settings),
         )
     return holder["sim"]
 

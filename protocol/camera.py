@@ -1,0 +1,96 @@
+"""The stereo head's camera model as ``/camera.json`` carries it: what registers laser on video.
+
+Per eye the pinhole intrinsics of the rectified image (pixels: ``fx``, ``fy``, ``cx``,
+``cy``, the image size), the baseline, and where the head sits relative to the laser: its
+optical centre ``head_forward_mm`` ahead of the laser's centre, ``head_height_mm`` above the
+floor, and the laser plane ``laser_height_mm`` above the floor. The head is centred on the
+robot's axis: the left eye is half a baseline left of it, the right eye half a baseline right.
+
+Shared by the server (which publishes it), the client (which fuses with it and saves it
+beside a recording) and the tests. :func:`parse_camera_model` raises
+:class:`CameraModelError` naming what was wrong.
+"""
+
+from __future__ import annotations
+
+import enum
+import json
+
+from pydantic import BaseModel, ConfigDict, Field, ValidationError
+
+from protocol.errors import ProtocolError
+
+CAMERA_MODEL_PATH = "/camera.json"
+CAMERA_MODEL_FILE = "camera.json"
+"""Its name beside a recording."""
+
+
+class CameraModelError(ProtocolError):
+    """A ``camera.json`` document that is not JSON or not a valid camera model."""
+
+
+class EyeSide(enum.StrEnum):
+    """One eye of the stereo head."""
+
+    LEFT = "left"
+    RIGHT = "right"
+
+
+class EyeIntrinsics(BaseModel):
+    """One rectified eye's pinhole model, in pixels."""
+
+    model_config = ConfigDict(frozen=True, extra="forbid", allow_inf_nan=False)
+
+    width: int = Field(gt=0, description="image width, px")
+    height: int = Field(gt=0, description="image height, px")
+    fx: float = Field(gt=0, description="focal length along the rows, px")
+    fy: float = Field(gt=0, description="focal length along the columns, px")
+    cx: float = Field(description="principal point, column")
+    cy: float = Field(description="principal point, row")
+
+
+class StereoHeadModel(BaseModel):
+    """The whole ``/camera.json`` document."""
+
+    model_config = ConfigDict(frozen=True, extra="forbid", allow_inf_nan=False)
+
+    left: EyeIntrinsics
+    right: EyeIntrinsics
+    baseline_mm: float = Field(gt=0, description="distance between the eyes' optical centres")
+    head_forward_mm: float = Field(description="the head's optical centre ahead of the laser")
+    head_height_mm: float = Field(gt=0, description="the head's optical centre above the floor")
+    laser_height_mm: float = Field(ge=0, description="the laser plane above the floor")
+
+    def eye(self, side: EyeSide) -> EyeIntrinsics:
+        """The intrinsics of one eye."""
+        return self.left if side is EyeSide.LEFT else self.right
+
+    def eye_left_mm(self, side: EyeSide) -> float:
+        """How far left of the laser's axis an eye's optical centre sits."""
+        half = self.baseline_mm / 2.0
+        return half if side is EyeSide.LEFT else -half
+
+
+def build_camera_model(model: StereoHeadModel) -> str:
+    """The model as strict JSON text."""
+    return json.dumps(model.model_dump(mode="json"), indent=1, allow_nan=False) + "\n"
+
+
+def parse_camera_model(data: bytes | str) -> StereoHeadModel:
+    """Read a ``camera.json`` document; :class:`CameraModelError` names what is wrong."""
+    try:
+        document = json.loads(data)
+    except (json.JSONDecodeError, UnicodeDecodeError) as err:
+        raise CameraModelError(f"camera model is not JSON: {err}") from err
+    if not isinstance(document, dict):
+        raise CameraModelError(
+            f"camera model must be a JSON object, got {type(document).__name__}"
+        )
+    try:
+        return StereoHeadModel.model_validate(document)
+    except ValidationError as err:
+        problems = "; ".join(
+            f"{'.'.join(str(p) for p in e['loc']) or 'document'}: {e['msg']}"
+            for e in err.errors()
+        )
+        raise CameraModelError(f"camera model: {problems}") from err
