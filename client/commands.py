@@ -83,6 +83,13 @@ def _metavar(name: str, annotation: Any) -> str:
 def _add_fusion(parser: argparse.ArgumentParser) -> None:
     group = parser.add_argument_group("fusion options (thesis chapter 5)")
     group.add_argument("--jpeg-quality", type=int, metavar="Q", help="output JPEG quality")
+    group.add_argument(
+        "--camera-model",
+        type=Path,
+        metavar="FILE",
+        help="the head's camera.json for --registration camera (default: the server's "
+        "/camera.json for run, the recording's camera.json for replay)",
+    )
     for name, info in FusionOptions.model_fields.items():
         annotation = info.annotation
         flag = "--" + name.replace("_", "-")

@@ -57,6 +57,9 @@ class ClientConfig(BaseModel):
     retries: int = Field(5, ge=0, description="retries of a connection error")
     backoff: float = Field(0.2, ge=0, description="first retry delay in s, doubling")
     timeout: float = Field(10.0, gt=0, description="seconds to wait for one reply")
+    camera_model: Path | None = Field(
+        None, description="the head's camera.json (default: the server's, or the recording's)"
+    )
     fusion: FusionOptions = Field(default_factory=FusionOptions)
 
     @property
@@ -114,6 +117,7 @@ _RUN_KEYS = (
     "retries",
     "backoff",
     "timeout",
+    "camera_model",
 )
 
 

@@ -13,7 +13,9 @@ from typing import Any
 import cv2
 import numpy as np
 
-from client.fusion import Eye, FusionOptions, fuse_stereo, split_stereo
+from client.fusion import Eye, FusionOptions, split_stereo
+from client.fusion.frame import fuse_frame
+from protocol.camera import StereoHeadModel
 from protocol.errors import ProtocolError, ReplyError
 from protocol.reply import MorducReply
 from protocol.resources import Resource, Service
@@ -47,11 +49,14 @@ def process_reply(
     options: FusionOptions,
     jpeg_quality: int = DEFAULT_JPEG_QUALITY,
     fetch_s: float | None = None,
+    *,
+    camera: StereoHeadModel | None = None,
 ) -> AugmentedFrame:
     """Fuse one reply into an augmented JPEG.
 
     A ``datilaserandimg`` reply is fused; a ``stereo`` reply (no laser) gives the chosen
-    eye as it is; other image services are passed on as decoded. Raises
+    eye as it is; other image services are passed on as decoded. ``camera`` is the head's
+    camera model for ``camera`` registration (without one, the thesis's method). Raises
     :class:`ProtocolError` (a :class:`ReplyError`) for a reply to count and skip.
     """
     name = resource.name
@@ -67,12 +72,15 @@ def process_reply(
     image = decode_jpeg(reply.image, name)
     decoded = time.perf_counter()
     groups: list[dict[str, Any]] = []
+    hidden: list[dict[str, Any]] = []
     try:
         if laser is not None:
-            fused = fuse_stereo(image, laser.samples, options)
+            fused = fuse_frame(image, laser.samples, options, camera)
             output = fused.image
             for eye_index, eye in enumerate(fused.eyes):
                 groups += [{"eye": eye_index, **group.to_dict()} for group in eye.groups]
+                if eye.out_of_view is not None:
+                    hidden.append({"eye": eye_index, **eye.out_of_view.to_dict()})
         elif resource.service is Service.STEREO:
             left, right = split_stereo(image)
             output = {Eye.LEFT: left, Eye.RIGHT: right, Eye.BOTH: image}[options.eye]
@@ -99,6 +107,7 @@ def process_reply(
         "augmented": laser is not None,
         "size": [int(output.shape[1]), int(output.shape[0])],
         "obstacles": groups,
+        "out_of_view": hidden,
         "timings": timings,
     }
     return AugmentedFrame(encoded.tobytes(), record)

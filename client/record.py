@@ -4,9 +4,11 @@ from __future__ import annotations
 
 import asyncio
 import json
+import sys
 import time
 from pathlib import Path
 
+from client.camera import fetch_camera_model, save_camera_model
 from client.config import EXIT_INTERRUPTED, ClientConfig, UsageError
 from client.fetch import RawFetcher, parse_server_url
 from client.output import Progress, RunStats
@@ -22,6 +24,10 @@ async def _record(config: ClientConfig, out: Path, stats: RunStats) -> None:
     started = time.monotonic()
     try:
         async with RawFetcher(parse_server_url(config.url or ""), config.retry_policy) as fetcher:
+            known = await fetch_camera_model(fetcher.base_url, config.retry_policy)
+            saved = save_camera_model(known, out)
+            kept = f"saved as {saved}" if saved is not None else f"none: {known.source}"
+            print(f"morduc-client record: camera model {kept}", file=sys.stderr)
             with (out / RECORD_INDEX).open("w", encoding="utf-8") as index:
                 for count, resource in enumerate(plan, start=1):
                     now = time.monotonic()

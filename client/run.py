@@ -10,11 +10,13 @@ import sys
 import time
 from collections.abc import Iterator
 
+from client.camera import camera_for, choose_registration
 from client.config import EXIT_FAILED, EXIT_INTERRUPTED, EXIT_OK, ClientConfig
 from client.fetch import Fetched, HttpFetcher, parse_server_url
 from client.output import FrameWriter, MjpegServer, Progress, RunStats
 from client.pipeline import process_reply
 from client.session import count_malformed, frame_writer, plan_of, require_out, run_session
+from protocol.camera import StereoHeadModel
 from protocol.errors import ProtocolError
 from protocol.resources import Resource, Service
 
@@ -34,6 +36,8 @@ class _Run:
         self.stop = asyncio.Event()
         self.fetcher = HttpFetcher(parse_server_url(config.url or ""), config.retry_policy)
         self.mjpeg: MjpegServer | None = None
+        self.fusion = config.fusion
+        self.camera: StereoHeadModel | None = None
 
     def malformed(self, what: str, err: Exception) -> None:
         """Log, count and maybe give up on a malformed reply."""
@@ -72,9 +76,10 @@ class _Run:
                     process_reply,
                     fetched.reply,
                     fetched.resource,
-                    config.fusion,
+                    self.fusion,
                     config.jpeg_quality,
                     fetched.elapsed_s,
+                    camera=self.camera,
                 )
             except ProtocolError as err:
                 self.malformed(fetched.resource.name, err)
@@ -98,6 +103,13 @@ class _Run:
                 self.mjpeg = MjpegServer(self.config.mjpeg_host, self.config.mjpeg_port)
                 await self.mjpeg.start()
                 print(f"morduc-client: augmented stream on {self.mjpeg.url}", file=sys.stderr)
+            config = self.config
+            known = await camera_for(
+                config.fusion, config.camera_model, self.fetcher.base_url, config.retry_policy
+            )
+            self.fusion, chosen = choose_registration(config.fusion, known, "run")
+            print(chosen, file=sys.stderr)
+            self.camera = known.model
             async with self.fetcher:
                 producer = asyncio.create_task(self.produce(queue, plan))
                 try:

@@ -31,6 +31,13 @@ class Mode(enum.StrEnum):
         return self is not Mode.COLORS
 
 
+class Registration(enum.StrEnum):
+    """How the laser is laid over the image: the head's geometry, or the thesis's strips."""
+
+    CAMERA = "camera"
+    THESIS = "thesis"
+
+
 class Eye(enum.StrEnum):
     """Which camera of the stereo head is augmented (thesis 4.2: one eye, or both)."""
 
@@ -103,6 +110,23 @@ class FusionOptions(BaseModel):
         40, ge=0, description="Height of the coloured obstacle surface above its base edge"
     )
 
+    # The registered method (``registration = camera``): the camera model places each
+    # bearing; the thesis's strips, lowest edges and pixel heights above are not used.
+    registration: Registration = Field(
+        Registration.CAMERA,
+        description="camera: place the laser through the head's camera model (when the server "
+        "or the recording has one, else thesis); thesis: equal strips and edges (thesis 4.5)",
+    )
+    band_height_mm: int = Field(
+        500, gt=0, description="camera: colour each obstacle from the floor up to this height"
+    )
+    floor_margin_mm: int = Field(
+        50, ge=0, description="camera: leave this much above the floor contact uncoloured"
+    )
+    surface_alpha: float = Field(
+        0.5, ge=0, le=1, description="camera: alpha of a near obstacle's surface (edges: 1)"
+    )
+
     # Teleguiding Modes (thesis 5.8) and the eye (thesis 4.2).
     mode: Mode = Field(Mode.COLORS_AND_LINES, description="colors+lines, lines or colors")
     eye: Eye = Field(Eye.LEFT, description="the eye augmented: left, right or both")
@@ -117,6 +141,11 @@ class FusionOptions(BaseModel):
             raise ValueError(
                 f"canny_low_threshold {self.canny_low_threshold:g} is above "
                 f"canny_high_threshold {self.canny_high_threshold:g}"
+            )
+        if self.floor_margin_mm >= self.band_height_mm:
+            raise ValueError(
+                f"floor_margin_mm {self.floor_margin_mm} must be below "
+                f"band_height_mm {self.band_height_mm}"
             )
         if self.min_laser_dist_mm >= self.max_laser_dist_mm:
             raise ValueError(

@@ -12,7 +12,7 @@ group is labelled with its distance recovered from the colour by the inverse for
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import cv2
 import numpy as np
@@ -21,6 +21,9 @@ import numpy.typing as npt
 from client.fusion.colormap import LaserColourMap, laser_array, laser_colour_map, red_to_distance
 from client.fusion.edges import Image, check_image, detect_edges, split_stereo
 from client.fusion.options import Eye, FusionOptions
+
+if TYPE_CHECKING:
+    from client.fusion.registered import OutOfView
 
 LABEL_FONT = cv2.FONT_HERSHEY_SIMPLEX
 LABEL_SCALE = 0.4
@@ -84,6 +87,8 @@ class FusedEye:
     """(H, W) uint8: the dilated Canny edges the fusion used."""
     colour_map: LaserColourMap
     groups: tuple[ObstacleGroup, ...]
+    out_of_view: OutOfView | None = None
+    """The registered method's nearest return outside the eye's view (the thesis has none)."""
 
 
 @dataclass(frozen=True, slots=True)

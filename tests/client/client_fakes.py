@@ -75,9 +75,15 @@ class ScriptedServer:
 
     An action is reply bytes, :data:`DROP`, or a callable ``(path, index) -> bytes``; when the
     script runs out, ``default`` answers. Requests are recorded raw, byte for byte.
+    ``/camera.json`` is answered apart, neither scripted nor recorded: with ``camera_json``
+    (a camera model's text) when given, else 404; ``camera_requests`` counts them.
     """
 
-    def __init__(self, script: list[Action], default: Action | None = None) -> None:
+    def __init__(
+        self, script: list[Action], default: Action | None = None, camera_json: str | None = None
+    ) -> None:
+        self.camera_json = camera_json
+        self.camera_requests = 0
         self.script = list(script)
         self.default: Action = default if default is not None else morduc_reply
         self.requests: list[bytes] = []
@@ -116,6 +122,12 @@ class ScriptedServer:
                 self.requests.append(head + b"\r\n\r\n")
                 index = len(self.requests) - 1
             path = head.split(b" ", 2)[1].decode("latin-1")
+            if path == "/camera.json":
+                with self._lock:
+                    self.requests.pop()
+                    self.camera_requests += 1
+                sock.sendall(self._camera_reply())
+                continue
             action = self._next()
             if action == DROP:
                 return
@@ -123,6 +135,16 @@ class ScriptedServer:
             with self._lock:
                 self.sent.append(data)
             sock.sendall(data)
+
+    def _camera_reply(self) -> bytes:
+        if self.camera_json is None:
+            body, status = b"no camera model\n", b"404 Not Found"
+        else:
+            body, status = self.camera_json.encode(), b"200 OK"
+        return (
+            b"HTTP/1.1 " + status + b"\r\nContent-Type: text/plain\r\n"
+            b"Content-Length: " + str(len(body)).encode() + b"\r\n\r\n" + body
+        )
 
     def __enter__(self) -> ScriptedServer:
         self._thread.start()

@@ -63,6 +63,7 @@ class Answer:
 
 
 DROP = Answer(b"", close=True)
+NO_CAMERA_MODEL = b"HTTP/1.1 404 Not Found\r\nContent-Length: 0\r\n\r\n"
 """Close the connection without a reply."""
 
 
@@ -94,7 +95,12 @@ class RawScriptedServer:
                     head = await reader.readuntil(b"\r\n\r\n")
                 except (asyncio.IncompleteReadError, ConnectionError):
                     return
-                self.paths.append(head.split(b" ", 2)[1].decode("latin-1"))
+                path = head.split(b" ", 2)[1].decode("latin-1")
+                if path == "/camera.json":  # not scripted: this server has no camera model
+                    writer.write(NO_CAMERA_MODEL)
+                    await writer.drain()
+                    continue
+                self.paths.append(path)
                 answer = self.script.pop(0) if self.script else self.default
                 writer.write(answer.data)
                 await writer.drain()

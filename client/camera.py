@@ -1,0 +1,131 @@
+"""The client's side of the camera model: fetch ``/camera.json``, keep it beside a recording,
+read it back, and choose the registration the frames are fused with (said once).
+
+``camera`` registration is the default wherever a model is known; without one the thesis's
+method is used, unless ``--registration camera`` was asked for explicitly (a usage error).
+"""
+
+from __future__ import annotations
+
+import asyncio
+import logging
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import aiohttp
+from yarl import URL
+
+from client.config import UsageError
+from client.fetch import USER_AGENT, RetryPolicy
+from client.fusion import FusionOptions
+from client.fusion.frame import effective_registration
+from client.fusion.options import Registration
+from protocol.camera import (
+    CAMERA_MODEL_FILE,
+    CAMERA_MODEL_PATH,
+    CameraModelError,
+    StereoHeadModel,
+    build_camera_model,
+    parse_camera_model,
+)
+
+logger = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True, slots=True)
+class KnownCamera:
+    """A camera model, or ``None``, and where it came from (or why there is none)."""
+
+    model: StereoHeadModel | None
+    source: str
+
+
+async def fetch_camera_model(base_url: URL, policy: RetryPolicy) -> KnownCamera:
+    """``GET /camera.json`` once; a server without one (or unreachable) gives no model."""
+    url = base_url.with_path(base_url.path.rstrip("/") + CAMERA_MODEL_PATH, encoded=False)
+    try:
+        async with (
+            aiohttp.ClientSession(headers={"User-agent": USER_AGENT}) as session,
+            asyncio.timeout(policy.timeout_s),
+            session.get(url, allow_redirects=False) as response,
+        ):
+            body = await response.read()
+            status = response.status
+    except (OSError, TimeoutError, aiohttp.ClientError) as err:
+        return KnownCamera(None, f"{url} did not answer: {str(err) or type(err).__name__}")
+    if status != 200:
+        return KnownCamera(None, f"the server has no {CAMERA_MODEL_PATH} (status {status})")
+    try:
+        return KnownCamera(parse_camera_model(body), f"camera model from {url}")
+    except CameraModelError as err:
+        logger.warning("%s: %s", url, err)
+        return KnownCamera(None, f"{url} is not a camera model")
+
+
+def read_camera_model(path: Path) -> StereoHeadModel:
+    """A ``camera.json`` file; :class:`UsageError` naming the file when it cannot be used."""
+    try:
+        return parse_camera_model(path.read_bytes())
+    except OSError as err:
+        raise UsageError(f"cannot read camera model {path}: {err.strerror or err}") from err
+    except CameraModelError as err:
+        raise UsageError(f"{path}: {err}") from err
+
+
+def recorded_camera_model(inputs: Sequence[str], given: Path | None) -> KnownCamera:
+    """``--camera-model FILE``, else the ``camera.json`` beside the first input that has one."""
+    if given is not None:
+        return KnownCamera(read_camera_model(given), f"camera model from {given}")
+    for name in inputs:
+        folder = Path(name) if Path(name).is_dir() else Path(name).parent
+        path = folder / CAMERA_MODEL_FILE
+        if path.is_file():
+            return KnownCamera(read_camera_model(path), f"camera model from {path}")
+    return KnownCamera(None, f"no {CAMERA_MODEL_FILE} beside the replies")
+
+
+def save_camera_model(known: KnownCamera, folder: Path) -> Path | None:
+    """Write the model as ``folder/camera.json`` (a stale one is removed when none is known)."""
+    path = folder / CAMERA_MODEL_FILE
+    if known.model is None:
+        path.unlink(missing_ok=True)
+        return None
+    path.write_text(build_camera_model(known.model), encoding="utf-8")
+    return path
+
+
+async def camera_for(
+    options: FusionOptions, given: Path | None, base_url: URL, policy: RetryPolicy
+) -> KnownCamera:
+    """The model a live command uses: ``--camera-model FILE``, else the server's.
+
+    Nothing is fetched when the thesis's method was asked for.
+    """
+    if given is not None:
+        return KnownCamera(read_camera_model(given), f"camera model from {given}")
+    if options.registration is Registration.THESIS:
+        return KnownCamera(None, "asked for")
+    return await fetch_camera_model(base_url, policy)
+
+
+def choose_registration(
+    options: FusionOptions, known: KnownCamera, command: str
+) -> tuple[FusionOptions, str]:
+    """The options with the registration the frames will use, and the line that says so.
+
+    The caller prints the line once, on stderr, when its output is open. Raises
+    :class:`UsageError` when ``camera`` was asked for and no model is known.
+    """
+    chosen = effective_registration(options, known.model)
+    asked = "registration" in options.model_fields_set
+    if asked and options.registration is not chosen:
+        raise UsageError(
+            f"--registration camera needs a camera model, but {known.source}; give "
+            "--camera-model FILE or --registration thesis"
+        )
+    why = known.source if chosen is Registration.CAMERA else (
+        "asked for" if asked else known.source
+    )
+    said = f"morduc-client {command}: registration {chosen.value} ({why})"
+    return options.model_copy(update={"registration": chosen}), said

@@ -1,0 +1,91 @@
+"""One stereo frame fused by the chosen registration: a table from method to eye fusion.
+
+``camera`` registration needs the head's camera model; without one the thesis's method is
+used (:func:`effective_registration` is the one place that decides).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+
+from client.fusion.edges import Image, split_stereo
+from client.fusion.options import Eye, FusionOptions, Registration
+from client.fusion.overlay import FusedEye, FusedFrame, fuse_eye
+from client.fusion.registered import EyeGeometry, fuse_registered_eye
+from protocol.camera import EyeSide, StereoHeadModel
+
+EyeFusion = Callable[[Image, Any, FusionOptions, StereoHeadModel | None, EyeSide], FusedEye]
+
+
+def _thesis(
+    eye: Image, laser_scan: Any, options: FusionOptions, camera: StereoHeadModel | None,
+    side: EyeSide,
+) -> FusedEye:
+    return fuse_eye(eye, laser_scan, options)
+
+
+def _camera(
+    eye: Image, laser_scan: Any, options: FusionOptions, camera: StereoHeadModel | None,
+    side: EyeSide,
+) -> FusedEye:
+    if camera is None:
+        raise ValueError("registration camera needs a camera model")
+    return fuse_registered_eye(eye, laser_scan, options, EyeGeometry.of(camera, side))
+
+
+EYE_FUSIONS: dict[Registration, EyeFusion] = {
+    Registration.THESIS: _thesis,
+    Registration.CAMERA: _camera,
+}
+EYE_SIDES: dict[Eye, tuple[EyeSide, ...]] = {
+    Eye.LEFT: (EyeSide.LEFT,),
+    Eye.RIGHT: (EyeSide.RIGHT,),
+    Eye.BOTH: (EyeSide.LEFT, EyeSide.RIGHT),
+}
+
+
+def effective_registration(
+    options: FusionOptions, camera: StereoHeadModel | None
+) -> Registration:
+    """The method a frame is fused with: ``camera`` only where a camera model is known."""
+    if options.registration is Registration.CAMERA and camera is None:
+        return Registration.THESIS
+    return options.registration
+
+
+def fuse_frame(
+    stereo_pair: Image,
+    laser_scan: Any,
+    options: FusionOptions,
+    camera: StereoHeadModel | None = None,
+) -> FusedFrame:
+    """Split a stereo frame and fuse the laser onto the eye(s) ``options.eye`` chooses.
+
+    Parameters
+    ----------
+    stereo_pair : (H, 2W, 3) uint8 BGR
+        Left and right eyes side by side; not modified.
+    laser_scan : (181,) int
+        Laser samples in mm.
+    options : FusionOptions
+        ``registration`` chooses the method (see :func:`effective_registration`).
+    camera : StereoHeadModel, optional
+        The head's camera model, for ``camera`` registration.
+
+    Returns
+    -------
+    FusedFrame
+        (H, W, 3) for one eye, (H, 2W, 3) with both eyes side by side for ``Eye.BOTH``.
+    """
+    left, right = split_stereo(stereo_pair)
+    images = {EyeSide.LEFT: left, EyeSide.RIGHT: right}
+    fuse = EYE_FUSIONS[effective_registration(options, camera)]
+    fused = tuple(
+        fuse(images[side], laser_scan, options, camera, side) for side in EYE_SIDES[options.eye]
+    )
+    if len(fused) == 1:
+        return FusedFrame(fused[0].image, fused)
+    return FusedFrame(np.hstack([eye.image for eye in fused]), fused)
