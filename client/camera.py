@@ -73,16 +73,20 @@ def read_camera_model(path: Path) -> StereoHeadModel:
         raise UsageError(f"{path}: {err}") from err
 
 
-def recorded_camera_model(inputs: Sequence[str], given: Path | None) -> KnownCamera:
-    """``--camera-model FILE``, else the ``camera.json`` beside the first input that has one."""
+def recorded_camera_models(files: Sequence[Path], given: Path | None) -> dict[Path, KnownCamera]:
+    """Per folder of ``files``: ``--camera-model FILE``, else the folder's ``camera.json``."""
     if given is not None:
-        return KnownCamera(read_camera_model(given), f"camera model from {given}")
-    for name in inputs:
-        folder = Path(name) if Path(name).is_dir() else Path(name).parent
+        known = KnownCamera(read_camera_model(given), f"camera model from {given}")
+        return {path.parent: known for path in files}
+    models: dict[Path, KnownCamera] = {}
+    for folder in dict.fromkeys(path.parent for path in files):
         path = folder / CAMERA_MODEL_FILE
-        if path.is_file():
-            return KnownCamera(read_camera_model(path), f"camera model from {path}")
-    return KnownCamera(None, f"no {CAMERA_MODEL_FILE} beside the replies")
+        models[folder] = (
+            KnownCamera(read_camera_model(path), f"camera model from {path}")
+            if path.is_file()
+            else KnownCamera(None, f"no {CAMERA_MODEL_FILE} beside the replies")
+        )
+    return models
 
 
 def save_camera_model(known: KnownCamera, folder: Path) -> Path | None:

@@ -8,8 +8,10 @@ expected figures go to ``fixtures/replies/manifest.json``; they are read back wi
 compare the decoder against an independent reading. The hand-written ``legacy/`` and
 ``malformed/`` fixtures and their manifest entries are kept as they are.
 
-Then the goldens: ``morduc-client replay`` of the replies in ``GOLDEN_SOURCES`` in each
-fusion mode, with the demo's fusion options, into ``fixtures/golden/<mode>/``.
+``record`` also saves the server's ``camera.json`` beside the replies. Then the goldens:
+``morduc-client replay`` of the replies in ``GOLDEN_SOURCES`` in each fusion mode, with the
+demo's fusion options, into ``fixtures/golden/<mode>/`` for the thesis's registration and
+``fixtures/golden/camera/<mode>/`` for the camera model's.
 
     .venv/bin/python tools/record_fixtures.py                 # everything
     .venv/bin/python tools/record_fixtures.py --goldens-only  # the goldens, from the replies
@@ -36,6 +38,7 @@ sys.path.insert(0, str(REPO))
 from client import cli  # noqa: E402
 from client.demo import DEMO_CONFIG, SimulatedServer  # noqa: E402
 from client.fusion import Mode  # noqa: E402
+from client.fusion.options import Registration  # noqa: E402
 from client.output import INDEX_NAME  # noqa: E402
 from protocol.reply import parse_reply  # noqa: E402
 
@@ -205,50 +208,63 @@ def write_manifest(recorded: list[dict[str, Any]]) -> None:
     MANIFEST.write_text(json.dumps(manifest, indent=1) + "\n", encoding="utf-8")
 
 
+GOLDEN_FOLDERS = {Registration.THESIS: "", Registration.CAMERA: "camera/"}
+"""Where each registration's goldens go under ``fixtures/golden/``: the thesis's at the top."""
+
+
 def record_goldens() -> None:
-    """The client's augmented frames of ``GOLDEN_SOURCES`` in each mode, as replay writes them."""
+    """The client's augmented frames of ``GOLDEN_SOURCES`` in each registration and mode, as
+    replay writes them (``camera`` with the ``camera.json`` recorded beside the replies)."""
     if GOLDEN.exists():
         shutil.rmtree(GOLDEN)
     goldens: list[dict[str, Any]] = []
-    for mode in Mode:
-        with tempfile.TemporaryDirectory() as tmp:
-            code = cli.main(
-                [
-                    "replay",
-                    *(str(REPLIES / source) for source in GOLDEN_SOURCES),
-                    "--out",
-                    tmp,
-                    "--config",
-                    str(DEMO_CONFIG),
-                    "--mode",
-                    mode.value,
-                    "--jpeg-quality",
-                    str(GOLDEN_JPEG_QUALITY),
-                    "--max-errors",
-                    "0",
-                ]
-            )
-            if code != 0:
-                raise SystemExit(f"morduc-client replay failed in mode {mode.value} (exit {code})")
-            (GOLDEN / mode.value).mkdir(parents=True, exist_ok=True)
-            records = (Path(tmp) / INDEX_NAME).read_text(encoding="utf-8").splitlines()
-            for source, line in zip(GOLDEN_SOURCES, records, strict=True):
-                record = json.loads(line)
-                name = source.replace("/", "_").removesuffix(".http")
-                golden = f"{mode.value}/{name}"
-                shutil.copyfile(Path(tmp) / record["file"], GOLDEN / golden)
-                goldens.append(
-                    {
-                        "source": source,
-                        "mode": mode.value,
-                        "golden": golden,
-                        "size": record["size"],
-                        "obstacles": record["obstacles"],
-                    }
+    for registration, folder in GOLDEN_FOLDERS.items():
+        for mode in Mode:
+            with tempfile.TemporaryDirectory() as tmp:
+                code = cli.main(
+                    [
+                        "replay",
+                        *(str(REPLIES / source) for source in GOLDEN_SOURCES),
+                        "--out",
+                        tmp,
+                        "--config",
+                        str(DEMO_CONFIG),
+                        "--registration",
+                        registration.value,
+                        "--mode",
+                        mode.value,
+                        "--jpeg-quality",
+                        str(GOLDEN_JPEG_QUALITY),
+                        "--max-errors",
+                        "0",
+                    ]
                 )
+                if code != 0:
+                    raise SystemExit(
+                        f"morduc-client replay failed in {registration.value} {mode.value} "
+                        f"(exit {code})"
+                    )
+                (GOLDEN / f"{folder}{mode.value}").mkdir(parents=True, exist_ok=True)
+                records = (Path(tmp) / INDEX_NAME).read_text(encoding="utf-8").splitlines()
+                for source, line in zip(GOLDEN_SOURCES, records, strict=True):
+                    record = json.loads(line)
+                    name = source.replace("/", "_").removesuffix(".http")
+                    golden = f"{folder}{mode.value}/{name}"
+                    shutil.copyfile(Path(tmp) / record["file"], GOLDEN / golden)
+                    goldens.append(
+                        {
+                            "source": source,
+                            "registration": registration.value,
+                            "mode": mode.value,
+                            "golden": golden,
+                            "size": record["size"],
+                            "obstacles": record["obstacles"],
+                            "out_of_view": record["out_of_view"],
+                        }
+                    )
     index = {
-        "about": "Augmented frames of morduc-client replay, one per source reply and mode, "
-        "with the obstacles its frames.jsonl record lists.",
+        "about": "Augmented frames of morduc-client replay, one per source reply, "
+        "registration and mode, with the obstacles its frames.jsonl record lists.",
         "config": DEMO_CONFIG.relative_to(REPO).as_posix(),
         "jpeg_quality": GOLDEN_JPEG_QUALITY,
         "goldens": goldens,

@@ -17,23 +17,32 @@ from client.fusion.overlay import FusedEye, FusedFrame, fuse_eye
 from client.fusion.registered import EyeGeometry, fuse_registered_eye
 from protocol.camera import EyeSide, StereoHeadModel
 
-EyeFusion = Callable[[Image, Any, FusionOptions, StereoHeadModel | None, EyeSide], FusedEye]
+Eyes = dict[EyeSide, Image]
+EyeFusion = Callable[[Eyes, EyeSide, Any, FusionOptions, StereoHeadModel | None], FusedEye]
+OTHER_SIDE = {EyeSide.LEFT: EyeSide.RIGHT, EyeSide.RIGHT: EyeSide.LEFT}
 
 
 def _thesis(
-    eye: Image, laser_scan: Any, options: FusionOptions, camera: StereoHeadModel | None,
-    side: EyeSide,
+    eyes: Eyes, side: EyeSide, laser_scan: Any, options: FusionOptions,
+    camera: StereoHeadModel | None,
 ) -> FusedEye:
-    return fuse_eye(eye, laser_scan, options)
+    return fuse_eye(eyes[side], laser_scan, options)
 
 
 def _camera(
-    eye: Image, laser_scan: Any, options: FusionOptions, camera: StereoHeadModel | None,
-    side: EyeSide,
+    eyes: Eyes, side: EyeSide, laser_scan: Any, options: FusionOptions,
+    camera: StereoHeadModel | None,
 ) -> FusedEye:
     if camera is None:
         raise ValueError("registration camera needs a camera model")
-    return fuse_registered_eye(eye, laser_scan, options, EyeGeometry.of(camera, side))
+    other = OTHER_SIDE[side]
+    return fuse_registered_eye(
+        eyes[side],
+        laser_scan,
+        options,
+        EyeGeometry.of(camera, side),
+        (eyes[other], camera.eye(other).cx, camera.baseline_mm),
+    )
 
 
 EYE_FUSIONS: dict[Registration, EyeFusion] = {
@@ -84,7 +93,7 @@ def fuse_frame(
     images = {EyeSide.LEFT: left, EyeSide.RIGHT: right}
     fuse = EYE_FUSIONS[effective_registration(options, camera)]
     fused = tuple(
-        fuse(images[side], laser_scan, options, camera, side) for side in EYE_SIDES[options.eye]
+        fuse(images, side, laser_scan, options, camera) for side in EYE_SIDES[options.eye]
     )
     if len(fused) == 1:
         return FusedFrame(fused[0].image, fused)

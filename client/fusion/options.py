@@ -118,13 +118,16 @@ class FusionOptions(BaseModel):
         "or the recording has one, else thesis); thesis: equal strips and edges (thesis 4.5)",
     )
     band_height_mm: int = Field(
-        500, gt=0, description="camera: colour each obstacle from the floor up to this height"
+        800,
+        gt=0,
+        description="camera: colour each obstacle from the floor up to this height at most "
+        "(lower where the two eyes see it end)",
     )
     floor_margin_mm: int = Field(
-        50, ge=0, description="camera: leave this much above the floor contact uncoloured"
+        35, ge=0, description="camera: leave this much above the floor contact uncoloured"
     )
     surface_alpha: float = Field(
-        0.5, ge=0, le=1, description="camera: alpha of a near obstacle's surface (edges: 1)"
+        0.6, ge=0, le=1, description="camera: alpha of a near obstacle's surface (edges: 1)"
     )
 
     # Teleguiding Modes (thesis 5.8) and the eye (thesis 4.2).

@@ -52,9 +52,14 @@ LABEL_SCALE = 0.5
 LABEL_PAD_PX = 3
 LABEL_TRIES = 6
 ARROW_LENGTH_PX = 48
-ARROW_ROW_SHARE = 0.7
-"""The out-of-view arrow's row, as a share of the image height from the top."""
+ARROW_ROW_SHARES = (0.7, 0.6, 0.8, 0.5, 0.9, 0.4, 0.3)
+"""Rows tried for the out-of-view arrow, as shares of the image height from the top: the
+first whose label is clear of the groups' labels."""
 LINE_THICKNESS_PX = 1
+STEREO_WINDOW_PX = 7
+STEREO_MISMATCH = 14
+"""Mean grey difference between the eyes above which a pixel is not at the band's depth."""
+STEREO_RUN_PX = 5
 
 _BEARING_RAD = np.radians(np.arange(LASER_SAMPLES, dtype=np.float64) - AHEAD_BEARING)
 
@@ -158,11 +163,13 @@ class ObstacleBands:
     ``bearing`` -1 where no bearing lies within a bearing's width; ``coloured`` where the
     bearing returned within ``max_laser_dist_mm``; rows ``top``..``bottom`` (inclusive, from
     ``map_top_px``) are the band, empty where ``top > bottom``; ``red``/``green`` the colour,
-    ``weight`` the nearness weight (0 where not coloured).
+    ``weight`` the nearness weight (0 where not coloured); ``depth_mm`` the return's depth
+    from the eye (``inf`` where not coloured).
     """
 
     bearing: npt.NDArray[np.int64]
     distance_mm: npt.NDArray[np.int64]
+    depth_mm: FloatArray
     coloured: npt.NDArray[np.bool_]
     top: npt.NDArray[np.int64]
     bottom: npt.NDArray[np.int64]
@@ -185,37 +192,63 @@ class ObstacleBands:
         )
 
 
-def column_bearings(view: BearingView, eye: EyeGeometry) -> npt.NDArray[np.int64]:
-    """Which bearing each image column shows: the one projected nearest to it, (W,) int64.
+@dataclass(frozen=True, slots=True)
+class ColumnSamples:
+    """What each image column shows of the scan (arrays of shape (W,)).
 
-    -1 where the nearest projected bearing is more than one bearing's width away.
+    ``bearing`` the bearing projected nearest (-1 where none lies within a bearing's
+    width), ``returned`` whether it measured a distance; ``distance_mm`` and ``depth_mm``
+    interpolated between the two bearings either side where both lie on one object (their
+    ranges differ by less than ``object_threshold_mm``), else the nearest bearing's.
     """
+
+    bearing: npt.NDArray[np.int64]
+    returned: npt.NDArray[np.bool_]
+    distance_mm: FloatArray
+    depth_mm: FloatArray
+
+
+def column_samples(view: BearingView, eye: EyeGeometry, options: FusionOptions) -> ColumnSamples:
+    """Map the projected bearings onto the image columns (see :class:`ColumnSamples`)."""
+    width = eye.width
     placed = np.flatnonzero(np.isfinite(view.column))
-    columns = np.arange(eye.width, dtype=np.float64)
     if placed.size == 0:
-        return np.full(eye.width, -1, dtype=np.int64)
+        none = np.full(width, -1, dtype=np.int64)
+        far = np.full(width, np.inf)
+        return ColumnSamples(none, np.zeros(width, bool), far, far)
+    columns = np.arange(width, dtype=np.float64)
     order = placed[np.argsort(view.column[placed], kind="stable")]
     sorted_columns = view.column[order]
     after = np.clip(np.searchsorted(sorted_columns, columns), 0, order.size - 1)
     before = np.clip(after - 1, 0, order.size - 1)
-    nearer_before = np.abs(columns - sorted_columns[before]) <= np.abs(
-        sorted_columns[after] - columns
-    )
-    nearest = np.where(nearer_before, before, after)
-    width_px = eye.fx * math.radians(1.0)
+    at_before, at_after = sorted_columns[before], sorted_columns[after]
+    nearest = np.where(np.abs(columns - at_before) <= np.abs(at_after - columns), before, after)
     bearing = order[nearest].astype(np.int64)
-    bearing[np.abs(sorted_columns[nearest] - columns) > width_px] = -1
-    return bearing
+    bearing[np.abs(sorted_columns[nearest] - columns) > eye.fx * math.radians(1.0)] = -1
+    returned = view.returned[np.maximum(bearing, 0)] & (bearing >= 0)
+    b, a = order[before], order[after]
+    span = at_after - at_before
+    share = np.clip(np.divide(columns - at_before, span, out=np.zeros(width), where=span > 0), 0, 1)
+    samples = view.samples.astype(np.float64)
+    one_object = (
+        view.returned[b]
+        & view.returned[a]
+        & (np.abs(samples[b] - samples[a]) < options.object_threshold_mm)
+    )
+    near = np.maximum(bearing, 0)
+    distance = np.where(one_object, (1 - share) * samples[b] + share * samples[a], samples[near])
+    inverse = (1 - share) / view.depth_mm[b] + share / view.depth_mm[a]
+    depth = np.where(one_object, 1.0 / np.maximum(inverse, 1e-12), view.depth_mm[near])
+    return ColumnSamples(bearing, returned, distance, depth)
 
 
 def obstacle_bands(view: BearingView, eye: EyeGeometry, options: FusionOptions) -> ObstacleBands:
     """The per-column obstacle bands of a scan (see :class:`ObstacleBands`)."""
-    bearing = column_bearings(view, eye)
-    shown = bearing >= 0
-    index = np.where(shown, bearing, 0)
-    distance = np.where(shown, view.samples[index], NO_RETURN)
-    coloured = shown & view.returned[index] & (distance <= options.max_laser_dist_mm)
-    depth = np.where(coloured, view.depth_mm[index], np.inf)
+    seen = column_samples(view, eye, options)
+    bearing = seen.bearing
+    distance = np.where(seen.returned, np.round(seen.distance_mm), NO_RETURN).astype(np.int64)
+    coloured = seen.returned & (distance <= options.max_laser_dist_mm)
+    depth = np.where(coloured, seen.depth_mm, np.inf)
     top = np.ceil(eye.floor_row(depth, options.band_height_mm))
     bottom = np.floor(eye.floor_row(depth, options.floor_margin_mm))
     top = np.maximum(np.nan_to_num(top, nan=0.0), options.map_top_px)
@@ -229,7 +262,8 @@ def obstacle_bands(view: BearingView, eye: EyeGeometry, options: FusionOptions) 
     weight[~coloured] = 0.0
     return ObstacleBands(
         bearing,
-        distance.astype(np.int64),
+        distance,
+        depth,
         coloured,
         top.astype(np.int64),
         bottom.astype(np.int64),
@@ -239,50 +273,103 @@ def obstacle_bands(view: BearingView, eye: EyeGeometry, options: FusionOptions) 
     )
 
 
+def stereo_trim(
+    bands: ObstacleBands,
+    eye_image: Image,
+    other_image: Image,
+    eye: EyeGeometry,
+    *,
+    other_cx: float,
+    baseline_mm: float,
+) -> ObstacleBands:
+    """Lower each band's top to where the other eye stops seeing the obstacle's depth.
+
+    A band runs up to ``band_height_mm``, but the obstacle may end lower, with something
+    farther behind it. The other eye sees a pixel at the obstacle's depth shifted by the
+    disparity ``fx * baseline / depth``; where the two eyes disagree (the mean grey
+    difference over a ``STEREO_WINDOW_PX`` window above ``STEREO_MISMATCH`` for
+    ``STEREO_RUN_PX`` rows), the pixel lies at another depth, and the band stops below the
+    lowest such run. ``other_cx`` is the other eye's principal point; the other eye is the
+    right one when ``eye.left_mm > 0``.
+    """
+    height, width = eye_image.shape[:2]
+    live = bands.coloured & (bands.top <= bands.bottom)
+    if not live.any():
+        return bands
+    pad = STEREO_WINDOW_PX // 2
+    first = max(0, int(bands.top[live].min()) - pad)
+    last = min(height, int(bands.bottom[live].max()) + 1 + pad)
+    toward = 1.0 if eye.left_mm > 0 else -1.0  # the right eye sees a point further left
+    disparity = np.where(live, eye.fx * baseline_mm / np.where(live, bands.depth_mm, 1.0), 0.0)
+    columns = np.arange(width, dtype=np.float64) + (other_cx - eye.cx) - toward * disparity
+    map_x = np.ascontiguousarray(np.broadcast_to(columns.astype(np.float32), (last - first, width)))
+    map_y = np.ascontiguousarray(
+        np.broadcast_to(np.arange(last - first, dtype=np.float32)[:, None], (last - first, width))
+    )
+    grey = cv2.cvtColor(eye_image[first:last], cv2.COLOR_BGR2GRAY)
+    other_grey = cv2.cvtColor(other_image[first:last], cv2.COLOR_BGR2GRAY)
+    seen = cv2.remap(other_grey, map_x, map_y, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+    mismatch = cv2.blur(cv2.absdiff(grey, seen), (STEREO_WINDOW_PX, STEREO_WINDOW_PX))
+    seen_by_both = (columns >= 0) & (columns <= width - 1)  # else the other eye cannot tell
+    elsewhere = cv2.erode(
+        ((mismatch > STEREO_MISMATCH) & seen_by_both).astype(np.uint8),
+        np.ones((STEREO_RUN_PX, 1), np.uint8),
+    ).astype(bool)
+    rows = np.arange(first, last, dtype=np.int64)[:, None]
+    elsewhere &= (rows >= bands.top) & (rows <= bands.bottom)
+    found = elsewhere.any(axis=0)
+    lowest = (last - 1) - np.argmax(elsewhere[::-1], axis=0)
+    top = np.where(found, np.maximum(bands.top, lowest + 1), bands.top)
+    return replace(bands, top=top.astype(np.int64))
+
+
+def band_rows(bands: ObstacleBands, height: int) -> slice:
+    """The rows that hold any band (an empty slice when none)."""
+    live = bands.coloured & (bands.top <= bands.bottom)
+    if not live.any():
+        return slice(0, 0)
+    return slice(int(bands.top[live].min()), min(int(bands.bottom[live].max()) + 1, height))
+
+
 def colour_bands(
     eye_image: Image, bands: ObstacleBands, options: FusionOptions, edges: Image | None = None
 ) -> tuple[Image, Image]:
     """Blend each band's colour into the image: edges opaque, surface with alpha.
 
-    Both are scaled by the band's nearness weight. Only the rows that hold a band are
-    touched. Returns the new (H, W, 3) image and the (H, W) edge image used (zero outside
-    the rows searched).
+    Both are scaled by the band's nearness weight; only band pixels are touched. The edges
+    are the thesis's (Canny and dilation with ``options``), searched in the band rows only
+    unless ``edges`` is given. Returns the new (H, W, 3) image and the (H, W) edge image
+    used (zero outside the rows searched).
     """
     height, width = eye_image.shape[:2]
     out = np.array(eye_image, copy=True, order="C")
-    searched = np.zeros((height, width), dtype=np.uint8)
-    if not bands.coloured.any():
-        return out, searched
-    first = int(bands.top[bands.coloured & (bands.top <= bands.bottom)].min(initial=height))
-    last = int(bands.bottom.max()) + 1
-    if first >= last:
-        return out, searched
-    rows = slice(first, last)
+    rows = band_rows(bands, height)
     if edges is None:
-        start = max(0, first - options.canny_blur_px)
-        found = detect_edges(
-            eye_image[start:last],
-            options.canny_low_threshold,
-            options.canny_high_threshold,
-            options.canny_aperture,
-            options.edge_dilation,
-            blur=options.canny_blur_px,
-        )
-        searched[rows] = found[first - start :]
-    else:
-        searched = edges
-    inside = (np.arange(first, last)[:, None] >= bands.top) & (
-        np.arange(first, last)[:, None] <= bands.bottom
-    )
-    surface = (bands.weight * options.surface_alpha).astype(np.float32)
-    alpha = np.where(searched[rows] != 0, bands.weight, surface)
-    alpha = np.where(inside, alpha, np.float32(0.0)).astype(np.float32)
-    layer = np.zeros((last - first, width, 3), dtype=np.uint8)
-    layer[..., 1] = bands.green
-    layer[..., 2] = bands.red
-    blended = cv2.blendLinear(out[rows], layer, 1.0 - alpha, alpha)
-    out[rows] = blended
-    return out, searched
+        edges = np.zeros((height, width), dtype=np.uint8)
+        if rows.stop > rows.start:
+            start = max(0, rows.start - options.canny_blur_px)
+            found = detect_edges(
+                eye_image[start : rows.stop],
+                options.canny_low_threshold,
+                options.canny_high_threshold,
+                options.canny_aperture,
+                options.edge_dilation,
+                blur=options.canny_blur_px,
+            )
+            edges[rows] = found[rows.start - start :]
+    if rows.stop <= rows.start:
+        return out, edges
+    index = np.arange(rows.start, rows.stop, dtype=np.int64)[:, None]
+    ys, xs = np.nonzero((index >= bands.top) & (index <= bands.bottom) & bands.coloured)
+    ys += rows.start
+    weight = bands.weight[xs]
+    alpha = np.where(edges[ys, xs] != 0, weight, weight * np.float32(options.surface_alpha))
+    pixels = out[ys, xs].astype(np.float32)
+    pixels *= (1.0 - alpha)[:, None]
+    pixels[:, 1] += alpha * bands.green[xs]
+    pixels[:, 2] += alpha * bands.red[xs]
+    out[ys, xs] = (pixels + 0.5).astype(np.uint8)
+    return out, edges
 
 
 def registered_lines(
@@ -407,10 +494,34 @@ class OutOfView:
         }
 
 
+def _group_boxes(groups: tuple[ObstacleGroup, ...]) -> list[tuple[int, int, int, int]]:
+    boxes = []
+    for group in groups:
+        box_w, box_h, baseline = _label_box(group.label)
+        x, y = group.label_origin
+        boxes.append((x - LABEL_PAD_PX, y + baseline + LABEL_PAD_PX - box_h, box_w, box_h))
+    return boxes
+
+
+def _arrow_label_box(tip: tuple[int, int], left: bool, label: str) -> tuple[int, int, int, int]:
+    box_w, box_h, _ = _label_box(label)
+    x, y = tip
+    tail = x + ARROW_LENGTH_PX if left else x - ARROW_LENGTH_PX
+    label_x = tail + 4 if left else tail - 4 - box_w
+    return label_x, y - box_h // 2, box_w, box_h
+
+
 def out_of_view(
-    view: BearingView, eye: EyeGeometry, options: FusionOptions
+    view: BearingView,
+    eye: EyeGeometry,
+    options: FusionOptions,
+    groups: tuple[ObstacleGroup, ...] = (),
 ) -> OutOfView | None:
-    """The nearest return outside the eye's view within ``max_laser_dist_mm``, if any."""
+    """The nearest return outside the eye's view within ``max_laser_dist_mm``, if any.
+
+    Its arrow goes on the first row of ``ARROW_ROW_SHARES`` whose label is clear of the
+    ``groups``' labels.
+    """
     hidden = np.flatnonzero(
         view.returned & ~view.in_view & (view.samples <= options.max_laser_dist_mm)
     )
@@ -420,10 +531,12 @@ def out_of_view(
     left = bearing > AHEAD_BEARING or (
         bearing == AHEAD_BEARING and eye.left_mm < 0
     )
-    row = int(eye.height * ARROW_ROW_SHARE)
-    tip = (1, row) if left else (eye.width - 2, row)
     laser_mm = int(view.samples[bearing])
-    return OutOfView(bearing, laser_mm, left, f"{laser_mm} mm", tip)
+    label = f"{laser_mm} mm"
+    taken = _group_boxes(groups)
+    tips = [(1 if left else eye.width - 2, int(eye.height * share)) for share in ARROW_ROW_SHARES]
+    clear = [tip for tip in tips if not _overlaps(_arrow_label_box(tip, left, label), taken)]
+    return OutOfView(bearing, laser_mm, left, label, (clear or tips)[0])
 
 
 def draw_out_of_view(out: Image, hidden: OutOfView, options: FusionOptions) -> None:
@@ -435,14 +548,18 @@ def draw_out_of_view(out: Image, hidden: OutOfView, options: FusionOptions) -> N
     tail = x + ARROW_LENGTH_PX if hidden.left else x - ARROW_LENGTH_PX
     cv2.arrowedLine(out, (tail, y), (x, y), (0, 0, 0), 6, cv2.LINE_AA, tipLength=0.4)
     cv2.arrowedLine(out, (tail, y), (x, y), colour, 3, cv2.LINE_AA, tipLength=0.4)
-    box_w, box_h, baseline = _label_box(hidden.label)
-    label_x = tail + 4 if hidden.left else tail - 4 - box_w
-    origin = (label_x + LABEL_PAD_PX, y + box_h // 2 - LABEL_PAD_PX - baseline)
+    box_x, box_y, _, box_h = _arrow_label_box(hidden.tip, hidden.left, hidden.label)
+    _, _, baseline = _label_box(hidden.label)
+    origin = (box_x + LABEL_PAD_PX, box_y + box_h - LABEL_PAD_PX - baseline)
     draw_label(out, hidden.label, origin, colour)
 
 
 def fuse_registered_eye(
-    eye_image: Image, laser_scan: Any, options: FusionOptions, eye: EyeGeometry
+    eye_image: Image,
+    laser_scan: Any,
+    options: FusionOptions,
+    eye: EyeGeometry,
+    other: tuple[Image, float, float] | None = None,
 ) -> FusedEye:
     """Fuse a laser scan onto one camera image through the eye's camera model.
 
@@ -457,6 +574,10 @@ def fuse_registered_eye(
         ``surface_alpha``, the distances and the Canny options shape the result.
     eye : EyeGeometry
         The eye's intrinsics and mounting.
+    other : (image, cx, baseline_mm), optional
+        The other eye's image, its principal point column and the baseline: with it each
+        band ends where the obstacle does (:func:`stereo_trim`); without, at
+        ``band_height_mm``.
 
     Returns
     -------
@@ -472,6 +593,16 @@ def fuse_registered_eye(
         )
     view = bearing_view(laser_scan, eye)
     bands = obstacle_bands(view, eye, options)
+    if other is not None:
+        other_image, other_cx, baseline_mm = other
+        check_image(other_image, "other eye")
+        if other_image.shape != eye_image.shape:
+            raise ValueError(
+                f"the other eye has shape {other_image.shape}, this one {eye_image.shape}"
+            )
+        bands = stereo_trim(
+            bands, eye_image, other_image, eye, other_cx=other_cx, baseline_mm=baseline_mm
+        )
     if options.mode.colors:
         image, edges = colour_bands(eye_image, bands, options)
     else:
@@ -479,7 +610,7 @@ def fuse_registered_eye(
         edges = np.zeros((height, width), np.uint8)
     lines, segments = registered_lines(view, eye, options)
     groups = place_labels(group_lines(lines, (height, width), options), bands, height, width)
-    hidden = out_of_view(view, eye, options)
+    hidden = out_of_view(view, eye, options, groups)
     if options.mode.lines:
         for line, segment in zip(lines, segments, strict=True):
             if segment is not None:
