@@ -226,8 +226,9 @@ def main(argv: list[str] | None = None) -> int:
     print(row("all", total))
     costs = {m: statistics.median(total[m].costs_ms) for m in METHODS}
     ratio = costs[Registration.CAMERA] / costs[Registration.THESIS]
-    print(f"per-frame fusion (one eye, colors+lines, median): thesis {costs[Registration.THESIS]:.2f}"
-          f" ms, camera {costs[Registration.CAMERA]:.2f} ms, ratio {ratio:.2f}")
+    thesis_ms, camera_ms = costs[Registration.THESIS], costs[Registration.CAMERA]
+    print(f"per-frame fusion (one eye, colors+lines, median): thesis {thesis_ms:.2f} ms "
+          f"(baseline), camera {camera_ms:.2f} ms, ratio {ratio:.2f}")
     figures = total[Registration.CAMERA].figures()
     met = (
         figures["precision"] >= TARGETS["precision"]

@@ -10,12 +10,12 @@ from __future__ import annotations
 import abc
 from dataclasses import dataclass
 from types import TracebackType
-from typing import Self
+from typing import Any, Self
 
 import numpy as np
 import numpy.typing as npt
 
-from protocol.headers import LaserData
+from protocol.headers import BUMPER_MASK, LaserData, normalise_degrees
 from protocol.resources import Move
 
 
@@ -50,6 +50,38 @@ class LaserReading:
 
 
 @dataclass(frozen=True, slots=True)
+class BaseGeometry:
+    """The base's shape as the safety stop needs it: a round hull, its step, its bumpers.
+
+    ``bumper_angles_deg[i]`` is where bumper switch ``i`` (bit ``i`` of the collisions
+    mask) sits on the rim, degrees counter-clockwise from straight ahead.
+    """
+
+    radius_mm: float
+    step_mm: float
+    bumper_angles_deg: tuple[float, ...]
+
+    def __post_init__(self) -> None:
+        if not (self.radius_mm > 0 and self.step_mm > 0):
+            raise ValueError(
+                f"base radius and step must be positive, got {self.radius_mm}, {self.step_mm}"
+            )
+        if len(self.bumper_angles_deg) > BUMPER_MASK.bit_length():
+            raise ValueError(
+                f"{len(self.bumper_angles_deg)} bumpers: the collisions mask holds "
+                f"{BUMPER_MASK.bit_length()}"
+            )
+
+    def bumpers_toward(self, direction_deg: float, within_deg: float = 45.0) -> int:
+        """The mask of the bumpers within ``within_deg`` of ``direction_deg`` (0 ahead)."""
+        mask = 0
+        for bit, angle in enumerate(self.bumper_angles_deg):
+            if abs(normalise_degrees(angle - direction_deg)) <= within_deg:
+                mask |= 1 << bit
+        return mask
+
+
+@dataclass(frozen=True, slots=True)
 class DriveState:
     """What the drive knows: the odometry pose and the bumper bitmask pressed now."""
 
@@ -80,11 +112,19 @@ class Source(abc.ABC):  # noqa: B024 - a life cycle, not an interface of its own
 
 
 class CameraSource(Source):
-    """A stereo camera. ``read`` blocks until the next frame; raises ``DeviceError``."""
+    """A stereo camera. ``read`` blocks until the next frame; raises ``DeviceError``.
+
+    ``read`` may return the same image object again when nothing in view changed: the robot
+    then reuses that image's JPEG.
+    """
 
     @abc.abstractmethod
     def read(self) -> StereoFrame:
         """Capture the next side-by-side frame."""
+
+    def stats(self) -> dict[str, Any]:
+        """The camera's own counters for ``/status.json`` (none by default)."""
+        return {}
 
     @property
     def model(self) -> CameraModel | None:
@@ -95,13 +135,17 @@ class CameraSource(Source):
 class LaserSource(Source):
     """A planar range sensor in the Morduc form (181 one-degree bearings, mm)."""
 
+    period_s: float = 0.1
+    """How often the sensor has a new scan (the LMS200 at 38,400 baud: about 10 a
+    second); the robot reads it this often while no one asks for frames."""
+
     @abc.abstractmethod
     def read(self) -> LaserReading | None:
         """The latest scan, or ``None`` when none has arrived yet."""
 
 
 class DriveSource(Source):
-    """The robot's base: one step per call, and its odometry."""
+    """The robot's base: one step per call, its odometry, and its own shape."""
 
     @abc.abstractmethod
     def step(self, move: Move) -> DriveState:
@@ -110,3 +154,8 @@ class DriveSource(Source):
     @abc.abstractmethod
     def state(self) -> DriveState:
         """The current odometry pose and bumpers."""
+
+    @property
+    @abc.abstractmethod
+    def geometry(self) -> BaseGeometry:
+        """The base's own hull radius, step length and bumper positions."""
