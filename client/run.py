@@ -126,6 +126,7 @@ class _Run:
                 config.fusion, config.camera_model, self.fetcher.base_url, config.retry_policy
             )
             self.fusion, chosen = choose_registration(config.fusion, known, "run")
+            self.camera = known.model
             print(chosen, file=sys.stderr)
             async with self.fetcher:
                 producer = asyncio.create_task(self.produce(queue, plan))
