@@ -1,7 +1,7 @@
 """Benchmark: how truthfully each fusion method colours the obstacles, against the simulator.
 
 Both methods side by side, ``thesis`` (equal strips, lowest edges) and ``camera`` (the camera
-model), with the demo's options (``client/demo.toml``) in ``colors`` mode, on the built-in
+model), with the demo's options (``tools/demo.toml``) in ``colors`` mode, on the built-in
 scenes ``lab``, ``desk_2m_a`` and ``corridor``, each over a drive of ``--poses`` poses. The
 frames go through JPEG as the server sends them. The truth is the renderer's depth of the
 left eye, turned into 3D points by the camera intrinsics and the head's offset:
@@ -207,7 +207,7 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="bench_overlay.py", description=__doc__.split("\n")[0])
     parser.add_argument("--poses", type=int, default=12, help="poses per scene (>= 10)")
     parser.add_argument("--scene", action="append", choices=SCENES, help="scenes (default all)")
-    parser.add_argument("--config", type=Path, default=ROOT / "client" / "demo.toml")
+    parser.add_argument("--config", type=Path, default=ROOT / "tools" / "demo.toml")
     args = parser.parse_args(argv)
     cv2.setNumThreads(1)
     fusion = tomllib.loads(args.config.read_text(encoding="utf-8")).get("fusion", {})

@@ -84,9 +84,13 @@ def run_replay(config: ClientConfig, inputs: Sequence[str], override: Resource |
                         logger.info("%s: %s has no image to fuse", path, resource.name)
                         continue
                     fusion = chosen[path.parent][0]
-                    camera = cameras[path.parent].model
                     frame = process_reply(
-                        reply, resource, fusion, config.jpeg_quality, camera=camera
+                        reply,
+                        resource,
+                        fusion,
+                        config.jpeg_quality,
+                        max_pixels=config.max_pixels,
+                        camera=cameras[path.parent].model,
                     )
                 except (OSError, ProtocolError) as err:
                     reason = err.strerror if isinstance(err, OSError) and err.strerror else err

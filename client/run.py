@@ -96,6 +96,7 @@ class _Run:
                     self.fusion,
                     config.jpeg_quality,
                     fetched.elapsed_s,
+                    max_pixels=config.max_pixels,
                     camera=self.camera,
                 )
             except ProtocolError as err:
