@@ -92,7 +92,9 @@ def test_a_stereo_scan_that_cannot_open_closes_the_primary_laser_opened_before_i
         return opened[-1]
 
     monkeypatch.setattr(registry, "open_primary_laser", open_primary)
+    # A file that exists (start-up checks that) but is no calibration: the scan cannot open.
+    (tmp_path / "none.json").write_text("not a calibration\n")
     settings = load_settings(laser="both:lms200:/dev/null", calib=str(tmp_path / "none.json"))
-    with pytest.raises(ValueError, match=r"calibration file .*none\.json does not exist"):
+    with pytest.raises(ValueError, match=r"calibration file .*none\.json is not an OpenCV"):
         registry.open_sources(settings)
     assert len(opened) == 1 and opened[0].closed
