@@ -150,6 +150,13 @@ def _add_fusion(parser: argparse.ArgumentParser) -> None:
         f"(default {MAX_FRAME_PIXELS}: four 1280x960 stereo frames)",
     )
     group = parser.add_argument_group("fusion options (thesis chapter 5)")
+    group.add_argument(
+        "--camera-model",
+        type=Path,
+        metavar="FILE",
+        help="the head's camera.json for --registration camera (default: the server's "
+        "/camera.json for run, the recording's camera.json for replay)",
+    )
     for name, info in FusionOptions.model_fields.items():
         annotation = info.annotation
         flag = "--" + name.replace("_", "-")

@@ -3,9 +3,11 @@
 from __future__ import annotations
 
 import json
+import sys
 import time
 from pathlib import Path
 
+from client.camera import fetch_camera_model, save_camera_model
 from client.config import ClientConfig, UsageError
 from client.fetch import Fetched, RawFetcher, parse_server_url
 from client.output import Progress, RunStats
@@ -34,6 +36,10 @@ class _Recorder:
         url = parse_server_url(config.url or "")
         try:
             async with RawFetcher(url, config.retry_policy, config.token) as fetcher:
+                known = await fetch_camera_model(fetcher.base_url, config.retry_policy)
+                saved = save_camera_model(known, self.out)
+                kept = f"saved as {saved}" if saved is not None else f"none: {known.source}"
+                print(f"morduc-client record: camera model {kept}", file=sys.stderr)
                 with (self.out / RECORD_INDEX).open("w", encoding="utf-8") as index:
                     for count, resource in enumerate(plan, start=1):
                         if config.duration is not None and (
