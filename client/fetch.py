@@ -145,7 +145,7 @@ class Fetched:
     attempts: int
 
 
-class _Fetcher(abc.ABC):
+class Fetcher(abc.ABC):
     """The retry loop shared by both fetchers."""
 
     def __init__(
@@ -259,7 +259,7 @@ def _one_line(text: str) -> str:
     return " ".join(line for line in lines if line and set(line) != {"^"})
 
 
-class HttpFetcher(_Fetcher):
+class HttpFetcher(Fetcher):
     """Fetch with an aiohttp client session, sending the thesis's request headers."""
 
     def __init__(
@@ -322,7 +322,7 @@ async def _read_body(response: aiohttp.ClientResponse, what: str) -> bytes:
     return bytes(body)
 
 
-class RawFetcher(_Fetcher):
+class RawFetcher(Fetcher):
     """Fetch over a plain asyncio stream, keeping each reply's bytes as received.
 
     The connection is kept open between requests (HTTP/1.1) and reopened when the server

@@ -2,15 +2,22 @@
 
 from __future__ import annotations
 
+import contextlib
 import json
-import time
 from pathlib import Path
 
 from client.config import ClientConfig, UsageError
 from client.fetch import Fetched, RawFetcher, parse_server_url
 from client.output import Progress, RunStats
 from client.pacing import Pacer, RepeatFilter
-from client.session import count_malformed, exit_code, plan_of, require_out, run_session
+from client.session import (
+    count_malformed,
+    exit_code,
+    fetch_plan,
+    plan_of,
+    require_out,
+    run_session,
+)
 from protocol.errors import ProtocolError
 
 RECORD_INDEX = "record.jsonl"
@@ -30,26 +37,16 @@ class _Recorder:
         config, stats = self.config, self.stats
         plan, total = plan_of(config)
         progress = Progress(total, "morduc-client record")
-        started = time.monotonic()
         url = parse_server_url(config.url or "")
         try:
-            async with RawFetcher(url, config.retry_policy, config.token) as fetcher:
+            async with (
+                RawFetcher(url, config.retry_policy, config.token) as fetcher,
+                contextlib.aclosing(
+                    fetch_plan(fetcher, plan, config, stats, self.pacer)
+                ) as replies,
+            ):
                 with (self.out / RECORD_INDEX).open("w", encoding="utf-8") as index:
-                    for count, resource in enumerate(plan, start=1):
-                        if config.duration is not None and (
-                            time.monotonic() - started >= config.duration
-                        ):
-                            break
-                        await self.pacer.wait(resource)
-                        try:
-                            fetched = await fetcher.fetch(resource)
-                        except ProtocolError as err:
-                            count_malformed(stats, config, resource.name, err)
-                            continue
-                        finally:
-                            stats.retries = fetcher.retried
-                            stats.busy_retries = fetcher.busy_retried
-                        self.pacer.observe(fetched.reply)
+                    async for count, fetched in replies:
                         line = self.save(count, fetched)
                         if line is not None:
                             index.write(json.dumps(line) + "\n")

@@ -7,7 +7,6 @@ import contextlib
 import logging
 import signal
 import sys
-import time
 from collections.abc import Iterator
 
 from client.config import ClientConfig
@@ -18,6 +17,7 @@ from client.pipeline import process_reply
 from client.session import (
     count_malformed,
     exit_code,
+    fetch_plan,
     frame_writer,
     plan_of,
     require_out,
@@ -53,25 +53,13 @@ class _Run:
 
     async def produce(self, queue: asyncio.Queue[Fetched | None], plan: Iterator[Resource]) -> None:
         """Fetch the plan's resources, paced, until done, stopped or out of time."""
-        config = self.config
-        started = time.monotonic()
         try:
-            for resource in plan:
-                if self.stop.is_set():
-                    break
-                if config.duration is not None and time.monotonic() - started >= config.duration:
-                    break
-                await self.pacer.wait(resource)
-                try:
-                    fetched = await self.fetcher.fetch(resource)
-                except ProtocolError as err:
-                    self.malformed(resource.name, err)
-                    continue
-                finally:
-                    self.stats.retries = self.fetcher.retried
-                    self.stats.busy_retries = self.fetcher.busy_retried
-                self.pacer.observe(fetched.reply)
-                await queue.put(fetched)
+            replies = fetch_plan(
+                self.fetcher, plan, self.config, self.stats, self.pacer, stop=self.stop
+            )
+            async with contextlib.aclosing(replies) as paced:
+                async for _, fetched in paced:
+                    await queue.put(fetched)
         finally:
             await queue.put(None)
 

@@ -1,5 +1,6 @@
 """What the fetching and replaying commands share: the output folder, the plan of
-resources, the malformed-reply budget and one session runner that turns errors into one line.
+resources and its paced fetching, the bad-reply budget, the exit code, and one session runner
+that turns errors into one line.
 """
 
 from __future__ import annotations
@@ -7,7 +8,8 @@ from __future__ import annotations
 import asyncio
 import logging
 import sys
-from collections.abc import Coroutine, Iterator
+import time
+from collections.abc import AsyncGenerator, Coroutine, Iterable, Iterator
 from pathlib import Path
 from typing import Any
 
@@ -19,9 +21,10 @@ from client.config import (
     GiveUpError,
     UsageError,
 )
-from client.fetch import FetchError, drive_plan, parse_server_url
+from client.fetch import Fetched, Fetcher, FetchError, drive_plan, parse_server_url
 from client.output import FrameWriter, RunStats
-from protocol.errors import StatusError
+from client.pacing import Pacer
+from protocol.errors import ProtocolError, StatusError
 from protocol.resources import Resource
 
 logger = logging.getLogger(__name__)
@@ -57,6 +60,40 @@ def plan_of(config: ClientConfig) -> tuple[Iterator[Resource], int | None]:
     if total is None and config.duration is None and moves:
         total = len(moves)
     return drive_plan(config.service, moves, total if config.duration is None else None), total
+
+
+async def fetch_plan(
+    fetcher: Fetcher,
+    plan: Iterable[Resource],
+    config: ClientConfig,
+    stats: RunStats,
+    pacer: Pacer,
+    *,
+    stop: asyncio.Event | None = None,
+) -> AsyncGenerator[tuple[int, Fetched]]:
+    """The plan's replies with their 1-based place in it, paced, until the plan is done,
+    ``stop`` is set or ``--duration`` is up.
+
+    A reply that cannot be framed is counted against the error budget and skipped; the
+    retry counts are kept in ``stats``; each reply's TickCount teaches ``pacer``.
+    """
+    started = time.monotonic()
+    for index, resource in enumerate(plan, start=1):
+        if stop is not None and stop.is_set():
+            return
+        if config.duration is not None and time.monotonic() - started >= config.duration:
+            return
+        await pacer.wait(resource)
+        try:
+            fetched = await fetcher.fetch(resource)
+        except ProtocolError as err:
+            count_malformed(stats, config, resource.name, err)
+            continue
+        finally:
+            stats.retries = fetcher.retried
+            stats.busy_retries = fetcher.busy_retried
+        pacer.observe(fetched.reply)
+        yield index, fetched
 
 
 def run_session(name: str, session: Coroutine[Any, Any, None], stats: RunStats) -> int:
