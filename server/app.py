@@ -361,6 +361,13 @@ async def index(request: web.Request) -> web.Response:
     return web.Response(text=page, content_type="text/html")
 
 
+async def _clock_date(request: web.Request, response: web.StreamResponse) -> None:
+    """The ``Date`` header of the robot's clock, where it tells one (``--clock steps``)."""
+    date = request.app[STATE].robot.clock.http_date()
+    if date is not None:
+        response.headers["Date"] = date
+
+
 async def _end_streams(app: web.Application) -> None:
     """Stop the robot: every stream's wait ends, and aiohttp closes each response."""
     await app[STATE].robot.stop()
@@ -393,6 +400,8 @@ def make_app(
 
     app.cleanup_ctx.append(robot_ctx)
     app.on_shutdown.append(_end_streams)
+    if settings.clock != "wall":
+        app.on_response_prepare.append(_clock_date)
     app.router.add_get("/", index)
     app.router.add_get("/status.json", status_json)
     app.router.add_get("/scan.json", scan_json)

@@ -52,7 +52,18 @@ class ServerSettings(BaseSettings):
     )
     drive: str = Field("sim", description="drive source: sim")
     scene: str = Field("lab", description="simulator scene: a built-in name or a .toml path")
-    seed: int = Field(0, description="simulator noise seed")
+    seed: int = Field(
+        0,
+        description="simulator seed: the same seed gives the same laser noise and wheel slip; "
+        "with --clock wall, TickCount and which scan a reply carries still follow the clock",
+    )
+    clock: Literal["wall", "steps"] = Field(
+        "wall",
+        description="what the replies' time follows: wall (TickCount in ms since start) or "
+        "steps (one frame period per step made, Date fixed, laser age 0, the simulated "
+        "laser's noise following the pose: a recorded drive repeats byte for byte; needs "
+        "the simulated laser and drive)",
+    )
     fps: float = Field(30.0, gt=0, le=240, description="camera frame rate to capture at")
     width: int = Field(640, ge=16, le=4096, description="simulated camera width per eye (px)")
     height: int = Field(480, ge=16, le=4096, description="simulated camera height (px)")

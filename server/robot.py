@@ -26,10 +26,11 @@ from typing import Any, Literal
 import numpy as np
 import numpy.typing as npt
 
-from protocol.headers import NO_RETURN, TICK_WRAP, LaserData, Odometry
+from protocol.headers import NO_RETURN, LaserData, Odometry
 from protocol.laserscan import LaserScan
 from protocol.resources import Move
 from server import images
+from server.clock import ReplyClock, WallClock
 from server.demand import Demand
 from server.errors import DeviceError
 from server.safety import BLOCKED, OK, MotionGate, MotionVerdict, PosedScan, RangeScan
@@ -155,6 +156,7 @@ class Robot:
         jpeg_quality: int = 80,
         laser_max_age_ms: float = 500.0,
         move_timeout_s: float = 5.0,
+        clock: ReplyClock | None = None,
     ) -> None:
         self.camera = camera
         self.drive = drive
@@ -167,7 +169,7 @@ class Robot:
         :meth:`count`, read a copy through :meth:`counter_values`."""
         self._counters_lock = threading.Lock()
         self.latest: Snapshot | None = None
-        self._t0 = time.monotonic()
+        self.clock: ReplyClock = clock or WallClock()
         self._seq = 0
         self._capture_pool = concurrent.futures.ThreadPoolExecutor(1, "morduc-capture")
         self._work_pool = concurrent.futures.ThreadPoolExecutor(2, "morduc-work")
@@ -225,8 +227,8 @@ class Robot:
         return self._stopped
 
     def tick_count_ms(self) -> int:
-        """Milliseconds since the server started, wrapping at 2**32 like GetTickCount."""
-        return int((time.monotonic() - self._t0) * 1000.0) % TICK_WRAP
+        """The TickCount of :attr:`clock`: by default ms since the server started."""
+        return self.clock.tick_count_ms()
 
     def count(self, name: str, n: int = 1) -> None:
         """Add ``n`` to counter ``name`` (safe from any thread)."""
@@ -376,7 +378,7 @@ class Robot:
             self._laser_now = (None, None, f"no laser scan yet from {source.name}")
             return self._laser_now
         self._laser_now = (reading.laser, reading.stamp, None)
-        return reading.laser, max(0.0, (time.monotonic() - reading.stamp) * 1000.0), None
+        return reading.laser, self.clock.laser_age_ms(reading.stamp), None
 
     def _next_seq(self) -> int:
         self._seq += 1

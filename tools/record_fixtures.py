@@ -49,8 +49,10 @@ MANIFEST = REPLIES / "manifest.json"
 GOLDEN_INDEX = GOLDEN / "goldens.json"
 
 SCENES = ("lab", "desk_2m_a")
-SERVER_ARGS = ("--jpeg-quality", "40", "--seed", "0")
-"""640x480 eyes (the fusion options are tuned for them), JPEG quality 40 to keep the size down."""
+SERVER_ARGS = ("--jpeg-quality", "40", "--seed", "0", "--clock", "steps")
+"""640x480 eyes (the fusion options are tuned for them), JPEG quality 40 to keep the size down,
+and the step clock: TickCount, Date and each scan follow the drive, so an unchanged project
+re-records the same bytes."""
 SERVICES = ("stereo.jpg", "laser.jpg", "laserimg.jpg", "laser.txt", "datilaserandimg.jpg")
 MOVES = ("fow", None, "lft", "rgh", "bak")
 """The moves of one round of the drive (``None``: no move)."""
@@ -186,6 +188,10 @@ def record_scene(scene: str) -> list[dict[str, Any]]:
         raise SystemExit(f"morduc-client record failed in scene {scene} (exit {code})")
     index = [json.loads(line) for line in (out / "record.jsonl").read_text().splitlines()]
     (out / "record.jsonl").unlink()
+    if len(index) != len(drive()):
+        raise SystemExit(
+            f"scene {scene}: {len(index)} replies recorded of {len(drive())} asked for"
+        )
     entries = []
     for line in index:
         path = out / line["file"]

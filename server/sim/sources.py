@@ -10,6 +10,7 @@ stamped now.
 
 from __future__ import annotations
 
+import hashlib
 import threading
 import time
 from dataclasses import dataclass, replace
@@ -129,18 +130,30 @@ class SimCamera(_Closable, CameraSource):
 
 
 class SimLaser(_Closable, LaserSource):
-    """The simulated LMS200: every read is a fresh noisy scan."""
+    """The simulated LMS200: every read is a fresh noisy scan.
+
+    With ``pose_seed`` the noise is drawn from that seed and the pose alone, so the same
+    pose always gives the same scan however many scans were taken before (``--clock
+    steps``: a recording then repeats byte for byte).
+    """
 
     name = "sim"
 
-    def __init__(self, robot: SimRobot) -> None:
+    def __init__(self, robot: SimRobot, pose_seed: int | None = None) -> None:
         self.robot = robot
+        self.pose_seed = pose_seed
 
     def read(self) -> LaserReading:
         """A scan from the robot's pose now."""
         self._check_open("laser")
         stamp = time.monotonic()
-        return LaserReading(laser=self.robot.laser_scan(), stamp=stamp)
+        if self.pose_seed is None:
+            return LaserReading(laser=self.robot.laser_scan(), stamp=stamp)
+        pose = self.robot.true_pose
+        key = f"{self.pose_seed}/{pose.x_mm!r}/{pose.y_mm!r}/{pose.theta_deg!r}".encode()
+        noise = np.random.default_rng(int.from_bytes(hashlib.blake2b(key, digest_size=8).digest()))
+        scanner = self.robot.scanner
+        return LaserReading(laser=scanner.encode(scanner.true_ranges_mm(pose), noise), stamp=stamp)
 
 
 class SimDrive(_Closable, DriveSource):
@@ -150,11 +163,15 @@ class SimDrive(_Closable, DriveSource):
 
     def __init__(self, robot: SimRobot) -> None:
         self.robot = robot
+        self.steps = 0
+        """Steps made so far (a :class:`server.clock.StepClock` counts time by them)."""
 
     def step(self, move: Move) -> DriveState:
         """Make one step and return the state after it."""
         self._check_open("drive")
-        return self.robot.step(move)
+        state = self.robot.step(move)
+        self.steps += 1
+        return state
 
     def state(self) -> DriveState:
         """The odometry pose and the bumpers pressed now."""
@@ -211,6 +228,7 @@ def open_sim(
     baseline_mm: float | None = None,
     step_mm: float | None = None,
     step_deg: float | None = None,
+    noise_per_pose: bool = False,
 ) -> SimRig:
     """A simulated robot in ``scene`` (a built-in name, a ``.toml`` path or a Scene).
 
@@ -228,6 +246,8 @@ def open_sim(
         Override the camera spec's image size per eye and baseline.
     step_mm, step_deg
         Override the robot spec's step sizes.
+    noise_per_pose
+        The laser's noise follows the pose alone (see :class:`SimLaser`).
     """
     world = scene if isinstance(scene, Scene) else load_scene(scene)
     camera = camera or CameraSpec()
@@ -244,4 +264,5 @@ def open_sim(
         step_deg=robot.step_deg if step_deg is None else step_deg,
     )
     sim = SimRobot(world, seed=seed, spec=robot, camera=camera, laser=laser)
-    return SimRig(robot=sim, camera=SimCamera(sim, fps), laser=SimLaser(sim), drive=SimDrive(sim))
+    laser_source = SimLaser(sim, pose_seed=seed if noise_per_pose else None)
+    return SimRig(robot=sim, camera=SimCamera(sim, fps), laser=laser_source, drive=SimDrive(sim))

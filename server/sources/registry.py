@@ -15,6 +15,7 @@ import asyncio
 from dataclasses import dataclass
 from typing import Any
 
+from server.clock import StepClock
 from server.config import ServerSettings
 from server.errors import SourceSpecError
 from server.robot import LaserRig, Robot
@@ -50,6 +51,7 @@ def _sim(settings: ServerSettings, holder: dict[str, Any]) -> Any:
             baseline_mm=settings.baseline_mm,
             step_mm=settings.step_mm,
             step_deg=settings.step_deg,
+            noise_per_pose=settings.clock == "steps",
         )
     return holder["sim"]
 
@@ -159,6 +161,12 @@ def open_sources(settings: ServerSettings) -> Sources:
     Raises :class:`SourceSpecError` for a spec naming no backend and
     :class:`DeviceError` for a device that cannot be opened; nothing stays open then.
     """
+    simulated = (settings.camera, settings.laser, settings.drive) == ("sim", "sim", "sim")
+    if settings.clock == "steps" and not simulated:
+        raise SourceSpecError(
+            "--clock steps needs the simulated camera, laser and drive (sim): a device's "
+            "time cannot be stepped"
+        )
     holder: dict[str, Any] = {}
     opened: list[Any] = []
     try:
@@ -179,10 +187,15 @@ def open_sources(settings: ServerSettings) -> Sources:
 async def open_robot(settings: ServerSettings) -> Robot:
     """The robot of ``settings``, its sources opened off the event loop."""
     sources = await asyncio.to_thread(open_sources, settings)
+    clock = None
+    if settings.clock == "steps":
+        drive = sources.sim.drive
+        clock = StepClock(lambda: drive.steps, 1000.0 / settings.fps)
     return Robot(
         sources.camera,
         sources.drive,
         sources.laser,
+        clock=clock,
         jpeg_quality=settings.jpeg_quality,
         laser_max_age_ms=settings.laser_max_age_ms,
     )
