@@ -1,24 +1,31 @@
-"""The framework's ceiling: a bare aiohttp handler returning one recorded reply's bytes."""
+"""The framework's ceiling: a bare aiohttp handler returning recorded replies' bytes."""
 
 from __future__ import annotations
 
 import argparse
+import urllib.parse
 import urllib.request
 
 from aiohttp import web
+
+KEEP = ("Server", "Data", "Content-Type", "X-Morduc-Resource", "X-Laser-Age-Ms")
 
 
 def main() -> None:
     parser = argparse.ArgumentParser()
     parser.add_argument("--port", type=int, required=True)
-    parser.add_argument("--copy-from", required=True, help="URL whose reply to serve")
+    parser.add_argument("--copy-from", required=True, action="append",
+                        help="URL whose reply to serve at its own path (repeatable)")
     args = parser.parse_args()
-    with urllib.request.urlopen(args.copy_from) as response:
-        body = response.read()
-        keep = ("Server", "Data", "Content-Type", "X-Morduc-Resource", "X-Laser-Age-Ms")
-        headers = {k: v for k, v in response.headers.items() if k in keep}
+    replies: dict[str, tuple[bytes, dict[str, str]]] = {}
+    for url in args.copy_from:
+        with urllib.request.urlopen(url) as response:
+            body = response.read()
+            headers = {k: v for k, v in response.headers.items() if k in KEEP}
+        replies[urllib.parse.urlsplit(url).path] = (body, headers)
 
     async def handler(request: web.Request) -> web.Response:
+        body, headers = replies[request.path]
         return web.Response(body=body, headers=headers)
 
     app = web.Application()

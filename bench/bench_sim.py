@@ -4,7 +4,10 @@ Every frame and scan is from a new pose along a seeded walk through the scene, s
 cached. Beside the figures, in the same run: the 30 Hz camera loop's need (target: at least
 60 stereo frames/s, 2x that need), a per-column Python loop that fills the same sampling
 maps band by band (outputs compared), the LMS200's own 75 scans/s, and a per-beam Python
-loop ray caster (outputs compared).
+loop ray caster (outputs compared). Last, how the per-frame cost grows with the image:
+for 320x240, 640x480 and 1280x960 per eye, the median render (the server's capture), its
+stereo JPEG encode, and the client's fusion of that JPEG (decode, Canny and fusion of the
+left eye, encode), one thread, a new pose each.
 
     .venv/bin/python bench/bench_sim.py [--scene lab] [--seconds 3]
 """
@@ -16,18 +19,25 @@ import math
 import statistics
 import sys
 import time
+import tomllib
 from collections.abc import Callable
+from pathlib import Path
 
 import cv2
 import numpy as np
 import numpy.typing as npt
 
+from client.fusion import FusionOptions, fuse_stereo
+from client.pipeline import decode_jpeg
+from server.images import encode_jpeg
 from server.sim import PlacementError, Pose, SimRobot
-from server.sim.render import StereoRenderer
+from server.sim.render import CameraSpec, StereoRenderer
 
 CAMERA_LOOP_HZ = 30.0
 TARGET_FPS = 60.0
 LMS200_HZ = 75.0
+SIZES = ((320, 240), (640, 480), (1280, 960))
+DEMO = Path(__file__).resolve().parent.parent / "client" / "demo.toml"
 
 
 def walk(robot: SimRobot, count: int, seed: int) -> list[Pose]:
@@ -117,11 +127,57 @@ def verdict(ok: bool) -> str:
     return "met" if ok else "NOT met"
 
 
+def median_ms(call: Callable[[int], object], count: int) -> float:
+    times = []
+    for index in range(count):
+        t0 = time.perf_counter()
+        call(index)
+        times.append((time.perf_counter() - t0) * 1000.0)
+    return statistics.median(times)
+
+
+def size_costs(
+    scene: str, width: int, height: int, frames: int, options: FusionOptions
+) -> tuple[float, float, float, float]:
+    """Median render, encode and fusion ms and the JPEG's KB for one image size."""
+    robot = SimRobot(scene, seed=0, camera=CameraSpec(width=width, height=height))
+    poses = walk(robot, frames, seed=2)
+    lasers = []
+    for pose in poses:
+        robot.move_to(pose)
+        lasers.append(robot.laser_scan().samples)
+    images = [robot.renderer.render(p) for p in poses]
+    jpegs = [encode_jpeg(image, 80) for image in images]
+    render = median_ms(lambda i: robot.renderer.render(poses[i]), frames)
+    encode = median_ms(lambda i: encode_jpeg(images[i], 80), frames)
+
+    def fusion(i: int) -> None:
+        fused = fuse_stereo(decode_jpeg(jpegs[i], "bench"), lasers[i], options)
+        cv2.imencode(".jpg", fused.image, [cv2.IMWRITE_JPEG_QUALITY, 85])
+
+    size_kb = statistics.median(len(j) for j in jpegs) / 1024.0
+    return render, encode, median_ms(fusion, frames), size_kb
+
+
+def cost_by_size(scene: str, frames: int) -> None:
+    """Median render, server encode and client fusion per frame, for each image size."""
+    demo = tomllib.loads(DEMO.read_text(encoding="utf-8"))
+    options = FusionOptions(**{**demo["fusion"], "eye": "left"})
+    print(f"per-frame cost by size (median ms over {frames} poses, 1 thread; fusion: decode "
+          "the stereo JPEG, Canny and fusion of the left eye, encode at 85)")
+    print(f"{'per eye':>9} {'render':>7} {'encode':>7} {'JPEG KB':>7} {'fusion':>7}")
+    for width, height in SIZES:
+        render, encode, fuse, size_kb = size_costs(scene, width, height, frames, options)
+        print(f"{f'{width}x{height}':>9} {render:>7.2f} {encode:>7.2f} {size_kb:>7.0f} "
+              f"{fuse:>7.2f}")
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=(__doc__ or "").splitlines()[0])
     parser.add_argument("--scene", default="lab", help="built-in scene name or .toml path")
     parser.add_argument("--seconds", type=float, default=3.0, help="time per timed loop")
     parser.add_argument("--reference-frames", type=int, default=3)
+    parser.add_argument("--size-frames", type=int, default=20, help="poses per image size")
     args = parser.parse_args()
     cv2.setNumThreads(1)
 
@@ -192,6 +248,7 @@ def main() -> int:
         f"{scans_per_s / LMS200_HZ:.0f}x the LMS200's {LMS200_HZ:g} Hz; per-beam Python loop "
         f"{naive_per_s:.0f} scans/s (same ranges), vectorised {scans_per_s / naive_per_s:.0f}x"
     )
+    cost_by_size(args.scene, args.size_frames)
     return 0 if fps >= TARGET_FPS else 1
 
 

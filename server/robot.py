@@ -46,6 +46,9 @@ ENCODE_COUNTERS: dict[View, str] = {
 IMAGE_VIEWS: frozenset[View] = frozenset({"stereo", "left"})
 """Views made from the camera image alone: the same image again reuses their JPEG."""
 CAMERA_RETRY_S = (0.1, 0.2, 0.5, 1.0)
+MAX_ENCODES = 4
+"""Encodes queued or running beyond which the loop waits before its next capture: a busy
+machine lowers the frame rate instead of piling up encodes (and the moves behind them)."""
 """Back-off between attempts to read a camera that failed."""
 
 
@@ -141,6 +144,9 @@ class Robot:
         self._seq = 0
         self._capture_pool = concurrent.futures.ThreadPoolExecutor(1, "morduc-capture")
         self._work_pool = concurrent.futures.ThreadPoolExecutor(2, "morduc-work")
+        self._encode_pool = concurrent.futures.ThreadPoolExecutor(2, "morduc-encode")
+        self._encoding = 0
+        self._encoded = asyncio.Event()
         self._move_lock = asyncio.Lock()
         self._next: asyncio.Future[Snapshot] | None = None
         self._task: asyncio.Task[None] | None = None
@@ -185,6 +191,7 @@ class Robot:
             self._next.exception()  # mark retrieved: nobody may be waiting
         self._capture_pool.shutdown(wait=True, cancel_futures=True)
         self._work_pool.shutdown(wait=True, cancel_futures=True)
+        self._encode_pool.shutdown(wait=True, cancel_futures=True)
 
     @property
     def stopped(self) -> bool:
@@ -220,6 +227,9 @@ class Robot:
                 await self._idle(loop)
                 continue
             self.capturing = True
+            while self._encoding > MAX_ENCODES:
+                self._encoded.clear()
+                await self._encoded.wait()
             try:
                 snapshot = await loop.run_in_executor(self._capture_pool, self._capture)
             except RuntimeError:
@@ -403,7 +413,9 @@ class Robot:
             future = self._reused_view(snapshot, view)
             if future is None:
                 loop = asyncio.get_running_loop()
-                future = loop.run_in_executor(self._work_pool, self._render_view, snapshot, view)
+                future = loop.run_in_executor(self._encode_pool, self._render_view, snapshot, view)
+                self._encoding += 1
+                future.add_done_callback(self._encode_done)
                 if view in IMAGE_VIEWS and snapshot.frame is not None:
                     self._image_views[view] = (snapshot.frame.image, future)
             snapshot._views[view] = future
@@ -413,6 +425,10 @@ class Robot:
             if future.cancelled() and self._stopped:  # the work pool shut down under us
                 raise RobotStoppedError() from None
             raise
+
+    def _encode_done(self, _: asyncio.Future[bytes]) -> None:
+        self._encoding -= 1
+        self._encoded.set()
 
     def _reused_view(self, snapshot: Snapshot, view: View) -> asyncio.Future[bytes] | None:
         previous = self._image_views.get(view)
