@@ -62,11 +62,10 @@ def test_open_sim_takes_a_path_or_a_scene(tmp_path: Path) -> None:
 
 def test_camera_read_is_paced_to_its_frame_rate() -> None:
     with open_sim("empty", fps=40.0, width=160, height=120) as rig:
-        rig.camera.read()
-        start = time.monotonic()
+        first = rig.camera.read().stamp
         stamps = [rig.camera.read().stamp for _ in range(6)]
-        elapsed = time.monotonic() - start
-        assert elapsed >= 6 / 40.0 - 0.01
+        # each frame is stamped once its time has come (a standing robot's is not rendered)
+        assert stamps[-1] - first >= 6 / 40.0 - 0.005
         assert all(b > a for a, b in itertools.pairwise(stamps))
         start = time.monotonic()
         for _ in range(3):
