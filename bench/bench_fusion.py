@@ -2,10 +2,14 @@
 
 The input is stereo JPEGs of two 640x480 eyes fetched from the simulated server driving
 through the lab (``--synthetic``: drawn boxes instead); the left eye is augmented in
-colors+lines mode and encoded. Beside it, the slow per-pixel reference
-of the tests (which builds the thesis's full-size colour map and scans the edge image one
-pixel at a time) does the same work on a few frames, in the same run. Targets: median <= 10 ms,
->= 50x faster than the reference.
+colors+lines mode and encoded. Times are the thread's CPU time (steady on a busy machine),
+split per stage: decode, edges (grey, blur, Canny, dilation), fusion (colour map, colours,
+lines, labels), encode. Beside them, in the same run and alternated frame by frame, a bare
+decode + encode of the same frames (target: the whole frame <= 1.5x of it), and the slow
+per-pixel reference of the tests (which builds the thesis's full-size colour map and scans
+the edge image one pixel at a time) on a few frames (targets: median <= 10 ms, >= 50x
+faster). Last, whole processes as a user runs them, alternated: ``morduc-client replay`` of
+150 recorded frames against a bare decode + encode + write of the same files (CPU seconds).
 
     .venv/bin/python bench/bench_fusion.py [--frames N] [--reference-frames N]
 """
@@ -14,8 +18,13 @@ from __future__ import annotations
 
 import argparse
 import importlib.util
+import os
+import resource
+import shutil
 import statistics
+import subprocess
 import sys
+import tempfile
 import time
 import tomllib
 import urllib.request
@@ -26,12 +35,24 @@ from types import ModuleType
 import cv2
 import numpy as np
 
-from client.fusion import FusionOptions, fuse_eye, split_stereo
+from client.fusion import FusionOptions, detect_edges, fuse_eye, split_stereo
 
 ROOT = Path(__file__).resolve().parent.parent
 EYE_W, EYE_H = 640, 480
 TARGET_MS = 10.0
 TARGET_RATIO = 50.0
+TARGET_OF_BARE = 1.5
+REPLAYED_FRAMES = 150
+BARE_REPLAY = """
+import sys, cv2, numpy as np
+from pathlib import Path
+out = Path(sys.argv[2])
+for i, path in enumerate(sorted(Path(sys.argv[1]).glob("*.http"))):
+    raw = path.read_bytes()
+    image = cv2.imdecode(np.frombuffer(raw[raw.index(b"\\r\\n\\r\\n") + 4:], np.uint8), 1)
+    ok, jpeg = cv2.imencode(".jpg", image[:, : image.shape[1] // 2], [cv2.IMWRITE_JPEG_QUALITY, 85])
+    (out / f"frame_{i:06d}.jpg").write_bytes(jpeg.tobytes())
+"""
 
 
 def load_reference() -> ModuleType:
@@ -69,18 +90,67 @@ def synthetic_stereo_jpeg(seed: int) -> tuple[bytes, list[int]]:
 def vectorised_frame(
     jpeg: bytes, laser: list[int], options: FusionOptions, stages: dict[str, list[float]]
 ) -> bytes:
-    t0 = time.perf_counter()
+    t0 = time.thread_time()
     stereo = cv2.imdecode(np.frombuffer(jpeg, np.uint8), cv2.IMREAD_COLOR)
-    t1 = time.perf_counter()
+    t1 = time.thread_time()
     left, _ = split_stereo(stereo)
-    fused = fuse_eye(left, laser, options)
-    t2 = time.perf_counter()
+    edges = detect_edges(left, options.canny_low_threshold, options.canny_high_threshold,
+                         options.canny_aperture, options.edge_dilation,
+                         blur=options.canny_blur_px)
+    t2 = time.thread_time()
+    fused = fuse_eye(left, laser, options, edges)
+    t3 = time.thread_time()
     ok, out = cv2.imencode(".jpg", fused.image, [cv2.IMWRITE_JPEG_QUALITY, 85])
-    t3 = time.perf_counter()
+    t4 = time.thread_time()
     assert ok
-    for name, ms in (("decode", t1 - t0), ("canny+fusion", t2 - t1), ("encode", t3 - t2)):
-        stages.setdefault(name, []).append(ms * 1000.0)
+    for name, seconds in (("decode", t1 - t0), ("edges", t2 - t1), ("fusion", t3 - t2),
+                          ("encode", t4 - t3), ("frame", t4 - t0)):
+        stages.setdefault(name, []).append(seconds * 1000.0)
     return bytes(out.tobytes())
+
+
+def bare_frame(jpeg: bytes, times: list[float]) -> None:
+    """The same frame's decode and the encode of one eye, nothing between."""
+    t0 = time.thread_time()
+    stereo = cv2.imdecode(np.frombuffer(jpeg, np.uint8), cv2.IMREAD_COLOR)
+    ok, _ = cv2.imencode(".jpg", stereo[:, : stereo.shape[1] // 2],
+                         [cv2.IMWRITE_JPEG_QUALITY, 85])
+    times.append((time.thread_time() - t0) * 1000.0)
+    assert ok
+
+
+def child_cpu_s(args: list[str]) -> float:
+    """User + system CPU seconds of one child process run to its end."""
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    subprocess.run(args, cwd=ROOT, env=env, check=True, stdout=subprocess.DEVNULL,
+                   stderr=subprocess.DEVNULL)
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
+
+
+def whole_processes(rounds: int = 2) -> tuple[float, float]:
+    """Median CPU s of replaying 150 recorded frames, and of the bare process, alternated."""
+    sources = sorted(
+        p for scene in ("lab", "desk_2m_a")
+        for p in (ROOT / "fixtures" / "replies" / scene).glob("*_datilaserandimg*.http")
+    )
+    replay_s, bare_s = [], []
+    with tempfile.TemporaryDirectory(prefix="morduc-bench-fusion-") as tmp:
+        frames = Path(tmp) / "recorded"
+        frames.mkdir()
+        for index in range(REPLAYED_FRAMES):
+            shutil.copy(sources[index % len(sources)],
+                        frames / f"{index + 1:06d}_datilaserandimg.jpg.http")
+        for turn in range(rounds):
+            out = Path(tmp) / f"out{turn}"
+            out.mkdir()
+            replay_s.append(child_cpu_s([
+                sys.executable, "-m", "client.cli", "replay", str(frames), "--out",
+                str(out / "fused"), "--config", str(ROOT / "client" / "demo.toml")]))
+            bare_s.append(child_cpu_s([sys.executable, "-c", BARE_REPLAY, str(frames),
+                                       str(out)]))
+    return statistics.median(replay_s), statistics.median(bare_s)
 
 
 def reference_frame(
@@ -92,18 +162,18 @@ def reference_frame(
 ) -> bytes:
     stereo = cv2.imdecode(np.frombuffer(jpeg, np.uint8), cv2.IMREAD_COLOR)
     left = np.ascontiguousarray(stereo[:, :EYE_W])
-    t1 = time.perf_counter()
+    t1 = time.thread_time()
     image, _ = reference.reference_fuse(left, laser, options)
-    stages.setdefault("canny+fusion", []).append((time.perf_counter() - t1) * 1000.0)
+    stages.setdefault("edges+fusion", []).append((time.thread_time() - t1) * 1000.0)
     ok, out = cv2.imencode(".jpg", image, [cv2.IMWRITE_JPEG_QUALITY, 85])
     assert ok
     return bytes(out.tobytes())
 
 
 def timed_ms(func: Callable[..., bytes], *args: object) -> tuple[float, bytes]:
-    started = time.perf_counter()
+    started = time.thread_time()
     result = func(*args)
-    return (time.perf_counter() - started) * 1000.0, result
+    return (time.thread_time() - started) * 1000.0, result
 
 
 def verdict(ok: bool) -> str:
@@ -138,6 +208,8 @@ def main() -> int:
     parser.add_argument(
         "--synthetic", action="store_true", help="synthetic boxes instead of the simulated lab"
     )
+    parser.add_argument("--no-processes", dest="processes", action="store_false",
+                        help="skip the whole-process replay comparison")
     args = parser.parse_args()
     cv2.setNumThreads(1)
     reference = load_reference()
@@ -155,10 +227,12 @@ def main() -> int:
     for jpeg, laser in inputs[:2]:
         vectorised_frame(jpeg, laser, options, warm)
     fast_stages: dict[str, list[float]] = {}
-    fast = [
-        timed_ms(vectorised_frame, *inputs[i % len(inputs)], options, fast_stages)[0]
-        for i in range(args.frames)
-    ]
+    bare: list[float] = []
+    for i in range(args.frames):
+        jpeg, laser = inputs[i % len(inputs)]
+        vectorised_frame(jpeg, laser, options, fast_stages)
+        bare_frame(jpeg, bare)
+    fast = fast_stages["frame"]
     slow_stages: dict[str, list[float]] = {}
     slow = []
     for i in range(args.reference_frames):
@@ -171,23 +245,40 @@ def main() -> int:
 
     fast_median = statistics.median(fast)
     slow_median = statistics.median(slow)
+    bare_median = statistics.median(bare)
     ratio = slow_median / fast_median
-    stage = {name: statistics.median(values) for name, values in fast_stages.items()}
-    stage_ratio = statistics.median(slow_stages["canny+fusion"]) / stage["canny+fusion"]
+    stage = {name: statistics.median(values) for name, values in fast_stages.items()
+             if name != "frame"}
+    work = stage["edges"] + stage["fusion"]
+    stage_ratio = statistics.median(slow_stages["edges+fusion"]) / work
     print(f"input: 8 stereo frames of two 640x480 eyes from {source}")
     print(
         "fusion per 640x480 frame (decode the 1280x480 stereo JPEG + Canny + fusion + encode, "
-        f"1 thread): median {fast_median:.2f} ms, p90 {statistics.quantiles(fast, n=10)[-1]:.2f}"
-        f" ms over {len(fast)} frames; target <= {TARGET_MS:g} ms "
-        f"{verdict(fast_median <= TARGET_MS)}"
+        f"1 thread, CPU time): median {fast_median:.2f} ms, p90 "
+        f"{statistics.quantiles(fast, n=10)[-1]:.2f} ms over {len(fast)} frames; target <= "
+        f"{TARGET_MS:g} ms {verdict(fast_median <= TARGET_MS)}"
     )
     print("  stages (median ms): " + ", ".join(f"{k} {v:.2f}" for k, v in stage.items()))
+    of_bare = fast_median / bare_median
+    print(
+        f"bare decode + encode of the same frames (alternated): median {bare_median:.2f} ms; "
+        f"the fused frame costs {of_bare:.2f}x of it, target <= {TARGET_OF_BARE:g}x "
+        f"{verdict(of_bare <= TARGET_OF_BARE)} (edges alone {stage['edges'] / bare_median:.2f}x,"
+        f" fusion alone {stage['fusion'] / bare_median:.2f}x of it)"
+    )
     print(
         f"per-pixel reference: median {slow_median:.0f} ms a frame over {len(slow)} frames "
         f"(outputs identical); vectorised {ratio:.0f}x faster per frame, target >= "
         f"{TARGET_RATIO:g}x {verdict(ratio >= TARGET_RATIO)}; {stage_ratio:.0f}x on the "
-        "canny+fusion stage alone (the JPEG codec is common to both)"
+        "edges+fusion stages alone (the JPEG codec is common to both)"
     )
+    if args.processes:
+        replay_s, bare_s = whole_processes()
+        print(
+            f"whole processes (CPU s, median of 2, alternated): morduc-client replay of "
+            f"{REPLAYED_FRAMES} recorded frames {replay_s:.2f} s, bare decode + encode + write "
+            f"{bare_s:.2f} s: {replay_s / bare_s:.2f}x (start-up included)"
+        )
     return 0
 
 
