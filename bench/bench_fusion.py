@@ -147,7 +147,7 @@ def whole_processes(rounds: int = 2) -> tuple[float, float]:
             out.mkdir()
             replay_s.append(child_cpu_s([
                 sys.executable, "-m", "client.cli", "replay", str(frames), "--out",
-                str(out / "fused"), "--config", str(ROOT / "client" / "demo.toml")]))
+                str(out / "fused"), "--config", str(ROOT / "tools" / "demo.toml")]))
             bare_s.append(child_cpu_s([sys.executable, "-c", BARE_REPLAY, str(frames),
                                        str(out)]))
     return statistics.median(replay_s), statistics.median(bare_s)

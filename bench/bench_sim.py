@@ -37,7 +37,7 @@ CAMERA_LOOP_HZ = 30.0
 TARGET_FPS = 60.0
 LMS200_HZ = 75.0
 SIZES = ((320, 240), (640, 480), (1280, 960))
-DEMO = Path(__file__).resolve().parent.parent / "client" / "demo.toml"
+DEMO = Path(__file__).resolve().parent.parent / "tools" / "demo.toml"
 
 
 def walk(robot: SimRobot, count: int, seed: int) -> list[Pose]:
