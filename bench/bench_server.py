@@ -1,15 +1,16 @@
 """The server under wrk: idle CPU, then req/s and CPU of datilaserandimg.jpg by client count.
 
-Beside every figure, in the same run: a bare aiohttp handler returning the same bytes (the
-framework's ceiling) and wrk against nginx serving them as a static file (the load tool's
-own ceiling; where the bare handler comes near it, the row says the figure is wrk's and
-prints no ratio). Idle: CPU of the simulated robot's server with nobody connected, from
-/proc/PID/stat, beside the bare handler's over the same seconds (target <= 2% of one core).
-Then 1, 32, 256 and 1,024 keep-alive clients (target >= 0.9 of bare at 32), and
-laser.txt (a small body: the handler's own cost) at 32, with the
-server's CPU (1.0 = one core), its JPEG encodes per second beside the frames asked for
-(snapshots whose stereo view was served: encodes + reuses) and the simulator's renders:
-encodes follow the frames that change and are asked for, never the requests.
+Beside every figure, in the same run and alternated with it (three rounds, medians): a
+bare aiohttp handler returning the same bytes (the framework's ceiling), and wrk against
+nginx serving them as a static file (the load tool's own ceiling; where the bare handler
+comes near it, the row says the figure is wrk's and prints no ratio). Idle: CPU of the
+simulated robot's server with nobody connected, from /proc/PID/stat, beside the bare
+handler's over the same seconds (target <= 2% of one core). Then 1, 32, 256 and 1,024
+keep-alive clients (target >= 0.9 of bare at 32), and laser.txt (a small body: the
+handler's own cost) at 32, with the server's CPU (1.0 = one core), its JPEG encodes per
+second beside the frames asked for (snapshots whose stereo view was served: encodes +
+reuses) and the simulator's renders: encodes follow the frames that change and are asked
+for, never the requests.
 
     .venv/bin/python bench/bench_server.py [--seconds 3] [--idle-seconds 10]
 """
@@ -18,12 +19,22 @@ from __future__ import annotations
 
 import argparse
 import json
+import statistics
 import time
 import urllib.request
+from dataclasses import dataclass, field
 from typing import Any
 
 from _load import free_port, start, stop
-from _wrk import BOUND_NOTE, CpuMeter, StaticCeiling, ratio_or_bound, require_wrk, wrk
+from _wrk import (
+    BOUND_NOTE,
+    CpuMeter,
+    StaticCeiling,
+    WrkResult,
+    ratio_or_bound,
+    require_wrk,
+    wrk,
+)
 
 RESOURCE = "/datilaserandimg.jpg"
 SMALL_RESOURCE = "/laser.txt"
@@ -31,6 +42,9 @@ SMALL_RESOURCE = "/laser.txt"
 RESOURCES = (RESOURCE, SMALL_RESOURCE)
 CLIENTS = (1, 32, 256, 1024)
 TARGET_CLIENTS = 32
+ROUNDS = 3
+"""Each row alternates the three servers this many times (medians): the machine's load
+drifts less between neighbouring short runs than between long ones."""
 IDLE_TARGET = 0.02
 
 
@@ -53,7 +67,9 @@ class Servers:
 
     def __init__(self) -> None:
         self.port = free_port()
-        self.server = start(["-m", "server.cli", "--port", str(self.port)], self.port)
+        # 1,024 clients are measured, not turned away by the connection guard (512)
+        self.server = start(["-m", "server.cli", "--port", str(self.port),
+                             "--max-connections", str(2 * max(CLIENTS))], self.port)
         self.bare_port = free_port()
         copies = [f"--copy-from=http://127.0.0.1:{self.port}{r}" for r in RESOURCES]
         self.bare = start(["bench/_bare_server.py", "--port", str(self.bare_port), *copies],
@@ -70,34 +86,72 @@ class Servers:
         stop(self.bare)
 
 
+@dataclass
+class Runs:
+    """One server's share of a row: its wrk runs, CPU seconds and counter increments."""
+
+    url: str
+    pid: int
+    port: int | None = None
+    """The robot's port, for its counters (ours only)."""
+    results: list[WrkResult] = field(default_factory=list)
+    cpu_s: float = 0.0
+    counted: dict[str, float] = field(default_factory=dict)
+
+    def median(self, attribute: str) -> float:
+        return statistics.median(getattr(r, attribute) for r in self.results)
+
+    @property
+    def seconds(self) -> float:
+        return sum(r.seconds for r in self.results)
+
+    @property
+    def errors(self) -> int:
+        return sum(r.errors for r in self.results)
+
+
+def counted(robot: dict[str, Any]) -> dict[str, float]:
+    return {
+        "encodes": robot["counters"].get("jpeg_encodes", 0),
+        "reuses": robot["counters"].get("jpeg_reuses", 0),
+        "renders": robot["camera"]["device"].get("renders", 0),
+    }
+
+
+def measure(runs: Runs, resource: str, clients: int, seconds: float) -> None:
+    """One wrk run added to ``runs``: its server's CPU, and the robot's counters."""
+    port = runs.port
+    before = counted(status(port)) if port is not None else {}
+    meter = CpuMeter(runs.pid)
+    meter.start()
+    result = wrk(runs.url, [resource], clients, seconds)
+    (cores,) = meter.stop()
+    runs.results.append(result)
+    runs.cpu_s += cores * result.seconds
+    if port is not None:
+        for name, value in counted(status(port)).items():
+            runs.counted[name] = runs.counted.get(name, 0.0) + value - before[name]
+
+
 def row(servers: Servers, resource: str, clients: int, seconds: float) -> tuple[str, bool]:
-    """One table row: the three servers under wrk, CPU and the robot's encode counters."""
-    top = wrk(servers.ceilings[resource].url, [resource], clients, seconds)
-    meter = CpuMeter(servers.bare.pid)
-    meter.start()
-    framework = wrk(f"http://127.0.0.1:{servers.bare_port}", [resource], clients, seconds)
-    (bare_cpu,) = meter.stop()
-    before = status(servers.port)
-    meter = CpuMeter(servers.server.pid)
-    meter.start()
-    ours = wrk(f"http://127.0.0.1:{servers.port}", [resource], clients, seconds)
-    (cpu,) = meter.stop()
-    after = status(servers.port)
-
-    def per_s(*keys: str) -> float:
-        where_a, where_b = after, before
-        for key in keys[:-1]:
-            where_a, where_b = where_a[key], where_b[key]
-        return float(where_a.get(keys[-1], 0) - where_b.get(keys[-1], 0)) / ours.seconds
-
-    encodes = per_s("counters", "jpeg_encodes")
-    asked = encodes + per_s("counters", "jpeg_reuses")
-    shown = ratio_or_bound(ours.rps, framework.rps, top.rps)
-    line = (f"{resource:<20} {clients:>7} {top.rps:>8.0f} {framework.rps:>8.0f} "
-            f"{ours.rps:>7.0f} {shown:>9} {ours.p50_ms:>7.2f} {ours.p99_ms:>7.2f} "
-            f"{framework.p99_ms:>8.2f} {ours.errors:>4} {cpu:>5.2f} {bare_cpu:>8.2f} "
-            f"{encodes:>5.1f} {asked:>7.1f} {per_s('camera', 'device', 'renders'):>6.1f} "
-            f"{after['frame_rate_hz']:>6.1f}")
+    """One table row: the three servers under wrk in alternated rounds (medians), CPU and
+    the robot's encode counters."""
+    ceiling = servers.ceilings[resource]
+    top = Runs(ceiling.url, ceiling.proc.pid)
+    bare = Runs(f"http://127.0.0.1:{servers.bare_port}", servers.bare.pid)
+    ours = Runs(f"http://127.0.0.1:{servers.port}", servers.server.pid, servers.port)
+    for _ in range(ROUNDS):
+        for runs in (top, bare, ours):
+            measure(runs, resource, clients, seconds / ROUNDS)
+    rps, bare_rps, top_rps = ours.median("rps"), bare.median("rps"), top.median("rps")
+    rate = {name: value / ours.seconds for name, value in ours.counted.items()}
+    shown = ratio_or_bound(rps, bare_rps, top_rps)
+    line = (f"{resource:<20} {clients:>7} {top_rps:>8.0f} {bare_rps:>8.0f} {rps:>7.0f} "
+            f"{shown:>9} {ours.median('p50_ms'):>7.2f} {ours.median('p99_ms'):>7.2f} "
+            f"{bare.median('p99_ms'):>8.2f} {ours.errors:>4} {ours.cpu_s / ours.seconds:>5.2f} "
+            f"{bare.cpu_s / bare.seconds:>8.2f} {rate['encodes']:>5.1f} "
+            f"{rate['encodes'] + rate['reuses']:>7.1f} {rate['renders']:>6.1f} "
+            f"{status(servers.port)['frame_rate_hz']:>6.1f}")
     return line, shown == "wrk-bound"
 
 

@@ -7,7 +7,7 @@ maps band by band (outputs compared), the LMS200's own 75 scans/s, and a per-bea
 loop ray caster (outputs compared). Last, how the per-frame cost grows with the image:
 for 320x240, 640x480 and 1280x960 per eye, the median render (the server's capture), its
 stereo JPEG encode, and the client's fusion of that JPEG (decode, Canny and fusion of the
-left eye, encode), one thread, a new pose each.
+left eye, encode), CPU time of one thread, a new pose each.
 
     .venv/bin/python bench/bench_sim.py [--scene lab] [--seconds 3]
 """
@@ -128,11 +128,13 @@ def verdict(ok: bool) -> str:
 
 
 def median_ms(call: Callable[[int], object], count: int) -> float:
+    """The median CPU time of ``call(i)`` for ``i`` in ``range(count)`` (steady on a busy
+    machine, where wall time is not)."""
     times = []
     for index in range(count):
-        t0 = time.perf_counter()
+        t0 = time.thread_time()
         call(index)
-        times.append((time.perf_counter() - t0) * 1000.0)
+        times.append((time.thread_time() - t0) * 1000.0)
     return statistics.median(times)
 
 
@@ -163,7 +165,7 @@ def cost_by_size(scene: str, frames: int) -> None:
     """Median render, server encode and client fusion per frame, for each image size."""
     demo = tomllib.loads(DEMO.read_text(encoding="utf-8"))
     options = FusionOptions(**{**demo["fusion"], "eye": "left"})
-    print(f"per-frame cost by size (median ms over {frames} poses, 1 thread; fusion: decode "
+    print(f"per-frame cost by size (median CPU ms over {frames} poses, 1 thread; fusion: decode "
           "the stereo JPEG, Canny and fusion of the left eye, encode at 85)")
     print(f"{'per eye':>9} {'render':>7} {'encode':>7} {'JPEG KB':>7} {'fusion':>7}")
     for width, height in SIZES:
