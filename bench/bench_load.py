@@ -6,7 +6,8 @@ clients at the same time, one client in ``--move-every`` (each move's latency an
 p50/p99/max latency of reads and of moves, the share of moves the safety stop refused,
 errors (target 0) and the server's resident memory at start and end (target growth under
 20 MB), beside, in the same run: the same number of wrk clients on the read services alone,
-and wrk's own ceiling (nginx serving a reply's bytes as a static file). Moves are serialised
+and wrk's own ceiling (nginx serving a reply's bytes as a static file); the safety stop's
+refusal rate comes from the server's counters. Moves are serialised
 (each one's safety check sees the latest scan carried by odometry to where every earlier
 move left the robot), and each reply waits for the first camera frame taken after its step.
 
@@ -17,6 +18,7 @@ from __future__ import annotations
 
 import argparse
 import asyncio
+import json
 import statistics
 import threading
 import time
@@ -45,11 +47,10 @@ def rss_mb(pid: int) -> float:
 
 
 class Moves:
-    """What the move clients saw: latency per move, refusals, errors."""
+    """What the move clients saw: latency per move, errors."""
 
     def __init__(self) -> None:
         self.latencies_ms: list[float] = []
-        self.refused = 0
         self.errors = 0
         self.seconds = 0.0
 
@@ -73,8 +74,6 @@ async def move_clients(base: str, clients: int, seconds: float) -> Moves:
                         await response.read()
                         if response.status != 200:
                             seen.errors += 1
-                        elif response.headers.get("X-Morduc-Motion", "").startswith("refused"):
-                            seen.refused += 1
                 except (aiohttp.ClientError, TimeoutError):
                     seen.errors += 1
                 seen.latencies_ms.append((time.perf_counter() - t0) * 1000.0)
@@ -83,6 +82,13 @@ async def move_clients(base: str, clients: int, seconds: float) -> Moves:
         await asyncio.gather(*(one(k) for k in range(clients)))
         seen.seconds = time.monotonic() - t0
     return seen
+
+
+def motions(base: str) -> tuple[int, int]:
+    """Moves made and moves refused by the safety stop so far (``/status.json``)."""
+    with urllib.request.urlopen(base + "/status.json", timeout=10) as reply:
+        status = json.loads(reply.read())
+    return status["robot"]["counters"].get("moves", 0), status["http"].get("moves_refused", 0)
 
 
 def read_row(name: str, result: WrkResult) -> str:
@@ -115,11 +121,14 @@ def main() -> None:
         reads = threading.Thread(
             target=lambda: box.append(wrk(base, READS, readers, args.seconds))
         )
+        made_before, refused_before = motions(base)
         reads.start()
         moved = asyncio.run(move_clients(base, movers, args.seconds))
         reads.join()
         mixed = box[0]
         end_mb = rss_mb(server.pid)
+        made, refused = (n - n0 for n, n0 in zip(motions(base), (made_before, refused_before),
+                                                 strict=True))
     finally:
         ceiling.close()
         stop(server)
@@ -134,8 +143,8 @@ def main() -> None:
         p99 = lat[min(len(lat) - 1, int(0.99 * len(lat)))]
         print(f"{'mixed: moves':<26} {len(lat) / moved.seconds:>7.0f} "
               f"{statistics.median(lat):>7.1f} {p99:>7.1f} {lat[-1]:>7.1f} {moved.errors:>6}")
-        print(f"moves refused by the safety stop: {moved.refused} of {len(lat)} "
-              f"({100 * moved.refused / len(lat):.1f}%)")
+    print(f"moves: {made} made, {refused} refused by the safety stop "
+          f"({refused / max(1, made + refused):.1%} refused)")
     if baseline.rps >= GENERATOR_BOUND * top.rps:
         print(f"read-only load at {baseline.rps / top.rps:.2f} of wrk's ceiling: the figures "
               "measure the load tool, no ratio")
