@@ -1,15 +1,14 @@
 """Load run: 64 keep-alive clients on loopback, mixed services with moves, for 30 s.
 
 Reads come from wrk (its connections rotate over the read services); moves from Python
-clients at the same time, one client in ``--move-every`` (each move's latency and its
-``X-Morduc-Motion`` verdict are measured per request). Reports requests per second,
-p50/p99/max latency of reads and of moves, the share of moves the safety stop refused,
-errors (target 0) and the server's resident memory at start and end (target growth under
-20 MB), beside, in the same run: the same number of wrk clients on the read services alone,
-and wrk's own ceiling (nginx serving a reply's bytes as a static file); the safety stop's
-refusal rate comes from the server's counters. Moves are serialised
-(each one's safety check sees the latest scan carried by odometry to where every earlier
-move left the robot), and each reply waits for the first camera frame taken after its step.
+clients at the same time, one client in ``--move-every``, each move's latency measured.
+Reports requests per second, p50/p99/max latency of reads and of moves, the share of moves
+the safety stop refused (the server's counters), errors (target 0) and the server's
+resident memory at start and end (target growth under 20 MB), beside, in the same run: the
+same wrk clients on the read services alone, and wrk's own ceiling (nginx serving a reply's
+bytes as a static file). Moves are serialised (each one's safety check sees the latest scan
+carried by odometry to where every earlier move left the robot), and each reply waits for
+the first camera frame taken after its step.
 
     .venv/bin/python bench/bench_load.py [--clients 64] [--seconds 30]
 """
