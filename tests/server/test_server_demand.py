@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import asyncio
 import json
+import threading
 import time
 from collections.abc import AsyncIterator
 from typing import Any
@@ -15,7 +16,7 @@ from aiohttp.test_utils import TestClient
 
 from protocol.headers import parse_server_header
 from server.app import STATE
-from server.robot import LaserRig, Robot
+from server.robot import MAX_ENCODES, LaserRig, Robot, Snapshot, UnavailableError, View
 from server.sources.base import StereoFrame
 
 from .conftest import MakeClient
@@ -179,3 +180,35 @@ async def test_a_moved_sim_robot_renders_anew_a_standing_one_does_not(
     assert turned != standing
     assert moved["camera"]["device"]["renders"] == start["camera"]["device"]["renders"] + 1
     assert moved["counters"]["jpeg_encodes"] == start["counters"]["jpeg_encodes"] + 1
+
+
+async def test_capture_waits_while_encodes_pile_up_instead_of_queueing_more() -> None:
+    camera = FreshCamera()
+    robot = Robot(camera, CountingDrive(), LaserRig("primary", ScriptedLaser()))
+    release = threading.Event()
+    encode = robot._render_view
+
+    def blocked(snapshot: Snapshot, view: View) -> bytes:
+        release.wait(10.0)
+        return encode(snapshot, view)
+
+    robot._render_view = blocked  # type: ignore[method-assign]
+    await robot.start()
+    try:
+        pending: list[asyncio.Task[bytes]] = []
+        seq = 0
+        with pytest.raises(UnavailableError):
+            while True:  # one encode asked for per new frame, none of them can finish
+                snapshot = await robot.wait_snapshot(after_seq=seq, timeout=1.0)
+                seq = snapshot.seq
+                pending.append(asyncio.create_task(robot.view_jpeg(snapshot, "stereo")))
+                await asyncio.sleep(0)
+        # the loop stopped taking frames (one capture may have been under way already)
+        assert MAX_ENCODES + 1 <= len(pending) <= MAX_ENCODES + 2
+        release.set()
+        jpegs = await asyncio.gather(*pending)
+        assert all(j.startswith(b"\xff\xd8") for j in jpegs)
+        assert (await robot.wait_snapshot(after_seq=seq, timeout=5.0)).seq > seq
+    finally:
+        release.set()
+        await robot.stop()
