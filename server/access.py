@@ -2,13 +2,14 @@
 
 Moves come only from allowed networks (``--allow-move``), with the move token when one is
 set (``--move-token``), and at most ``move_rate`` per second per client. Read-only services
-answer everyone.
+answer everyone. The client is the peer, or behind a ``--trusted-proxy`` the address that
+proxy names (``server.forwarded``).
 """
 
 from __future__ import annotations
 
 import hmac
-import ipaddress
+import logging
 import math
 import time
 
@@ -16,6 +17,9 @@ from aiohttp import web
 
 from protocol.resources import Move
 from server.config import ServerSettings
+from server.forwarded import Client, resolve_client
+
+log = logging.getLogger(__name__)
 
 TOKEN_HEADER = "X-Morduc-Token"
 
@@ -26,34 +30,48 @@ class MoveAccess:
     def __init__(self, settings: ServerSettings) -> None:
         self.settings = settings
         self._networks = settings.allowed_networks()
+        self._proxies = settings.trusted_proxies()
         self._buckets: dict[str, tuple[float, float]] = {}
+
+    def client(self, request: web.Request) -> Client:
+        """Who ``request`` comes from: its peer, or the client a trusted proxy names."""
+        headers = request.headers
+        return resolve_client(
+            request.remote,
+            headers.getall("X-Forwarded-For", []),
+            headers.getall("Forwarded", []),
+            self._proxies,
+        )
 
     def authorise(self, request: web.Request, move: Move) -> web.HTTPException | None:
         """``None`` when ``request`` may move the robot, else the 403/429 to answer."""
-        peer = request.remote or ""
-        try:
-            address = ipaddress.ip_address(peer.split("%", 1)[0])
-        except ValueError:
-            return web.HTTPForbidden(text=f"moves are not allowed from {peer or 'unknown'}\n")
-        if address.version == 6 and address.ipv4_mapped is not None:
-            address = address.ipv4_mapped
-        if not any(address in network for network in self._networks):
+        client = self.client(request)
+        address = client.address
+        if address is None:
+            log.info("move %s refused: %s", move.value, client.problem or client)
             return web.HTTPForbidden(
-                text=f"moves are not allowed from {address}; read-only services still answer "
+                text=f"moves are not allowed from {client}: {client.problem or 'no address'}\n"
+            )
+        if not any(address in network for network in self._networks):
+            log.info("move %s refused: %s is outside --allow-move", move.value, client)
+            return web.HTTPForbidden(
+                text=f"moves are not allowed from {client}; read-only services still answer "
                 "(the server's --allow-move lists who may drive)\n"
             )
         token = self.settings.move_token
         if token is not None:
             given = request.headers.get(TOKEN_HEADER) or request.query.get("token") or ""
             if not hmac.compare_digest(given.encode(), token.encode()):
+                log.info("move %s refused: no valid move token from %s", move.value, client)
                 return web.HTTPForbidden(
                     text=f"move {move.value} needs the move token "
-                    f"(header {TOKEN_HEADER} or query token=)\n"
+                    f"(header {TOKEN_HEADER} or query token=); none that fits came from {client}\n"
                 )
         if not self._take(str(address)):
             rate = self.settings.move_rate
+            log.info("move %s refused: %s is above %g moves a second", move.value, client, rate)
             return web.HTTPTooManyRequests(
-                text=f"too many moves from {address}: at most {rate:g} per second\n",
+                text=f"too many moves from {client}: at most {rate:g} per second\n",
                 headers={"Retry-After": str(max(1, math.ceil(1.0 / rate)))},
             )
         return None

@@ -15,6 +15,7 @@ from pydantic_settings import (
 )
 
 ScanMethod = Literal["max", "min", "mean", "median"]
+Network = ipaddress.IPv4Network | ipaddress.IPv6Network
 
 
 class ServerSettings(BaseSettings):
@@ -73,13 +74,16 @@ class ServerSettings(BaseSettings):
         None, description="when set, moves need header X-Morduc-Token or query token="
     )
     move_rate: float = Field(10.0, gt=0, description="moves per second allowed per client")
+    trusted_proxy: str | None = Field(
+        None,
+        description="reverse proxies whose X-Forwarded-For / Forwarded name the client: "
+        "CIDR,CIDR,... (from any other peer those headers are ignored)",
+    )
 
-    @field_validator("allow_move")
+    @field_validator("allow_move", "trusted_proxy")
     @classmethod
-    def _cidrs(cls, value: str) -> str:
-        for part in value.split(","):
-            if part.strip():
-                ipaddress.ip_network(part.strip(), strict=False)
+    def _cidrs(cls, value: str | None) -> str | None:
+        _networks(value)
         return value
 
     @field_validator("stereo_offset_mm")
@@ -92,13 +96,22 @@ class ServerSettings(BaseSettings):
             [float(p) for p in parts]
         return value
 
-    def allowed_networks(self) -> list[ipaddress.IPv4Network | ipaddress.IPv6Network]:
+    def allowed_networks(self) -> list[Network]:
         """The parsed ``allow_move`` networks."""
-        return [
-            ipaddress.ip_network(p.strip(), strict=False)
-            for p in self.allow_move.split(",")
-            if p.strip()
-        ]
+        return _networks(self.allow_move)
+
+    def trusted_proxies(self) -> list[Network]:
+        """The parsed ``trusted_proxy`` networks (none by default)."""
+        return _networks(self.trusted_proxy)
+
+
+def _networks(value: str | None) -> list[Network]:
+    """``CIDR,CIDR,...`` parsed; a bad part raises ``ValueError`` naming it."""
+    return [
+        ipaddress.ip_network(part.strip(), strict=False)
+        for part in (value or "").split(",")
+        if part.strip()
+    ]
 
 
 class SettingsError(ValueError):

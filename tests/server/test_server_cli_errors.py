@@ -25,6 +25,7 @@ def exit_code(argv: list[str]) -> int:
         (["--laser", "stereo", "--calib", "missing.yaml"], "calibration file missing.yaml"),
         (["--width", "abc"], "argument --width: invalid int value: 'abc'"),
         (["--scan-method", "foo"], "argument --scan-method: invalid choice: 'foo'"),
+        (["--trusted-proxy", "10.0.0.1,nginx"], "bad setting trusted_proxy='10.0.0.1,nginx'"),
     ],
 )
 def test_bad_start_up_input_is_one_line_and_exit_2(
