@@ -36,6 +36,7 @@ from protocol.resources import (
     parse_path,
 )
 from server.access import MoveAccess
+from server.cache import frame_headers, snapshot_for
 from server.config import ServerSettings
 from server.robot import VIEWS, Robot, RobotStoppedError, Snapshot, UnavailableError, View
 from server.safety import MotionGate, MotionVerdict
@@ -127,7 +128,7 @@ async def morduc_resource(request: web.Request) -> web.StreamResponse:
         if resource.move is not None:
             snapshot, verdict = await move(request, state, resource.move)
         else:
-            snapshot = await robot.wait_snapshot()
+            snapshot = await snapshot_for(request, robot, 1.0 / state.settings.fps)
         return await reply(state, resource, snapshot, verdict)
     except UnavailableError as err:
         state.counters["503"] += 1
@@ -192,6 +193,8 @@ async def _build_reply(
             headers["X-Laser-Stale"] = "1"
     if snapshot.stereo_laser is not None and parts.laser_data:
         headers[STEREO_LASER_HEADER] = build_data_header(snapshot.stereo_laser)
+    if resource.move is None:
+        headers.update(frame_headers(snapshot))
     return body, headers
 
 
@@ -201,7 +204,7 @@ async def scan_json(request: web.Request) -> web.Response:
     source = request.query.get("source", "laser")
     if source not in ("laser", "stereo"):
         return text(400, f"unknown scan source {source!r}; use source=laser or source=stereo")
-    snapshot = await state.robot.wait_snapshot()
+    snapshot = await snapshot_for(request, state.robot, 1.0 / state.settings.fps)
     key = f"scan.json?source={source}"
     cached = snapshot.replies.get(key)
     if cached is None:
@@ -223,8 +226,11 @@ async def scan_json(request: web.Request) -> web.Response:
             scan = LaserScan.from_laser_data(snapshot.laser)
             measured -= (snapshot.laser_age_ms or 0.0) / 1000.0
         header = ScanHeader(wall_time_ns(measured))
-        cached = snapshot.replies[key] = (to_json(scan, header=header).encode("utf-8"), {})
-    return web.Response(body=cached[0], content_type="application/json", charset="utf-8")
+        body = to_json(scan, header=header).encode("utf-8")
+        cached = snapshot.replies[key] = (body, frame_headers(snapshot))
+    return web.Response(
+        body=cached[0], headers=cached[1], content_type="application/json", charset="utf-8"
+    )
 
 
 async def stream_mjpg(request: web.Request) -> web.StreamResponse:
