@@ -1,0 +1,208 @@
+"""The robot behind a real nginx running ``deploy/nginx.conf``: headers, access, cache, streams.
+
+nginx and the simulated robot run on loopback, on free ports. The clients speak from two
+loopback addresses: 127.0.0.1 (inside ``--allow-move``, and nginx's own address, the
+trusted proxy) and 127.0.0.2 (outside). Skips where nginx is not installed.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import http.client
+import importlib.util
+import json
+import resource
+import sys
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+import pytest
+
+from client.demo import SimulatedServer
+from protocol.headers import parse_data_header, parse_server_header
+
+REPO = Path(__file__).resolve().parents[2]
+
+
+def _load(path: Path) -> Any:
+    spec = importlib.util.spec_from_file_location(path.stem, path)
+    assert spec is not None and spec.loader is not None
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[path.stem] = module  # its dataclasses look their module up
+    spec.loader.exec_module(module)
+    return module
+
+
+nginx: Any = _load(REPO / "tests" / "nginx_proxy.py")
+
+pytestmark = pytest.mark.skipif(
+    nginx.nginx_binary() is None, reason="nginx not installed (Debian nginx-light)"
+)
+
+INSIDE, OUTSIDE, OTHER = "127.0.0.1", "127.0.0.2", "127.0.0.3"
+READ_ONLY = ["/datilaserandImg.jpg", "/stereo.jpg", "/laser.txt", "/scan.json?source=laser"]
+
+
+@pytest.fixture(scope="module")
+def robot() -> Iterator[SimulatedServer]:
+    args = ["--allow-move", f"{INSIDE}/32,{OTHER}/32", "--trusted-proxy", f"{INSIDE}/32",
+            "--move-rate", "2", "--width", "160", "--height", "120"]
+    with SimulatedServer(scene="empty", extra_args=args) as server:
+        yield server
+
+
+@pytest.fixture(scope="module")
+def proxy(robot: SimulatedServer) -> Iterator[Any]:
+    with nginx.in_front_of(robot.port) as running:
+        yield running
+
+
+class Reply:
+    def __init__(self, response: http.client.HTTPResponse) -> None:
+        self.status = response.status
+        self.headers = response.headers
+        self.body = response.read()
+
+
+def get(port: int, path: str, source: str = INSIDE, **headers: str) -> Reply:
+    connection = http.client.HTTPConnection("127.0.0.1", port, timeout=10,
+                                            source_address=(source, 0))
+    try:
+        connection.request("GET", path, headers=headers)
+        return Reply(connection.getresponse())
+    finally:
+        connection.close()
+
+
+def status(robot: SimulatedServer) -> dict[str, Any]:
+    data: dict[str, Any] = json.loads(get(robot.port, "/status.json").body)
+    return data
+
+
+def test_odometry_and_laser_pass_intact_and_bodies_match(
+    robot: SimulatedServer, proxy: Any
+) -> None:
+    for path in ("/datilaserandImg.jpg", "/laser.txt"):
+        for _ in range(100):  # until both replies come from the same frame
+            via = get(proxy.port, path)
+            direct = get(robot.port, path)
+            if via.headers["ETag"] == direct.headers["ETag"]:
+                break
+        assert via.headers["ETag"] == direct.headers["ETag"], "no common frame in 100 tries"
+        assert via.status == direct.status == 200
+        for name in ("Server", "Data", "Content-Type", "X-Morduc-Resource", "X-Laser-Age-Ms"):
+            assert via.headers[name] == direct.headers[name], name
+        assert via.body == direct.body
+        assert int(via.headers["Content-Length"]) == len(via.body)
+        parse_data_header(via.headers["Data"])
+        assert "X-Accel-Expires" not in via.headers  # nginx keeps its own header to itself
+        assert via.headers["X-Cache-Status"] in ("MISS", "EXPIRED", "STALE", "UPDATING", "HIT")
+    image = get(proxy.port, "/datilaserandImg.jpg")
+    odometry = parse_server_header(image.headers["Server"])
+    assert odometry.tick_count_ms > 0
+    assert cv2.imdecode(np.frombuffer(image.body, np.uint8), cv2.IMREAD_COLOR) is not None
+
+
+def test_moves_through_the_proxy_by_the_real_client(robot: SimulatedServer, proxy: Any) -> None:
+    refused = get(proxy.port, "/laser.lft.txt", source=OUTSIDE)
+    assert refused.status == 403
+    assert b"moves are not allowed from 127.0.0.2 (via proxy 127.0.0.1)" in refused.body
+    # what the outside client claims about itself goes nowhere: nginx appends its peer,
+    # and drops Forwarded
+    claimed = get(proxy.port, "/laser.lft.txt", source=OUTSIDE,
+                  **{"X-Forwarded-For": INSIDE, "Forwarded": f"for={INSIDE}"})
+    assert claimed.status == 403
+    first = get(proxy.port, "/stereo.lft.jpg")
+    second = get(proxy.port, "/stereo.lft.jpg")
+    assert first.status == second.status == 200
+    assert first.headers["X-Morduc-Motion"] == second.headers["X-Morduc-Motion"] == "ok"
+    turned = [parse_server_header(r.headers["Server"]).theta_deg for r in (first, second)]
+    assert turned[0] != turned[1]  # each move reached the robot: none came from the cache
+    assert "X-Cache-Status" not in first.headers
+
+
+def test_spoofed_forwarded_for_straight_to_the_server_changes_nothing(
+    robot: SimulatedServer,
+) -> None:
+    for headers in ({"X-Forwarded-For": INSIDE}, {"Forwarded": f"for={INSIDE}"}):
+        refused = get(robot.port, "/laser.lft.txt", source=OUTSIDE, **headers)
+        assert refused.status == 403
+        assert b"moves are not allowed from 127.0.0.2;" in refused.body
+
+
+def test_the_rate_limit_counts_each_real_client_apart(robot: SimulatedServer, proxy: Any) -> None:
+    statuses = [get(proxy.port, "/laser.rgh.txt").status for _ in range(6)]
+    assert 429 in statuses, statuses  # --move-rate 2: a burst of 6 meets the limit
+    limited = get(proxy.port, "/laser.rgh.txt")
+    assert limited.status == 429 and b"too many moves from 127.0.0.1" in limited.body
+    other = get(proxy.port, "/laser.rgh.txt", source=OTHER)
+    assert other.status == 200, other.body  # 127.0.0.3 has a bucket of its own
+
+
+def test_status_is_never_cached(robot: SimulatedServer, proxy: Any) -> None:
+    counts = [json.loads(get(proxy.port, "/status.json").body)["http"]["requests"]
+              for _ in range(3)]
+    assert counts[0] < counts[1] < counts[2]
+
+
+def stream_parts(response: http.client.HTTPResponse) -> Iterator[bytes]:
+    """Each JPEG of a multipart stream as soon as it has arrived whole (chunked or not)."""
+    buffer = b""
+    while True:
+        marker = buffer.find(b"Content-Length: ")
+        if marker >= 0 and b"\r\n\r\n" in buffer[marker:]:
+            length_text, rest = buffer[marker + 16:].split(b"\r\n\r\n", 1)
+            length = int(length_text.split(b"\r\n", 1)[0])
+            if len(rest) >= length:
+                yield rest[:length]
+                buffer = rest[length:]
+                continue
+        chunk = response.read1(65536)
+        assert chunk, "the stream ended"
+        buffer += chunk
+
+
+def test_stream_flows_through_the_proxy_frame_by_frame(proxy: Any) -> None:
+    connection = http.client.HTTPConnection("127.0.0.1", proxy.port, timeout=10)
+    try:
+        connection.request("GET", "/stream.mjpg?view=laser")
+        response = connection.getresponse()
+        assert response.status == 200
+        assert response.headers["Content-Type"].startswith("multipart/x-mixed-replace")
+        parts = stream_parts(response)
+        # a stream never ends: every frame that arrives was passed on while it flows
+        jpegs = [next(parts) for _ in range(8)]
+    finally:
+        connection.close()
+    for jpeg in jpegs:
+        assert cv2.imdecode(np.frombuffer(jpeg, np.uint8), cv2.IMREAD_COLOR) is not None
+
+
+@pytest.mark.slow
+def test_a_thousand_viewers_cost_the_robot_one_request_per_resource_per_frame(
+    robot: SimulatedServer, proxy: Any
+) -> None:
+    soft, hard = resource.getrlimit(resource.RLIMIT_NOFILE)
+    if soft < 4096 <= hard or soft < hard < 4096:
+        resource.setrlimit(resource.RLIMIT_NOFILE, (hard, hard))
+    before = status(robot)
+    if nginx.wrk_binary() is not None:
+        result = nginx.run_wrk(proxy.url, READ_ONLY, connections=1000, seconds=20)
+        requests, errors, detail = result.requests, result.errors, result.output
+    else:  # an async client instead, from the benchmarks
+        load = _load(REPO / "bench" / "_load.py")
+        urls = [proxy.url + path for path in READ_ONLY]
+        ran = asyncio.run(load.load(urls, 1000, 20.0))
+        requests, errors, detail = ran.requests, ran.errors, f"{ran.requests} requests"
+    after = status(robot)
+    frames = after["robot"]["counters"]["frames"] - before["robot"]["counters"]["frames"]
+    answered = after["http"]["requests"] - before["http"]["requests"] - 1  # less this status
+    per_frame = answered / (len(READ_ONLY) * frames)
+    print(f"{requests} requests through nginx, the robot answered {answered} in {frames} "
+          f"frames: {per_frame:.2f} per resource per frame")
+    assert errors == 0, detail
+    assert requests > 10 * answered, detail  # the cache answered nearly all
+    assert per_frame <= 2.0
