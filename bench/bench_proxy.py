@@ -2,7 +2,8 @@
 
 The robot server (simulated, 640x480 per eye at 30 Hz) and nginx run as subprocesses on
 loopback; wrk drives 32 and then 1,000 keep-alive clients over the four read-only
-resources, first straight at the robot (the baseline), then through nginx. For each run:
+resources, first straight at the robot (the baseline; beyond its --max-connections, 512,
+it answers 503), then through nginx. For each run:
 requests/s, p50/p99 latency, errors, and how many requests the robot itself answered per
 second and per resource per frame. wrk is checked not to be the bottleneck: its own CPU
 use, and its rate against nginx serving a static copy of the same replies.
@@ -14,11 +15,13 @@ import argparse
 import importlib.util
 import json
 import sys
+import time
+import urllib.error
 import urllib.request
 from pathlib import Path
 from typing import Any
 
-from _load import free_port, start, stop
+from server.process import SimulatedServer
 
 REPO = Path(__file__).resolve().parent.parent
 READ_ONLY = ["/datilaserandImg.jpg", "/stereo.jpg", "/laser.txt", "/scan.json"]
@@ -52,9 +55,17 @@ nginx: Any = _load_module(REPO / "tests" / "nginx_proxy.py")
 
 
 def status(port: int) -> dict[str, Any]:
-    with urllib.request.urlopen(f"http://127.0.0.1:{port}/status.json") as response:
-        data: dict[str, Any] = json.loads(response.read())
-        return data
+    """The robot's /status.json, asked again while it is still over --max-connections."""
+    for _ in range(50):
+        try:
+            with urllib.request.urlopen(f"http://127.0.0.1:{port}/status.json") as response:
+                data: dict[str, Any] = json.loads(response.read())
+                return data
+        except urllib.error.HTTPError as err:
+            if err.code != 503:
+                raise
+            time.sleep(0.1)
+    raise SystemExit("bench_proxy: the robot answered /status.json with 503 for 5 s")
 
 
 def measured(base_url: str, robot_port: int, clients: int, seconds: float) -> dict[str, Any]:
@@ -77,10 +88,8 @@ def main() -> None:
     args = parser.parse_args()
     if nginx.nginx_binary() is None or nginx.wrk_binary() is None:
         sys.exit("bench_proxy: needs nginx and wrk (Debian nginx-light, wrk)")
-    port = free_port()
-    server = start(["-m", "server.cli", "--port", str(port), "--trusted-proxy", "127.0.0.1/32"],
-                   port)
-    try:
+    with SimulatedServer(extra_args=["--trusted-proxy", "127.0.0.1/32"]) as server:
+        port = server.port
         with nginx.in_front_of(port) as proxy:
             static_root = proxy.prefix / "static"
             static_root.mkdir()
@@ -89,9 +98,6 @@ def main() -> None:
                     (static_root / path.lstrip("/")).write_bytes(response.read())
             with nginx.NginxProxy(lambda p: STATIC.format(port=p, root=static_root)) as ceiling:
                 report(args.seconds, port, proxy, ceiling)
-    finally:
-        stop(server)
-
 
 def report(seconds: float, port: int, proxy: Any, ceiling: Any) -> None:
     print(f"{'clients':>7} {'path':>8} {'req/s':>8} {'p50 ms':>8} {'p99 ms':>8} {'errors':>6} "

@@ -21,6 +21,8 @@ from pathlib import Path
 from types import TracebackType
 from typing import Self
 
+from server.process import free_port
+
 REPO = Path(__file__).resolve().parent.parent
 TEMPLATE = REPO / "deploy" / "nginx.conf"
 LISTEN = "listen 127.0.0.1:8000"
@@ -33,13 +35,6 @@ def nginx_binary() -> str | None:
     if found is None and os.access("/usr/sbin/nginx", os.X_OK):
         found = "/usr/sbin/nginx"
     return found
-
-
-def free_port() -> int:
-    with socket.socket() as sock:
-        sock.bind(("127.0.0.1", 0))
-        port: int = sock.getsockname()[1]
-        return port
 
 
 def render(robot_port: int, port: int, template: Path = TEMPLATE) -> str:

@@ -21,8 +21,8 @@ import cv2
 import numpy as np
 import pytest
 
-from client.demo import SimulatedServer
 from protocol.headers import parse_data_header, parse_server_header
+from server.process import SimulatedServer
 
 REPO = Path(__file__).resolve().parents[2]
 
