@@ -1,8 +1,8 @@
-"""The client's subcommands on the command line: ``run``, ``replay`` and ``record``.
+"""The client's subcommands on the command line: ``run``, ``replay``, ``record``, ``teleguide``.
 
 Each command lives in its own module (:mod:`client.run`, :mod:`client.replay`,
-:mod:`client.record`); this one only declares their flags and turns a
-:class:`~client.config.UsageError` into one line and exit code 2.
+:mod:`client.record`, :mod:`client.teleguide.command`); this one only declares their flags
+and turns a :class:`~client.config.UsageError` into one line and exit code 2.
 """
 
 from __future__ import annotations
@@ -14,23 +14,28 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
-from client.config import EXIT_USAGE, ClientConfig, UsageError, load_config
+from client.config import EXIT_USAGE, ClientConfig, ConfigT, UsageError, load_config
 from client.decode import resource_arg
 from client.fusion import FusionOptions
 from client.record import run_record
 from client.replay import run_replay
 from client.run import IMAGE_SERVICES, run_live
+from client.teleguide import command as teleguide_command
+from client.teleguide.options import TELEGUIDE_TABLE, TeleguideConfig
 from protocol.resources import Service
 
-Command = Callable[[ClientConfig, argparse.Namespace], int]
 
-
-def _command(name: str, func: Command) -> Callable[[argparse.Namespace], int]:
+def _command(
+    name: str,
+    func: Callable[[ConfigT, argparse.Namespace], int],
+    model: type[ConfigT] = ClientConfig,  # type: ignore[assignment]
+    table: str | None = None,
+) -> Callable[[argparse.Namespace], int]:
     """Wrap a subcommand: merge its options, turn bad input into one line and exit code 2."""
 
     def handler(args: argparse.Namespace) -> int:
         try:
-            config = load_config(args)
+            config = load_config(args, model, table)
             return func(config, args)
         except UsageError as err:
             print(f"morduc-client {name}: {err}", file=sys.stderr)
@@ -162,3 +167,22 @@ def add_parsers(subparsers: argparse._SubParsersAction[argparse.ArgumentParser])
     )
     _add_common(record)
     record.set_defaults(func=_command("record", lambda config, args: run_record(config)))
+
+    teleguide = subparsers.add_parser(
+        "teleguide",
+        help="drive the robot from a browser while watching the augmented view",
+        description="Serve the teleguide console on http://127.0.0.1:8090/: the live augmented "
+        "view, keys and buttons that move the robot (arrows/WASD, 1/2/3 modes, E eye, Space "
+        "stops), telemetry, a laser map and the options form. Ctrl-C stops.",
+    )
+    teleguide_command.add_flags(teleguide)
+    _add_common(teleguide)
+    _add_fusion(teleguide)
+    teleguide.set_defaults(
+        func=_command(
+            "teleguide",
+            lambda config, args: teleguide_command.run_teleguide(config),
+            TeleguideConfig,
+            TELEGUIDE_TABLE,
+        )
+    )

@@ -10,7 +10,7 @@ from __future__ import annotations
 import argparse
 import tomllib
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeVar
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
@@ -97,24 +97,10 @@ class ClientConfig(BaseModel):
             raise UsageError(str(err)) from err
 
 
-_RUN_KEYS = (
-    "url",
-    "service",
-    "moves",
-    "moves_file",
-    "resources",
-    "frames",
-    "duration",
-    "rate",
-    "out",
-    "jpeg_quality",
-    "mjpeg_port",
-    "mjpeg_host",
-    "max_errors",
-    "retries",
-    "backoff",
-    "timeout",
-)
+COMMAND_TABLES = ("teleguide",)
+"""``--config`` tables of one command's own keys: that command reads them, the others skip them."""
+
+ConfigT = TypeVar("ConfigT", bound=ClientConfig)
 
 
 def validation_message(err: ValidationError) -> str:
@@ -126,8 +112,15 @@ def validation_message(err: ValidationError) -> str:
     return "; ".join(problems)
 
 
-def load_config(args: argparse.Namespace) -> ClientConfig:
-    """Merge the defaults, ``--config FILE.toml`` and the flags (flags win)."""
+def load_config(
+    args: argparse.Namespace,
+    model: type[ConfigT] = ClientConfig,  # type: ignore[assignment]
+    table: str | None = None,
+) -> ConfigT:
+    """Merge the defaults, ``--config FILE.toml`` and the flags (flags win) into ``model``.
+
+    ``table`` names the command's own table of ``COMMAND_TABLES``, read as top-level keys.
+    """
     data: dict[str, Any] = {}
     if args.config is not None:
         try:
@@ -137,7 +130,10 @@ def load_config(args: argparse.Namespace) -> ClientConfig:
         except (tomllib.TOMLDecodeError, UnicodeDecodeError) as err:
             raise UsageError(f"config {args.config} is not TOML: {err}") from err
     fusion = dict(data.pop("fusion", None) or {})
-    for name in _RUN_KEYS:
+    tables = {name: data.pop(name, None) for name in COMMAND_TABLES}
+    if table is not None and isinstance(tables[table], dict):
+        data.update(tables[table])
+    for name in model.model_fields:
         value = getattr(args, name, None)
         if value is not None:
             data[name] = value
@@ -146,7 +142,7 @@ def load_config(args: argparse.Namespace) -> ClientConfig:
         if value is not None:
             fusion[name] = value
     try:
-        return ClientConfig(**data, fusion=fusion)
+        return model(**data, fusion=fusion)
     except ValidationError as err:
         where = f"config {args.config}: " if args.config is not None else ""
         raise UsageError(where + validation_message(err)) from err
