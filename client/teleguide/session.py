@@ -398,7 +398,8 @@ class RobotSession:
             if reused and self.latest is not None:
                 jpeg = self.latest.jpeg  # a refused move answers with the frame already fused
                 telemetry = dict(self.latest.telemetry)
-                record = dict(self.latest.record)
+                record = {**self.latest.record, "resource": fetched.resource.name}
+                telemetry["resource"] = fetched.resource.name
             else:
                 frame = await asyncio.to_thread(
                     process_reply, reply, fetched.resource, config.fusion,
@@ -408,6 +409,9 @@ class RobotSession:
                 telemetry = frame_telemetry(reply, frame, config.fusion)
         except ProtocolError as err:
             self._malformed(err)
+            return
+        if pending.move is None and self.config.fusion is not config.fusion:
+            self.state.counters["dropped"] += 1  # fused with the options just replaced
             return
         odometry = reply.odometry
         if odometry is not None:

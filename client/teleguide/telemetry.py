@@ -71,6 +71,8 @@ def frame_telemetry(
         "laser_stale": reply.header(LASER_STALE_HEADER) is not None,
         "obstacles": record["obstacles"],
         "fov_bearings": list(field_of_view(options)),
+        "mode": options.mode.value,
+        "eye": options.eye.value,
         "size": record["size"],
         "timings": record["timings"],
     }

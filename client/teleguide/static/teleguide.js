@@ -233,6 +233,8 @@ function showStatus(status) {
 
 function showTelemetry(telemetry) {
   page.telemetry = telemetry;
+  $('frame').dataset.mode = telemetry.mode; // the mode and eye this frame was fused with
+  $('frame').dataset.eye = telemetry.eye;
   const odometry = telemetry.odometry;
   if (odometry) {
     const x = odometry.x_mm === null ? '?' : odometry.x_mm.toFixed(0);

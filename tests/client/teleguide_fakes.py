@@ -1,0 +1,152 @@
+"""Test helpers for the teleguide console: a scriptable fake robot and a console on it."""
+
+from __future__ import annotations
+
+import asyncio
+import importlib.util
+import re
+import sys
+from collections.abc import AsyncIterator
+from contextlib import asynccontextmanager
+from dataclasses import dataclass, field
+from pathlib import Path
+from types import ModuleType
+from typing import Any
+
+from aiohttp import web
+from aiohttp.test_utils import TestClient, TestServer
+
+from client.output import FrameWriter
+from client.teleguide.options import TeleguideConfig
+from client.teleguide.server import make_app
+from client.teleguide.session import RobotSession
+from protocol.headers import Odometry
+from protocol.reply import morduc_headers
+from protocol.resources import parse_resource
+
+
+def load_sibling(name: str) -> ModuleType:
+    """A helper module next to this one (the tests folder is not a package)."""
+    spec = importlib.util.spec_from_file_location(name, Path(__file__).with_name(f"{name}.py"))
+    assert spec is not None and spec.loader is not None
+    module = importlib.util.module_from_spec(spec)
+    sys.modules.setdefault(name, module)
+    spec.loader.exec_module(module)
+    return module
+
+
+client_fakes = load_sibling("client_fakes")
+laser, stereo_jpeg = client_fakes.laser, client_fakes.stereo_jpeg
+
+TOKEN_META = re.compile(r'name="teleguide-token" content="([^"]+)"')
+
+
+@dataclass
+class FakeRobot:
+    """A Morduc server in the test's event loop: frames at ``fps``, moves step x by 100 mm.
+
+    ``answers`` scripts the next move replies: ``(status, headers)``; ``motion`` is the
+    ``X-Morduc-Motion`` of made moves.
+    """
+
+    fps: float = 30.0
+    move_rate: float = 10.0
+    motion: str = "ok"
+    answers: list[tuple[int, dict[str, str]]] = field(default_factory=list)
+    requests: list[tuple[str, Any]] = field(default_factory=list)
+    x_mm: float = 0.0
+    started: float = field(default_factory=lambda: asyncio.get_running_loop().time())
+
+    def app(self) -> web.Application:
+        app = web.Application()
+        app.router.add_get("/status.json", self.status)
+        app.router.add_get("/{name}", self.resource)
+        return app
+
+    @property
+    def moves(self) -> list[str]:
+        """The paths of the move requests received."""
+        return [path for path, _ in self.requests if path.count(".") == 2]
+
+    def tick(self) -> int:
+        elapsed = asyncio.get_running_loop().time() - self.started
+        return 1000 + int(elapsed * self.fps) * round(1000 / self.fps)
+
+    async def status(self, request: web.Request) -> web.Response:
+        return web.json_response(
+            {"robot": {"frame_rate_hz": self.fps}, "settings": {"move_rate": self.move_rate}}
+        )
+
+    async def resource(self, request: web.Request) -> web.Response:
+        self.requests.append((request.path, request.headers.copy()))
+        resource = parse_resource(request.path)
+        extra: dict[str, str] = {}
+        if resource.move is not None:
+            if self.answers:
+                status, headers = self.answers.pop(0)
+                if status != 200:
+                    return web.Response(status=status, text="scripted refusal\n", headers=headers)
+                extra.update(headers)
+            extra.setdefault("X-Morduc-Motion", self.motion)
+            if extra["X-Morduc-Motion"] == "ok":
+                self.x_mm += 100.0
+            await asyncio.sleep(0.01)
+        tick = self.tick()
+        odometry = Odometry(tick, self.x_mm, 0.0, 0.0, 0b11, 280)
+        headers = dict(morduc_headers(resource, odometry, laser(1)))
+        headers.update(extra)
+        headers["X-Laser-Age-Ms"] = "12"
+        return web.Response(body=stereo_jpeg(1), headers=headers)
+
+
+@dataclass
+class Console:
+    """A console app on a session linked to a fake robot, and a test client of the console."""
+
+    robot: FakeRobot
+    session: RobotSession
+    client: TestClient[Any, web.Application]
+    token: str
+    origin: str
+
+    def page_headers(self, **extra: str) -> dict[str, str]:
+        """The headers the console's own page sends with a POST."""
+        return {"Origin": self.origin, "X-Teleguide-Token": self.token, **extra}
+
+    async def press(self, control: str, **headers: str) -> Any:
+        return await self.client.post(
+            "/api/control",
+            json={"control": control, "cause": f"key {control}"},
+            headers=headers or self.page_headers(),
+        )
+
+    async def first_frame(self, timeout: float = 10.0) -> None:
+        async with asyncio.timeout(timeout):
+            while self.session.latest is None:
+                await asyncio.sleep(0.01)
+
+
+@asynccontextmanager
+async def console_on(
+    robot: FakeRobot, writer: FrameWriter | None = None, **config: Any
+) -> AsyncIterator[Console]:
+    """A console linked to ``robot``, with a page token already issued."""
+    robot_server = TestServer(robot.app(), host="127.0.0.1")
+    await robot_server.start_server()
+    try:
+        settings = TeleguideConfig(url=str(robot_server.make_url("")).rstrip("/"), **config)
+        session = RobotSession(settings, writer, notice=lambda text: None)
+        await session.start()
+        client = TestClient(TestServer(make_app(session), host="127.0.0.1"))
+        await client.start_server()
+        try:
+            page = await client.get("/")
+            match = TOKEN_META.search(await page.text())
+            assert match is not None
+            origin = f"http://127.0.0.1:{client.port}"
+            yield Console(robot, session, client, match[1], origin)
+        finally:
+            await client.close()
+            await session.stop()
+    finally:
+        await robot_server.close()

@@ -1,0 +1,265 @@
+"""The teleguide console's endpoints against a fake robot: moves, security, options, frames."""
+
+from __future__ import annotations
+
+import asyncio
+import importlib.util
+import json
+import sys
+from pathlib import Path
+from types import ModuleType
+from typing import Any
+
+import pytest
+from aiohttp import WSMsgType
+
+from client.fetch import USER_AGENT
+from client.output import INDEX_NAME, FrameWriter
+from client.teleguide.options import TeleguideConfig
+from client.teleguide.session import RobotSession
+from protocol.resources import Move
+
+
+def _load(name: str) -> ModuleType:
+    spec = importlib.util.spec_from_file_location(name, Path(__file__).with_name(f"{name}.py"))
+    assert spec is not None and spec.loader is not None
+    module = importlib.util.module_from_spec(spec)
+    sys.modules.setdefault(name, module)
+    spec.loader.exec_module(module)
+    return module
+
+
+fakes: Any = _load("teleguide_fakes")
+FakeRobot = fakes.FakeRobot
+console_on = fakes.console_on
+
+
+async def test_a_move_is_forwarded_with_the_thesis_request_and_the_token() -> None:
+    robot = FakeRobot()
+    async with console_on(robot, token="s3cret") as console:
+        response = await console.press("fow")
+        assert response.status == 200
+        body = await response.json()
+        assert body["motion"] == "ok"
+        assert robot.moves == ["/datilaserandimg.fow.jpg"]
+        headers = next(h for path, h in robot.requests if path == "/datilaserandimg.fow.jpg")
+        assert headers["X-Morduc-Token"] == "s3cret"
+        assert headers["User-agent"] == USER_AGENT
+        status = console.session.status()
+        assert status["last_move"] == {"move": "fow", "cause": "key fow", "motion": "ok"}
+
+
+async def test_a_refused_move_shows_a_banner_until_the_next_move() -> None:
+    robot = FakeRobot(motion="refused obstacle 280")
+    async with console_on(robot) as console:
+        assert (await console.press("fow")).status == 200
+        status = console.session.status()
+        assert status["banner"] == "refused: obstacle 280 mm ahead"
+        assert status["counters"]["refused"] == 1
+        robot.motion = "ok"
+        assert (await console.press("bak")).status == 200
+        assert console.session.status()["banner"] is None
+
+
+@pytest.mark.parametrize(
+    ("headers", "reason"),
+    [
+        ({"Origin": "http://evil.example"}, "Origin http://evil.example"),
+        ({}, "Origin missing"),
+        ({"Sec-Fetch-Site": "cross-site"}, "Sec-Fetch-Site cross-site"),
+        ({"X-Teleguide-Token": "guessed"}, "token"),
+    ],
+)
+async def test_a_move_from_anywhere_but_the_page_is_refused(
+    headers: dict[str, str], reason: str
+) -> None:
+    robot = FakeRobot()
+    async with console_on(robot) as console:
+        sent = console.page_headers()
+        sent.update(headers)
+        if not headers:
+            del sent["Origin"]
+        response = await console.press("fow", **sent)
+        assert response.status == 403
+        assert reason in await response.text()
+        assert robot.moves == []
+
+
+async def test_a_rebound_host_name_is_refused() -> None:
+    robot = FakeRobot()
+    async with console_on(robot) as console:
+        host = f"evil.example:{console.client.port}"
+        response = await console.press(
+            "fow", **console.page_headers(Host=host, Origin=f"http://{host}")
+        )
+        assert response.status == 403
+        assert "Host" in await response.text()
+        assert robot.moves == []
+
+
+async def test_429_retry_after_is_honoured_and_passed_to_the_page() -> None:
+    robot = FakeRobot()
+    robot.answers.append((429, {"Retry-After": "2"}))
+    async with console_on(robot) as console:
+        first = await console.press("fow")
+        assert first.status == 429
+        assert first.headers["Retry-After"] == "2"
+        assert (await first.json())["retry_after_s"] == pytest.approx(2.0)
+        again = await console.press("fow")  # within the robot's wait: not sent at all
+        assert again.status == 429
+        assert robot.moves == ["/datilaserandimg.fow.jpg"]
+
+
+async def test_moves_are_spaced_within_the_robot_s_move_rate() -> None:
+    robot = FakeRobot(move_rate=20.0)
+    async with console_on(robot, repeat_hz=50.0) as console:
+        await console.first_frame()
+        assert console.session.repeat_hz < 20.0
+        loop = asyncio.get_running_loop()
+        started = loop.time()
+        results = await asyncio.gather(*(console.press("fow") for _ in range(4)))
+        assert [r.status for r in results] == [200] * 4
+        assert loop.time() - started >= 3 / 20.0
+        assert robot.x_mm == 400.0
+
+
+async def test_a_bad_option_is_refused_next_to_its_field_and_nothing_changes() -> None:
+    robot = FakeRobot()
+    async with console_on(robot) as console:
+        before = console.session.config
+        response = await console.client.post(
+            "/api/options",
+            json={"changes": {"fusion.alpha": "2", "fusion.mode": "lines", "timeout": "soon"}},
+            headers=console.page_headers(),
+        )
+        assert response.status == 422
+        errors = (await response.json())["errors"]
+        assert set(errors) == {"fusion.alpha", "timeout"}
+        assert "less than or equal to 1" in errors["fusion.alpha"]
+        assert console.session.config == before
+
+
+async def test_a_good_option_applies_to_the_next_frame() -> None:
+    robot = FakeRobot()
+    async with console_on(robot) as console:
+        await console.first_frame()
+        response = await console.client.post(
+            "/api/options",
+            json={"changes": {"fusion.mode": "lines", "fusion.max_line_dist_mm": "3000"}},
+            headers=console.page_headers(),
+        )
+        assert response.status == 200
+        fields = {f["name"]: f for f in (await response.json())["options"]}
+        assert fields["fusion.mode"]["value"] == "lines"
+        seen = console.session.latest.seq
+        async with asyncio.timeout(10):
+            while console.session.latest.seq == seen:
+                await asyncio.sleep(0.01)
+        assert console.session.latest.telemetry["mode"] == "lines"
+
+
+async def test_modes_and_the_eye_change_by_control() -> None:
+    async with console_on(FakeRobot()) as console:
+        assert (await console.press("mode2")).status == 200
+        assert console.session.config.fusion.mode.value == "lines"
+        eyes = []
+        for _ in range(3):
+            response = await console.press("eye")
+            eyes.append((await response.json())["status"]["eye"])
+        assert eyes == ["right", "both", "left"]
+        unknown = await console.press("jump")
+        assert unknown.status == 400
+        assert "unknown control 'jump'" in await unknown.text()
+
+
+async def test_state_needs_the_page_token_and_never_shows_the_robot_token() -> None:
+    async with console_on(FakeRobot(), token="s3cret") as console:
+        assert (await console.client.get("/api/state")).status == 403
+        response = await console.client.get(
+            "/api/state", headers={"X-Teleguide-Token": console.token}
+        )
+        assert response.status == 200
+        text = await response.text()
+        assert "s3cret" not in text
+        state = json.loads(text)
+        assert {c["name"] for c in state["controls"]} >= {"fow", "bak", "lft", "rgh", "stop"}
+        names = {f["name"] for f in state["options"]}
+        assert {"url", "token", "repeat_hz", "fusion.mode", "fusion.canny_aperture"} <= names
+
+
+async def test_the_websocket_pushes_each_frame_then_its_jpeg() -> None:
+    async with console_on(FakeRobot()) as console:
+        refused = await console.client.get(f"/ws?token={console.token}")
+        assert refused.status == 403  # no Origin: not the page
+        ws = await console.client.ws_connect(
+            f"/ws?token={console.token}", headers={"Origin": console.origin}
+        )
+        try:
+            async with asyncio.timeout(10):
+                while True:
+                    message = await ws.receive()
+                    assert message.type is WSMsgType.TEXT
+                    data = json.loads(message.data)
+                    if data["type"] == "frame":
+                        break
+                jpeg = await ws.receive()
+            assert jpeg.type is WSMsgType.BINARY
+            assert jpeg.data[:2] == b"\xff\xd8"
+            telemetry = data["telemetry"]
+            assert telemetry["odometry"]["collisions"] == 0b11
+            assert len(telemetry["laser"]) == 181
+            assert telemetry["laser_age_ms"] == 12.0
+            assert telemetry["fov_bearings"] == [130, 50]
+            assert data["status"]["reachable"] is True
+        finally:
+            await ws.close()
+
+
+async def test_one_fusion_per_camera_frame(tmp_path: Path) -> None:
+    robot = FakeRobot(fps=10.0)
+    with FrameWriter(tmp_path) as writer:
+        async with console_on(robot, writer=writer) as console:
+            await asyncio.sleep(1.2)
+            counters = console.session.status()["counters"]
+    records = [json.loads(line) for line in (tmp_path / INDEX_NAME).read_text().splitlines()]
+    ticks = [r["odometry"]["tick_count_ms"] for r in records]
+    assert len(ticks) >= 4
+    assert ticks == sorted(set(ticks))  # each camera frame fused once, in order
+    assert counters["fused"] == len(records)
+    assert len(robot.requests) <= 3 * len(records) + 2  # paced, not hammering the robot
+
+
+async def test_recording_names_the_key_that_caused_each_move(tmp_path: Path) -> None:
+    with FrameWriter(tmp_path) as writer:
+        async with console_on(FakeRobot(), writer=writer) as console:
+            await console.first_frame()
+            assert (await console.press("fow")).status == 200
+            async with asyncio.timeout(10):
+                while console.session.latest.telemetry.get("move") != "fow":
+                    await asyncio.sleep(0.01)
+    records = [json.loads(line) for line in (tmp_path / INDEX_NAME).read_text().splitlines()]
+    moved = [r for r in records if r["move"] == "fow"]
+    assert len(moved) == 1
+    assert moved[0]["cause"] == "key fow"
+    assert moved[0]["resource"] == "datilaserandimg.fow.jpg"
+    assert (tmp_path / moved[0]["file"]).exists()
+    assert all(r["cause"] is None for r in records if r["move"] is None)
+
+
+async def test_an_unreachable_robot_is_reported_once_and_retried(free_port: int) -> None:
+    notices: list[str] = []
+    config = TeleguideConfig(url=f"http://127.0.0.1:{free_port}", backoff=0.05, timeout=1.0)
+    session = RobotSession(config, notice=notices.append)
+    await session.start()
+    try:
+        async with asyncio.timeout(10):
+            while session.state.reachable is not False:
+                await asyncio.sleep(0.01)
+        await asyncio.sleep(0.3)  # more failed tries, still one notice
+        status = session.status()
+        assert status["problem"].startswith("robot unreachable")
+        assert len(notices) == 1
+        result = await session.move(Move.FORWARD, "key ArrowUp")
+        assert result.status == 502
+    finally:
+        await session.stop()
