@@ -60,6 +60,8 @@ class Console:
     sockets: set[web.WebSocketResponse] = field(default_factory=set)
     page: str = ""
     static: dict[str, bytes] = field(default_factory=dict)
+    refused: int = 0
+    """Requests refused as not coming from the console's own page."""
 
     def issue_token(self) -> str:
         """A fresh token for one page load (the oldest ones expire)."""
@@ -98,6 +100,14 @@ def _host_name(host_header: str) -> str:
 
 def refusal(request: web.Request, *, token: bool = True, origin: bool = True) -> str | None:
     """Why ``request`` did not come from the console's own page, or ``None`` if it did."""
+    problem = _refusal(request, token=token, origin=origin)
+    if problem is not None:
+        request.app[CONSOLE].refused += 1
+        logger.info("refused %s %s: %s", request.method, request.path, problem)
+    return problem
+
+
+def _refusal(request: web.Request, *, token: bool, origin: bool) -> str | None:
     console = request.app[CONSOLE]
     host = request.headers.get("Host", "")
     if not console.host_allowed(host):
@@ -189,6 +199,7 @@ def _state(console: Console) -> dict[str, Any]:
         "controls": [control.to_dict() for control in CONTROLS],
         "options": form_fields(session.config),
         "status": session.status(),
+        "refused_requests": console.refused,
     }
 
 
