@@ -168,6 +168,9 @@ class RobotSession:
         self._next_move_at = 0.0
         self._moves_blocked_until = 0.0
         self._last_tick: int | None = None
+        """TickCount of the frame fused last."""
+        self._newest_tick: int | None = None
+        """TickCount of the newest frame handed to the fusion worker."""
         self._tasks: list[asyncio.Task[None]] = []
         self._closing = False
 
@@ -247,7 +250,7 @@ class RobotSession:
         link = ("url", "token", "timeout")
         if any(getattr(old, name) != getattr(config, name) for name in link) and self._tasks:
             stale, self._fetcher = self._fetcher, await RobotFetcher(config).__aenter__()
-            self._last_tick = None
+            self._last_tick = self._newest_tick = None
             if stale is not None:  # after its requests in flight are answered
                 self._tasks.append(asyncio.create_task(self._close_later(stale, old.timeout)))
         await self._changed()
@@ -304,6 +307,9 @@ class RobotSession:
         state.motion = motion
         state.banner = motion_banner(motion)
         state.last_move = {"move": move.value, "cause": cause, "motion": motion}
+        tick = self._tick(fetched)
+        if tick is not None and (self._newest_tick is None or _newer(tick, self._newest_tick)):
+            self._newest_tick = tick
         self._moves.append(_Pending(fetched, cause, move))
         self._work.set()
         await self._changed()
@@ -342,25 +348,31 @@ class RobotSession:
                 continue
             if self.state.problem is not None:
                 await self._robot_says(None)
-            if self._repeat(fetched):
+            if self._repeat(fetched, self._newest_tick):
                 self.state.counters["repeats"] += 1
                 await asyncio.sleep(interval / 4)
                 continue
+            self._newest_tick = self._tick(fetched)
             if self._still is not None:
-                self.state.counters["dropped"] += 1
+                self.state.counters["dropped"] += 1  # the fusion is behind the camera
             self._still = _Pending(fetched, None, None)
             self._work.set()
             await asyncio.sleep(max(0.0, started + interval * 0.75 - time.monotonic()))
 
-    def _repeat(self, fetched: Fetched) -> bool:
-        """Whether ``fetched`` is a frame already taken (same TickCount) or an older one."""
+    @staticmethod
+    def _tick(fetched: Fetched) -> int | None:
         try:
             odometry = fetched.reply.odometry
         except ProtocolError:
+            return None
+        return odometry.tick_count_ms if odometry is not None else None
+
+    def _repeat(self, fetched: Fetched, than: int | None) -> bool:
+        """Whether ``fetched`` is the frame of TickCount ``than`` (or an older one)."""
+        tick = self._tick(fetched)
+        if tick is None or than is None:
             return False
-        if odometry is None or self._last_tick is None:
-            return False
-        return not _newer(odometry.tick_count_ms, self._last_tick)
+        return not _newer(tick, than)
 
     async def _read_rates(self, fetcher: RobotFetcher) -> None:
         status = await fetcher.status()
@@ -384,7 +396,7 @@ class RobotSession:
         if self._moves:
             return self._moves.pop(0)
         pending, self._still = self._still, None
-        if pending is not None and self._repeat(pending.fetched):
+        if pending is not None and self._repeat(pending.fetched, self._last_tick):
             self.state.counters["dropped"] += 1  # a move's newer frame was fused meanwhile
             return None
         return pending
@@ -393,7 +405,11 @@ class RobotSession:
         config = self.config
         fetched = pending.fetched
         reply = fetched.reply
-        reused = self.latest is not None and pending.move is not None and self._repeat(fetched)
+        reused = (
+            self.latest is not None
+            and pending.move is not None
+            and self._repeat(fetched, self._last_tick)
+        )
         try:
             if reused and self.latest is not None:
                 jpeg = self.latest.jpeg  # a refused move answers with the frame already fused
@@ -412,6 +428,7 @@ class RobotSession:
             return
         if pending.move is None and self.config.fusion is not config.fusion:
             self.state.counters["dropped"] += 1  # fused with the options just replaced
+            self._newest_tick = self._last_tick  # so that this camera frame is taken again
             return
         odometry = reply.odometry
         if odometry is not None:
