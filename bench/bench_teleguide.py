@@ -21,7 +21,7 @@ from _load import free_port, start, stop
 
 from client.teleguide.options import TeleguideConfig
 from client.teleguide.server import make_app, serve
-from client.teleguide.session import RobotSession
+from client.teleguide.session import FUSION_WORKERS, RobotSession
 
 
 def server_frames(port: int) -> int:
@@ -90,7 +90,8 @@ def main() -> None:
     print(f"baseline: the server's own frame rate {camera:.1f} frames/s in the same window")
     print(f"ratio fused/server {fused / camera:.2f}; target >= 25 fused frames/s")
     print(f"one frame's decode + fusion + encode: median {work_ms:.1f} ms "
-          f"(a ceiling of {1000 / work_ms:.0f} frames/s on one core)")
+          f"({FUSION_WORKERS} workers: a ceiling of {FUSION_WORKERS * 1000 / work_ms:.0f} "
+          "frames/s with a core each)")
 
 
 if __name__ == "__main__":

@@ -37,6 +37,8 @@ MOVE_RATE_MARGIN = 1.05
 """Moves are spaced a little wider than the robot's rate, so its bucket never runs dry."""
 MAX_MOVE_WAIT_S = 1.0
 """A move that would wait longer than this for its turn is refused instead (never queued up)."""
+FUSION_WORKERS = 2
+"""Frames fused at once (OpenCV releases the GIL): a frame is published only if newer."""
 RECONNECT_MAX_S = 2.0
 RATES_EVERY_S = 5.0
 """How often the robot's frame and move rates are read again from ``/status.json``."""
@@ -165,6 +167,7 @@ class RobotSession:
         self._still: _Pending | None = None
         self._work = asyncio.Event()
         self._move_lock = asyncio.Lock()
+        self._publish_lock = asyncio.Lock()
         self._next_move_at = 0.0
         self._moves_blocked_until = 0.0
         self._last_tick: int | None = None
@@ -189,7 +192,8 @@ class RobotSession:
         self._fetcher = await RobotFetcher(self.config).__aenter__()
         self._tasks = [
             asyncio.create_task(self._still_loop(), name="teleguide-stills"),
-            asyncio.create_task(self._fuse_loop(), name="teleguide-fusion"),
+            *(asyncio.create_task(self._fuse_loop(), name=f"teleguide-fusion-{index}")
+              for index in range(FUSION_WORKERS)),
         ]
 
     async def stop(self) -> None:
@@ -430,19 +434,23 @@ class RobotSession:
             self.state.counters["dropped"] += 1  # fused with the options just replaced
             self._newest_tick = self._last_tick  # so that this camera frame is taken again
             return
-        odometry = reply.odometry
-        if odometry is not None:
-            self._last_tick = odometry.tick_count_ms
-        cause = {"cause": pending.cause, "move": pending.move.value if pending.move else None,
-                 "motion": reply.header(MOTION_HEADER)}
-        if self.writer is not None:
-            await asyncio.to_thread(self.writer.write, jpeg, {**record, **cause})
-        self.state.counters["fused"] += 1
-        if not reused:
-            self.fps.tick()
-        telemetry.update(cause)
-        self.latest = LiveFrame(self._version + 1, jpeg, telemetry, record)
-        await self._changed()
+        async with self._publish_lock:
+            tick = self._tick(fetched)
+            if not reused and self._repeat(fetched, self._last_tick):
+                self.state.counters["dropped"] += 1  # another worker published a newer frame
+                return
+            if tick is not None:
+                self._last_tick = tick
+            cause = {"cause": pending.cause, "move": pending.move.value if pending.move else None,
+                     "motion": reply.header(MOTION_HEADER)}
+            if self.writer is not None:
+                await asyncio.to_thread(self.writer.write, jpeg, {**record, **cause})
+            self.state.counters["fused"] += 1
+            if not reused:
+                self.fps.tick()
+            telemetry.update(cause)
+            self.latest = LiveFrame(self._version + 1, jpeg, telemetry, record)
+            await self._changed()
 
     def _malformed(self, err: Exception) -> None:
         self.state.counters["malformed"] += 1
