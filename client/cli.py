@@ -1,4 +1,4 @@
-"""``morduc-client``: the teleguide client's command line (run | replay | record | decode)."""
+"""``morduc-client``: the client's command line (run | replay | record | decode | teleguide)."""
 
 from __future__ import annotations
 

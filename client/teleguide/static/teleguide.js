@@ -65,6 +65,7 @@ function buildControls(controls) {
     row.insertCell().textContent = control.keys
       .filter((key, i, all) => all.findIndex((k) => k.toLowerCase() === key.toLowerCase()) === i)
       .map((key) => (key === ' ' ? 'Space' : key.replace('Arrow', '')))
+      .map((key) => (key.length === 1 ? key.toUpperCase() : key))
       .join(' / ');
     row.insertCell().textContent = control.legend;
   }
@@ -231,14 +232,18 @@ function showStatus(status) {
   recording.textContent = status.recording ? `recording to ${status.recording}` : '';
 }
 
+function whole(value) {
+  return String(Math.round(value) || 0); // never "-0"
+}
+
 function showTelemetry(telemetry) {
   page.telemetry = telemetry;
   $('frame').dataset.mode = telemetry.mode; // the mode and eye this frame was fused with
   $('frame').dataset.eye = telemetry.eye;
   const odometry = telemetry.odometry;
   if (odometry) {
-    const x = odometry.x_mm === null ? '?' : odometry.x_mm.toFixed(0);
-    $('t-pose').textContent = `${x}, ${odometry.y_mm.toFixed(0)} mm`;
+    const x = odometry.x_mm === null ? '?' : whole(odometry.x_mm);
+    $('t-pose').textContent = `${x}, ${whole(odometry.y_mm)} mm`;
     $('t-theta').textContent = `${odometry.theta_deg.toFixed(1)}°`;
     $('t-tick').textContent = String(odometry.tick_count_ms);
     $('t-minlas').textContent = `${odometry.min_laser_mm} mm`;
