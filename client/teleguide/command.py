@@ -46,8 +46,8 @@ async def _console(config: TeleguideConfig, stats: RunStats) -> None:
             loop.add_signal_handler(sig, stop.set)
     runner = None
     try:
-        await session.start()
         runner, port = await serve(make_app(session, config.host), config.host, config.port)
+        await session.start()
         shown = f"[{config.host}]" if ":" in config.host else config.host
         _say(f"console on http://{shown}:{port}/ driving {config.url} (Ctrl-C stops)")
         await stop.wait()  # Ctrl-C is how a console ends: exit 0

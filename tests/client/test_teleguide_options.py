@@ -3,12 +3,13 @@
 from __future__ import annotations
 
 import argparse
+import socket
 import tomllib
 from pathlib import Path
 
 import pytest
 
-from client.cli import build_parser
+from client.cli import build_parser, main
 from client.config import ClientConfig, UsageError, load_config
 from client.fusion import Eye, FusionOptions, Mode
 from client.teleguide.controls import CONTROLS, control_of, next_eye
@@ -152,3 +153,28 @@ def test_the_controls_table() -> None:
     assert next_eye(Eye.LEFT) is Eye.RIGHT and next_eye(Eye.BOTH) is Eye.LEFT
     with pytest.raises(KeyError, match="valid: fow"):
         control_of("jump")
+
+
+def test_cli_mistakes_are_one_line(capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["teleguide"]) == 2
+    assert capsys.readouterr().err == (
+        "morduc-client teleguide: --url is required (or url = ... in the config)\n"
+    )
+    assert main(["teleguide", "--url", "ftp://robot"]) == 2
+    assert "not an http://host[:port] server URL" in capsys.readouterr().err
+    assert main(["teleguide", "--url", "http://127.0.0.1:1", "--repeat-hz", "-1"]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("morduc-client teleguide: repeat_hz: ") and err.count("\n") == 1
+
+
+def test_a_taken_port_is_one_line(capsys: pytest.CaptureFixture[str]) -> None:
+    with socket.socket() as taken:
+        taken.bind(("127.0.0.1", 0))
+        taken.listen()
+        port = taken.getsockname()[1]
+        code = main(["teleguide", "--url", "http://127.0.0.1:1", "--port", str(port)])
+    assert code == 1
+    err = capsys.readouterr().err
+    assert err == (
+        f"morduc-client teleguide: cannot listen on 127.0.0.1:{port}: Address already in use\n"
+    )
