@@ -30,7 +30,6 @@ class TeleguideConfig(ClientConfig):
 
     host: str = Field("127.0.0.1", description="address the console listens on (loopback)")
     port: int = Field(8090, ge=0, le=65535, description="port of the console (0: any free one)")
-    token: str | None = Field(None, description="X-Morduc-Token sent with every move")
     repeat_hz: float = Field(
         5.0, gt=0, le=50, description="moves a second while a key or button is held"
     )

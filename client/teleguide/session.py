@@ -11,28 +11,27 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
-import email.utils
 import logging
 import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any, Self
+from typing import Any
 
 from client.fetch import Fetched, FetchError, HttpFetcher, RetryPolicy
 from client.output import FrameWriter
+from client.pacing import DEFAULT_MOVE_RATE_HZ, Pacer, RepeatFilter, retry_after_s, tick_count
 from client.pipeline import process_reply
 from client.teleguide.options import TeleguideConfig
 from client.teleguide.telemetry import MOTION_HEADER, RateMeter, frame_telemetry, motion_banner
 from protocol.errors import ProtocolError
+from protocol.headers import TICK_WRAP
 from protocol.resources import Extension, Move, Resource, Service
 
 logger = logging.getLogger(__name__)
 
-TOKEN_HEADER = "X-Morduc-Token"
 STILL = Resource(Service.DATILASERANDIMG, None, Extension.JPG)
 DEFAULT_FRAME_RATE_HZ = 30.0
-DEFAULT_MOVE_RATE_HZ = 10.0
 MOVE_RATE_MARGIN = 1.05
 """Moves are spaced a little wider than the robot's rate, so its bucket never runs dry."""
 MAX_MOVE_WAIT_S = 1.0
@@ -42,23 +41,6 @@ FUSION_WORKERS = 2
 RECONNECT_MAX_S = 2.0
 RATES_EVERY_S = 5.0
 """How often the robot's frame and move rates are read again from ``/status.json``."""
-TICK_WRAP = 2**32
-
-
-def retry_after_s(value: str | None, default: float = 1.0) -> float:
-    """Seconds a ``Retry-After`` header asks for (delta seconds or an HTTP date)."""
-    if value is None:
-        return default
-    text = value.strip()
-    try:
-        seconds = float(text)
-    except ValueError:
-        try:
-            when = email.utils.parsedate_to_datetime(text)
-        except (TypeError, ValueError):
-            return default
-        seconds = when.timestamp() - time.time()
-    return min(60.0, max(0.0, seconds)) if math.isfinite(seconds) else default
 
 
 def _newer(tick: int, than: int) -> bool:
@@ -67,18 +49,12 @@ def _newer(tick: int, than: int) -> bool:
 
 
 class RobotFetcher(HttpFetcher):
-    """:class:`HttpFetcher` sending ``X-Morduc-Token`` too, and reading ``/status.json``."""
+    """:class:`HttpFetcher` without retries (the console retries, a move is never sent
+    twice), reading ``/status.json`` too."""
 
     def __init__(self, config: TeleguideConfig) -> None:
         policy = RetryPolicy(retries=0, timeout_s=config.timeout)
-        super().__init__(config.url or "", policy)
-        self.token = config.token
-
-    async def __aenter__(self) -> Self:
-        await super().__aenter__()
-        if self.token is not None and self._session is not None:
-            self._session.headers[TOKEN_HEADER] = self.token
-        return self
+        super().__init__(config.url or "", policy, config.token)
 
     async def status(self) -> dict[str, Any]:
         """The robot's ``/status.json`` (``{}`` when it has none)."""
@@ -294,7 +270,7 @@ class RobotSession:
         round_trip = round(fetched.elapsed_s * 1000.0, 1)
         self.state.round_trip_ms = round_trip
         if reply.status == 429:
-            wait = retry_after_s(reply.header("retry-after"))
+            wait = retry_after_s(reply) or 1.0
             self._moves_blocked_until = time.monotonic() + wait
             self.state.counters["rate_limited"] += 1
             await self._changed()
@@ -311,7 +287,7 @@ class RobotSession:
         state.motion = motion
         state.banner = motion_banner(motion)
         state.last_move = {"move": move.value, "cause": cause, "motion": motion}
-        tick = self._tick(fetched)
+        tick = tick_count(fetched.reply)
         if tick is not None and (self._newest_tick is None or _newer(tick, self._newest_tick)):
             self._newest_tick = tick
         self._moves.append(_Pending(fetched, cause, move))
@@ -322,6 +298,9 @@ class RobotSession:
     async def _still_loop(self) -> None:
         delay = self.config.backoff
         rates_read = -math.inf
+        pacer = Pacer()
+        repeats = RepeatFilter()
+        repeated = False
         while not self._closing:
             fetcher = self._fetcher
             if fetcher is None:
@@ -329,8 +308,12 @@ class RobotSession:
             if self.state.reachable is False or time.monotonic() - rates_read > RATES_EVERY_S:
                 await self._read_rates(fetcher)
                 rates_read = time.monotonic()
-            interval = 1.0 / self.state.frame_rate_hz
-            started = time.monotonic()
+            period = pacer.frame_period_s or 1.0 / DEFAULT_FRAME_RATE_HZ
+            if repeated:  # the camera's next frame is due any moment: ask again soon
+                await asyncio.sleep(period / 4)
+            else:
+                await pacer.wait(STILL)
+            repeated = False
             try:
                 fetched = await fetcher.fetch(STILL)
             except FetchError as err:
@@ -340,7 +323,6 @@ class RobotSession:
                 continue
             except ProtocolError as err:
                 self._malformed(err)
-                await asyncio.sleep(interval)
                 continue
             delay = self.config.backoff
             await self._reachable()
@@ -348,44 +330,40 @@ class RobotSession:
             if reply.status != 200:
                 await self._robot_says(f"the robot answered {reply.status}: "
                                        + _body_text(reply.body, reply.reason))
-                await asyncio.sleep(retry_after_s(reply.header("retry-after"), interval))
+                await asyncio.sleep(retry_after_s(reply) or period)
                 continue
             if self.state.problem is not None:
                 await self._robot_says(None)
-            if self._repeat(fetched, self._newest_tick):
+            pacer.observe(reply)
+            if pacer.frame_period_s:
+                self.state.frame_rate_hz = round(1.0 / pacer.frame_period_s, 2)
+            if repeats.is_repeat(STILL, reply):
                 self.state.counters["repeats"] += 1
-                await asyncio.sleep(interval / 4)
+                repeated = True
                 continue
-            self._newest_tick = self._tick(fetched)
+            repeats.use(STILL, reply)
+            tick = tick_count(reply)
+            if tick is not None and self._newest_tick is not None and not _newer(
+                tick, self._newest_tick
+            ):
+                continue  # older than a move's frame already on its way
+            self._newest_tick = tick
             if self._still is not None:
                 self.state.counters["dropped"] += 1  # the fusion is behind the camera
             self._still = _Pending(fetched, None, None)
             self._work.set()
-            await asyncio.sleep(max(0.0, started + interval * 0.75 - time.monotonic()))
-
-    @staticmethod
-    def _tick(fetched: Fetched) -> int | None:
-        try:
-            odometry = fetched.reply.odometry
-        except ProtocolError:
-            return None
-        return odometry.tick_count_ms if odometry is not None else None
 
     def _repeat(self, fetched: Fetched, than: int | None) -> bool:
-        """Whether ``fetched`` is the frame of TickCount ``than`` (or an older one)."""
-        tick = self._tick(fetched)
+        """Whether ``fetched`` is the frame of TickCount ``than`` or an older one."""
+        tick = tick_count(fetched.reply)
         if tick is None or than is None:
             return False
         return not _newer(tick, than)
 
     async def _read_rates(self, fetcher: RobotFetcher) -> None:
         status = await fetcher.status()
-        robot = status.get("robot") if isinstance(status.get("robot"), dict) else {}
         settings = status.get("settings") if isinstance(status.get("settings"), dict) else {}
-        frame_rate = robot.get("frame_rate_hz") if isinstance(robot, dict) else None
         move_rate = settings.get("move_rate") if isinstance(settings, dict) else None
-        if isinstance(frame_rate, int | float) and frame_rate > 0:
-            self.state.frame_rate_hz = float(frame_rate)
         if isinstance(move_rate, int | float) and move_rate > 0:
             self.state.move_rate_hz = float(move_rate)
 
@@ -435,7 +413,7 @@ class RobotSession:
             self._newest_tick = self._last_tick  # so that this camera frame is taken again
             return
         async with self._publish_lock:
-            tick = self._tick(fetched)
+            tick = tick_count(fetched.reply)
             if not reused and self._repeat(fetched, self._last_tick):
                 self.state.counters["dropped"] += 1  # another worker published a newer frame
                 return

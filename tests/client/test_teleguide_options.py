@@ -22,7 +22,6 @@ from client.teleguide.options import (
     form_fields,
     to_toml,
 )
-from client.teleguide.session import retry_after_s
 from client.teleguide.telemetry import RateMeter, motion_banner
 from protocol.resources import Move
 
@@ -124,15 +123,6 @@ def test_teleguide_flags_win_over_its_config_table(tmp_path: Path) -> None:
 )
 def test_the_motion_banner(motion: str | None, banner: str | None) -> None:
     assert motion_banner(motion) == banner
-
-
-def test_retry_after_forms() -> None:
-    assert retry_after_s("2") == 2.0
-    assert retry_after_s(None, 0.5) == 0.5
-    assert retry_after_s("soon", 1.5) == 1.5
-    assert retry_after_s("-4") == 0.0
-    assert retry_after_s("Wed, 21 Oct 2015 07:28:00 GMT") == 0.0  # a date in the past
-    assert retry_after_s("1e9") == 60.0
 
 
 def test_the_rate_meter() -> None:
