@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import functools
 import logging
 import math
 import time
@@ -400,8 +401,8 @@ class RobotSession:
                 telemetry["resource"] = fetched.resource.name
             else:
                 frame = await asyncio.to_thread(
-                    process_reply, reply, fetched.resource, config.fusion,
-                    config.jpeg_quality, fetched.elapsed_s,
+                    functools.partial(process_reply, max_pixels=config.max_pixels),
+                    reply, fetched.resource, config.fusion, config.jpeg_quality, fetched.elapsed_s,
                 )
                 jpeg, record = frame.jpeg, frame.record
                 telemetry = frame_telemetry(reply, frame, config.fusion)
