@@ -313,7 +313,8 @@ async def websocket(request: web.Request) -> web.StreamResponse:
     if problem is not None:
         return _text(403, problem)
     console = request.app[CONSOLE]
-    ws = web.WebSocketResponse(heartbeat=20.0, max_msg_size=MAX_BODY_BYTES)
+    # JPEGs do not deflate: no permessage-deflate (nor its send tasks left behind on a close)
+    ws = web.WebSocketResponse(heartbeat=20.0, max_msg_size=MAX_BODY_BYTES, compress=False)
     await ws.prepare(request)
     console.sockets.add(ws)
     sender = asyncio.create_task(_send_frames(console, ws))

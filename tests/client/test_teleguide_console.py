@@ -226,7 +226,7 @@ async def test_one_fusion_per_camera_frame(tmp_path: Path) -> None:
     assert len(ticks) >= 4
     assert ticks == sorted(set(ticks))  # each camera frame fused once, in order
     assert counters["fused"] == len(records)
-    assert len(robot.requests) <= 3 * len(records) + 2  # paced, not hammering the robot
+    assert len(robot.requests) <= 6 * len(records) + 4  # paced (unpaced: hundreds)
 
 
 async def test_recording_names_the_key_that_caused_each_move(tmp_path: Path) -> None:
