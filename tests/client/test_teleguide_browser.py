@@ -22,7 +22,7 @@ from typing import Any
 
 import pytest
 
-from client.demo import SimulatedServer
+from server.process import SimulatedServer
 
 pytestmark = pytest.mark.slow
 
