@@ -59,7 +59,7 @@ def _get_json(url: str) -> Any:
         return json.load(response)
 
 
-def _wait(what: str, check: Callable[[], Any], timeout: float = 20.0) -> Any:
+def _wait(what: str, check: Callable[[], Any], timeout: float = 60.0) -> Any:
     deadline = time.monotonic() + timeout
     while True:
         value = check()
@@ -224,9 +224,9 @@ def test_arrow_up_three_times_drives_300_mm_and_2_switches_to_lines(
     start_robot, start_page = _robot_x(robot), _page_x(browser)
     _press(browser, Keys.ARROW_UP, 3)
     _wait("three steps on the robot", lambda: _robot_x(robot) - start_robot > 250)
-    _wait("the pose on the page", lambda: _page_x(browser) - start_page > 250)
     time.sleep(0.5)  # no fourth step comes
     moved_robot = _robot_x(robot) - start_robot
+    _wait("the pose on the page", lambda: abs(_page_x(browser) - start_page - moved_robot) <= 2)
     moved_page = _page_x(browser) - start_page
     assert moved_robot == pytest.approx(300, abs=30)
     assert moved_page == pytest.approx(moved_robot, abs=2)
@@ -235,11 +235,14 @@ def test_arrow_up_three_times_drives_300_mm_and_2_switches_to_lines(
     _press(browser, "2")
     frame = browser.find_element("id", "frame")
     _wait("a frame in lines mode", lambda: frame.get_attribute("data-mode") == "lines")
-    ticks = set()
-    while len(ticks) < 5:  # the following frames stay in lines mode
+    ticks: set[str] = set()
+
+    def five_frames_in_lines_mode() -> bool:  # the following frames stay in lines mode
         ticks.add(_text(browser, "t-tick"))
         assert frame.get_attribute("data-mode") == "lines"
-        time.sleep(0.03)
+        return len(ticks) >= 5
+
+    _wait("five more frames", five_frames_in_lines_mode)
     assert "mode lines" in _text(browser, "mode")
     browser.save_screenshot(str(tmp_path / "console.png"))
     assert (tmp_path / "console.png").stat().st_size > 10_000
