@@ -17,8 +17,12 @@ ACCEL_EXPIRES = "X-Accel-Expires"
 
 
 def frame_etag(snapshot: Snapshot) -> str:
-    """The ``ETag`` of every reply built from ``snapshot``."""
-    return f'"{snapshot.seq}"'
+    """The ``ETag`` of every reply built from ``snapshot``: its TickCount.
+
+    Snapshots of one instant share it (under ``--clock steps`` a standing robot's frames are
+    one frame), so a recording of an unchanged project is the same bytes again.
+    """
+    return f'"{snapshot.tick_count_ms}"'
 
 
 def frame_headers(snapshot: Snapshot) -> dict[str, str]:

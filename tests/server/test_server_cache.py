@@ -16,7 +16,7 @@ async def test_read_only_replies_name_their_frame_and_are_stale_at_once(
     for path in ("/datilaserandImg.jpg", "/laser.txt", "/scan.json", "/scan.json?source=laser"):
         response = await client.get(path)
         assert response.status == 200
-        assert seq(response.headers["ETag"]) > 0
+        assert seq(response.headers["ETag"]) >= 0
         assert response.headers["X-Accel-Expires"] == "@1"
     moved = await client.get("/laser.lft.txt")
     assert moved.status == 200
