@@ -7,6 +7,7 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
+from client.camera import choose_registration, recorded_camera_models
 from client.config import (
     EXIT_FAILED,
     EXIT_INTERRUPTED,
@@ -60,10 +61,17 @@ def run_replay(config: ClientConfig, inputs: Sequence[str], override: Resource |
     """``morduc-client replay``: the same fusion over recorded replies."""
     out = require_out(config)
     files = replay_files(inputs)
+    cameras = recorded_camera_models(files, config.camera_model)
+    chosen = {
+        folder: choose_registration(config.fusion, known, "replay")
+        for folder, known in cameras.items()
+    }
     stats = RunStats()
     progress = Progress(len(files), "morduc-client replay")
     code = EXIT_OK
     with frame_writer(out) as writer:
+        for said in dict.fromkeys(line for _, line in chosen.values()):
+            print(said, file=sys.stderr)
         try:
             for path in files:
                 try:
@@ -75,12 +83,14 @@ def run_replay(config: ClientConfig, inputs: Sequence[str], override: Resource |
                         stats.without_image += 1
                         logger.info("%s: %s has no image to fuse", path, resource.name)
                         continue
+                    fusion = chosen[path.parent][0]
                     frame = process_reply(
                         reply,
                         resource,
-                        config.fusion,
+                        fusion,
                         config.jpeg_quality,
                         max_pixels=config.max_pixels,
+                        camera=cameras[path.parent].model,
                     )
                 except (OSError, ProtocolError) as err:
                     reason = err.strerror if isinstance(err, OSError) and err.strerror else err

@@ -9,6 +9,7 @@ import signal
 import sys
 from collections.abc import Iterator
 
+from client.camera import camera_for, choose_registration
 from client.config import ClientConfig
 from client.fetch import Fetched, HttpFetcher, parse_server_url
 from client.output import FrameWriter, MjpegServer, Progress, RunStats
@@ -23,6 +24,7 @@ from client.session import (
     require_out,
     run_session,
 )
+from protocol.camera import StereoHeadModel
 from protocol.errors import ProtocolError
 from protocol.resources import Resource, Service
 
@@ -46,6 +48,8 @@ class _Run:
         self.pacer = Pacer(config.rate)
         self.repeats = RepeatFilter()
         self.mjpeg: MjpegServer | None = None
+        self.fusion = config.fusion
+        self.camera: StereoHeadModel | None = None
 
     def malformed(self, what: str, err: Exception) -> None:
         """Log, count and maybe give up on a malformed reply."""
@@ -77,10 +81,11 @@ class _Run:
                     process_reply,
                     fetched.reply,
                     fetched.resource,
-                    config.fusion,
+                    self.fusion,
                     config.jpeg_quality,
                     fetched.elapsed_s,
                     max_pixels=config.max_pixels,
+                    camera=self.camera,
                 )
             except ProtocolError as err:
                 self.malformed(fetched.resource.name, err)
@@ -105,6 +110,13 @@ class _Run:
                 self.mjpeg = MjpegServer(self.config.mjpeg_host, self.config.mjpeg_port)
                 await self.mjpeg.start()
                 print(f"morduc-client: augmented stream on {self.mjpeg.url}", file=sys.stderr)
+            config = self.config
+            known = await camera_for(
+                config.fusion, config.camera_model, self.fetcher.base_url, config.retry_policy
+            )
+            self.fusion, chosen = choose_registration(config.fusion, known, "run")
+            self.camera = known.model
+            print(chosen, file=sys.stderr)
             async with self.fetcher:
                 producer = asyncio.create_task(self.produce(queue, plan))
                 try:

@@ -40,6 +40,7 @@ class Sources:
 
 def _sim(settings: ServerSettings, holder: dict[str, Any]) -> Any:
     if "sim" not in holder:
+        from server.head import sim_mounting
         from server.sim.sources import open_sim
 
         holder["sim"] = open_sim(
@@ -51,6 +52,7 @@ def _sim(settings: ServerSettings, holder: dict[str, Any]) -> Any:
             baseline_mm=settings.baseline_mm,
             step_mm=settings.step_mm,
             step_deg=settings.step_deg,
+            **sim_mounting(settings),
             noise_per_pose=settings.clock == "steps",
         )
     return holder["sim"]
