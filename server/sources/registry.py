@@ -52,8 +52,8 @@ def _sim(settings: ServerSettings, holder: dict[str, Any]) -> Any:
             baseline_mm=settings.baseline_mm,
             step_mm=settings.step_mm,
             step_deg=settings.step_deg,
-            noise_per_pose=settings.clock == "steps",
             **sim_mounting(settings),
+            noise_per_pose=settings.clock == "steps",
         )
     return holder["sim"]
 
