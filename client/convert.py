@@ -14,31 +14,18 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
-from client.config import EXIT_FAILED, EXIT_OK, ClientConfig, GiveUpError, UsageError
+from client.camera import recorded_camera_models
+from client.config import EXIT_FAILED, EXIT_OK, ClientConfig, GiveUpError
 from client.decode import resource_of
 from client.output import RunStats
 from client.replay import replay_files
 from client.session import count_malformed, open_bag
-from protocol.camera import CAMERA_MODEL_FILE, StereoHeadModel, parse_camera_model
 from protocol.errors import ProtocolError
 from protocol.reply import parse_reply
 
 logger = logging.getLogger(__name__)
 
 RECORD_INDEX = "record.jsonl"
-
-
-def read_camera_model(folder: Path, override: Path | None) -> StereoHeadModel | None:
-    """The camera model of ``--camera-model FILE``, else ``camera.json`` in ``folder``."""
-    path = override if override is not None else folder / CAMERA_MODEL_FILE
-    if override is None and not path.is_file():
-        return None
-    try:
-        return parse_camera_model(path.read_bytes())
-    except OSError as err:
-        raise UsageError(f"cannot read camera model {path}: {err.strerror or err}") from err
-    except ProtocolError as err:
-        raise UsageError(f"camera model {path}: {err}") from err
 
 
 def recorded_wall_times(folder: Path) -> dict[str, float]:
@@ -57,14 +44,17 @@ def recorded_wall_times(folder: Path) -> dict[str, float]:
     return times
 
 
-def run_convert(
-    config: ClientConfig, inputs: Sequence[str], rosbag: Path, camera_model: Path | None
-) -> int:
-    """Write the replies of ``inputs`` to a bag at ``rosbag``; returns the exit code."""
+def run_convert(config: ClientConfig, inputs: Sequence[str], rosbag: Path) -> int:
+    """Write the replies of ``inputs`` to a bag at ``rosbag``; returns the exit code.
+
+    The eyes are placed by ``--camera-model FILE``, else by the first folder's ``camera.json``.
+    """
     files = replay_files(inputs)
-    folder = Path(inputs[0]) if Path(inputs[0]).is_dir() else files[0].parent
-    camera = read_camera_model(folder, camera_model)
-    walls = recorded_wall_times(folder)
+    folder = files[0].parent
+    camera = recorded_camera_models(files, config.camera_model)[folder].model
+    walls: dict[str, float] = {}
+    for each in dict.fromkeys(path.parent for path in files):
+        walls.update(recorded_wall_times(each))
     stats = RunStats()
     code = EXIT_OK
     bag = open_bag(rosbag, camera)

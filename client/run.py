@@ -10,6 +10,7 @@ import sys
 import time
 from collections.abc import Iterator
 
+from client.camera import camera_for, choose_registration
 from client.config import ClientConfig
 from client.fetch import Fetched, HttpFetcher, parse_server_url
 from client.output import FrameWriter, MjpegServer, Progress, RunStats
@@ -19,12 +20,14 @@ from client.rosbag import DriveBag
 from client.session import (
     count_malformed,
     exit_code,
+    fetch_plan,
     frame_writer,
     open_bag,
     plan_of,
     require_out,
     run_session,
 )
+from protocol.camera import StereoHeadModel
 from protocol.errors import ProtocolError
 from protocol.resources import Resource, Service
 
@@ -55,6 +58,8 @@ class _Run:
         self.pacer = Pacer(config.rate)
         self.repeats = RepeatFilter()
         self.mjpeg: MjpegServer | None = None
+        self.fusion = config.fusion
+        self.camera: StereoHeadModel | None = None
 
     def malformed(self, what: str, err: Exception) -> None:
         """Log, count and maybe give up on a malformed reply."""
@@ -62,25 +67,13 @@ class _Run:
 
     async def produce(self, queue: asyncio.Queue[Fetched | None], plan: Iterator[Resource]) -> None:
         """Fetch the plan's resources, paced, until done, stopped or out of time."""
-        config = self.config
-        started = time.monotonic()
         try:
-            for resource in plan:
-                if self.stop.is_set():
-                    break
-                if config.duration is not None and time.monotonic() - started >= config.duration:
-                    break
-                await self.pacer.wait(resource)
-                try:
-                    fetched = await self.fetcher.fetch(resource)
-                except ProtocolError as err:
-                    self.malformed(resource.name, err)
-                    continue
-                finally:
-                    self.stats.retries = self.fetcher.retried
-                    self.stats.busy_retries = self.fetcher.busy_retried
-                self.pacer.observe(fetched.reply)
-                await queue.put(fetched)
+            replies = fetch_plan(
+                self.fetcher, plan, self.config, self.stats, self.pacer, stop=self.stop
+            )
+            async with contextlib.aclosing(replies) as paced:
+                async for _, fetched in paced:
+                    await queue.put(fetched)
         finally:
             await queue.put(None)
 
@@ -98,10 +91,11 @@ class _Run:
                     process_reply,
                     fetched.reply,
                     fetched.resource,
-                    config.fusion,
+                    self.fusion,
                     config.jpeg_quality,
                     fetched.elapsed_s,
                     max_pixels=config.max_pixels,
+                    camera=self.camera,
                 )
             except ProtocolError as err:
                 self.malformed(fetched.resource.name, err)
@@ -134,6 +128,15 @@ class _Run:
                 self.mjpeg = MjpegServer(self.config.mjpeg_host, self.config.mjpeg_port)
                 await self.mjpeg.start()
                 print(f"morduc-client: augmented stream on {self.mjpeg.url}", file=sys.stderr)
+            config = self.config
+            known = await camera_for(
+                config.fusion, config.camera_model, self.fetcher.base_url, config.retry_policy
+            )
+            self.fusion, chosen = choose_registration(config.fusion, known, "run")
+            self.camera = known.model
+            if self.bag is not None:
+                self.bag.camera = known.model
+            print(chosen, file=sys.stderr)
             async with self.fetcher:
                 producer = asyncio.create_task(self.produce(queue, plan))
                 try:

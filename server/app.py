@@ -1,16 +1,17 @@
 """The aiohttp application: Morduc resources -> handlers -> protocol-built replies.
 
 Routes: every ``/<service>[.<move>].<ext>`` resource (GET, and HEAD where it names no move:
-HEAD is safe, so a move answers it 405), ``/scan.json``,
-``/stream.mjpg``, ``/status.json`` and ``/``. Anything else is a 404 with a text body naming
-the problem and the valid forms; other methods are 405. The robot and its sources live on
-the app under typed keys and are opened and closed in ``cleanup_ctx``.
+HEAD is safe, so a move answers it 405), ``/scan.json``, ``/stream.mjpg``, ``/camera.json``,
+``/status.json`` and ``/``. Anything else is a 404 with a text body naming the problem and
+the valid forms; other methods are 405. The robot and its sources live on the app under
+typed keys and are opened and closed in ``cleanup_ctx``.
 """
 
 from __future__ import annotations
 
 import asyncio
 import functools
+import html
 import json
 import logging
 import math
@@ -22,6 +23,7 @@ from typing import Any
 
 from aiohttp import web
 
+from protocol.camera import CAMERA_MODEL_PATH, StereoHeadModel, build_camera_model
 from protocol.errors import ResourceError
 from protocol.headers import build_data_header
 from protocol.laserscan import LaserScan, ScanHeader, to_json
@@ -36,7 +38,9 @@ from protocol.resources import (
     parse_path,
 )
 from server.access import MoveAccess
+from server.cache import frame_headers, snapshot_for
 from server.config import ServerSettings
+from server.head import no_model_reason, published_camera_model
 from server.listen import CONNECTIONS
 from server.robot import VIEWS, Robot, RobotStoppedError, Snapshot, UnavailableError, View
 from server.safety import MotionGate, MotionVerdict
@@ -60,6 +64,7 @@ class ServerState:
     counters: Counter[str] = field(default_factory=Counter)
     streams: set[web.StreamResponse] = field(default_factory=set)
     started: float = field(default_factory=time.monotonic)
+    camera_model: StereoHeadModel | None = None
 
 
 STATE = web.AppKey("state", ServerState)
@@ -128,7 +133,7 @@ async def morduc_resource(request: web.Request) -> web.StreamResponse:
         if resource.move is not None:
             snapshot, verdict = await move(request, state, resource.move)
         else:
-            snapshot = await robot.wait_snapshot()
+            snapshot = await snapshot_for(request, robot, 1.0 / state.settings.fps)
         return await reply(state, resource, snapshot, verdict)
     except UnavailableError as err:
         state.counters["503"] += 1
@@ -193,6 +198,8 @@ async def _build_reply(
             headers["X-Laser-Stale"] = "1"
     if snapshot.stereo_laser is not None and parts.laser_data:
         headers[STEREO_LASER_HEADER] = build_data_header(snapshot.stereo_laser)
+    if resource.move is None:
+        headers.update(frame_headers(snapshot))
     return body, headers
 
 
@@ -202,7 +209,7 @@ async def scan_json(request: web.Request) -> web.Response:
     source = request.query.get("source", "laser")
     if source not in ("laser", "stereo"):
         return text(400, f"unknown scan source {source!r}; use source=laser or source=stereo")
-    snapshot = await state.robot.wait_snapshot()
+    snapshot = await snapshot_for(request, state.robot, 1.0 / state.settings.fps)
     key = f"scan.json?source={source}"
     cached = snapshot.replies.get(key)
     if cached is None:
@@ -224,8 +231,11 @@ async def scan_json(request: web.Request) -> web.Response:
             scan = LaserScan.from_laser_data(snapshot.laser)
             measured -= (snapshot.laser_age_ms or 0.0) / 1000.0
         header = ScanHeader(wall_time_ns(measured))
-        cached = snapshot.replies[key] = (to_json(scan, header=header).encode("utf-8"), {})
-    return web.Response(body=cached[0], content_type="application/json", charset="utf-8")
+        body = to_json(scan, header=header).encode("utf-8")
+        cached = snapshot.replies[key] = (body, frame_headers(snapshot))
+    return web.Response(
+        body=cached[0], headers=cached[1], content_type="application/json", charset="utf-8"
+    )
 
 
 async def stream_mjpg(request: web.Request) -> web.StreamResponse:
@@ -279,6 +289,16 @@ async def stream_mjpg(request: web.Request) -> web.StreamResponse:
     return response
 
 
+async def camera_json(request: web.Request) -> web.Response:
+    """``/camera.json``: the stereo head's intrinsics and mounting (404 when unknown)."""
+    state = request.app[STATE]
+    if state.camera_model is None:
+        return text(404, no_model_reason(state.settings))
+    return web.Response(
+        text=build_camera_model(state.camera_model), content_type="application/json"
+    )
+
+
 async def status_json(request: web.Request) -> web.Response:
     """``/status.json``: sources, frame rate, laser age, counters."""
     state = request.app[STATE]
@@ -289,6 +309,9 @@ async def status_json(request: web.Request) -> web.Response:
         "streams": len(state.streams),
         "connections": guard.stats() if (guard := request.app.get(CONNECTIONS)) else None,
         "settings": state.settings.model_dump(mode="json", exclude={"move_token"}),
+        "camera_model": (
+            state.camera_model.model_dump(mode="json") if state.camera_model else None
+        ),
     }
     return web.Response(text=json.dumps(body, allow_nan=False, default=_json_default),
                         content_type="application/json")
@@ -308,7 +331,7 @@ def _json_default(value: object) -> Any:
 INDEX_TEMPLATE = """<!doctype html>
 <html><head><meta charset="utf-8"><title>Morduc robot server</title></head>
 <body><h1>Morduc robot server</h1>
-<p>Camera {camera}, laser {laser}. Moves: append .fow .bak .lft .rgh before the extension.</p>
+<p>Camera {camera}, {laser}. Moves: append .fow .bak .lft .rgh before the extension.</p>
 <h2>Services</h2><ul>{services}</ul>
 <h2>Beyond the thesis</h2><ul>{extras}</ul>
 <p><img src="/stream.mjpg?view=stereo" alt="live stereo stream" width="640"></p>
@@ -316,25 +339,56 @@ INDEX_TEMPLATE = """<!doctype html>
 """
 
 
+LASER_WORDS = {
+    "primary": "laser {primary}",
+    "stereo": "laser: the stereo scan",
+    "both": "laser {primary} (the stereo scan beside it, in X-Stereo-Laser)",
+    "fused": "laser {primary} and the stereo scan fused (the nearer per bearing)",
+}
+"""How the index page names the laser of each :class:`LaserRig` mode."""
+NO_STEREO = "503 here: the server runs without a stereo scan (--laser stereo, both or fused)"
+STEREO_ONLY = ("/stereolaser.txt", "/scan.json?source=stereo")
+
+
+def _index_item(url: str, unavailable: dict[str, str]) -> str:
+    why = unavailable.get(url)
+    if why is not None:
+        return f"<li>{html.escape(url)} <em>({html.escape(why)})</em></li>"
+    return f'<li><a href="{html.escape(url)}">{html.escape(url)}</a></li>'
+
+
 async def index(request: web.Request) -> web.Response:
-    """``/``: a short page linking every resource."""
+    """``/``: a short page linking every resource; those that would answer 503 in the
+    running configuration are listed unlinked, with why."""
     state = request.app[STATE]
+    robot = state.robot
+    unavailable = {} if robot.laser.stereo is not None else dict.fromkeys(STEREO_ONLY, NO_STEREO)
     names = [r.name for r in all_resources() if r.move is None]
-    services = "".join(f'<li><a href="/{n}">{n}</a></li>' for n in names)
+    services = "".join(_index_item(f"/{n}", unavailable) for n in names)
     extras = "".join(
-        f'<li><a href="{u}">{u}</a></li>'
+        _index_item(u, unavailable)
         for u in (
             "/scan.json?source=laser",
             "/scan.json?source=stereo",
             *(f"/stream.mjpg?view={v}" for v in VIEWS),
+            CAMERA_MODEL_PATH,
             "/status.json",
         )
     )
-    robot = state.robot
+    primary = robot.laser.primary.name if robot.laser.primary is not None else "none"
+    laser = LASER_WORDS[robot.laser.mode].format(primary=primary)
     page = INDEX_TEMPLATE.format(
-        camera=robot.camera.name, laser=robot.laser.mode, services=services, extras=extras
+        camera=html.escape(robot.camera.name), laser=html.escape(laser), services=services,
+        extras=extras,
     )
     return web.Response(text=page, content_type="text/html")
+
+
+async def _clock_date(request: web.Request, response: web.StreamResponse) -> None:
+    """The ``Date`` header of the robot's clock, where it tells one (``--clock steps``)."""
+    date = request.app[STATE].robot.clock.http_date()
+    if date is not None:
+        response.headers["Date"] = date
 
 
 async def _end_streams(app: web.Application) -> None:
@@ -354,12 +408,14 @@ def make_app(
     async def robot_ctx(app: web.Application) -> AsyncIterator[None]:
         robot = await factory(settings)
         try:
+            camera_model = await asyncio.to_thread(published_camera_model, settings, robot.camera)
             await robot.start()
             app[STATE] = ServerState(
                 settings=settings,
                 robot=robot,
                 access=MoveAccess(settings),
                 gate=MotionGate(settings),
+                camera_model=camera_model,
             )
             yield
         finally:
@@ -369,10 +425,13 @@ def make_app(
 
     app.cleanup_ctx.append(robot_ctx)
     app.on_shutdown.append(_end_streams)
+    if settings.clock != "wall":
+        app.on_response_prepare.append(_clock_date)
     app.router.add_get("/", index)
     app.router.add_get("/status.json", status_json)
     app.router.add_get("/scan.json", scan_json)
     app.router.add_get("/stream.mjpg", stream_mjpg)
+    app.router.add_get(CAMERA_MODEL_PATH, camera_json)
     app.router.add_get("/{name}", morduc_resource)
     return app
 

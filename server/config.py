@@ -15,6 +15,7 @@ from pydantic_settings import (
 )
 
 ScanMethod = Literal["max", "min", "mean", "median"]
+Network = ipaddress.IPv4Network | ipaddress.IPv6Network
 
 
 class ServerSettings(BaseSettings):
@@ -48,23 +49,40 @@ class ServerSettings(BaseSettings):
     laser: str = Field(
         "sim",
         description="laser source: sim | lms200:<pyserial URL> | stereo | both[:PRIMARY] | "
-        "fused[:PRIMARY] (PRIMARY = sim or lms200:URL, default sim)",
+        "fused[:PRIMARY] (PRIMARY = sim or lms200:URL; sim when left out)",
     )
     drive: str = Field("sim", description="drive source: sim")
     scene: str = Field("lab", description="simulator scene: a built-in name or a .toml path")
-    seed: int = Field(0, description="simulator noise seed")
+    seed: int = Field(
+        0,
+        description="simulator seed: the same seed gives the same laser noise and wheel slip; "
+        "with --clock wall, TickCount and which scan a reply carries still follow the clock",
+    )
+    clock: Literal["wall", "steps"] = Field(
+        "wall",
+        description="what the replies' time follows: wall (TickCount in ms since start) or "
+        "steps (one frame period per step made, Date fixed, laser age 0, the simulated "
+        "laser's noise following the pose: a recorded drive repeats byte for byte; needs "
+        "the simulated laser and drive)",
+    )
     fps: float = Field(30.0, gt=0, le=240, description="camera frame rate to capture at")
     width: int = Field(640, ge=16, le=4096, description="simulated camera width per eye (px)")
     height: int = Field(480, ge=16, le=4096, description="simulated camera height (px)")
-    baseline_mm: float = Field(120.0, ge=50, le=200, description="simulated stereo baseline")
-    step_mm: float = Field(100.0, gt=0, le=2000, description="length of one fow/bak step")
-    step_deg: float = Field(10.0, gt=0, le=180, description="angle of one lft/rgh step")
+    baseline_mm: float = Field(
+        120.0, ge=50, le=200, description="simulated stereo baseline (mm)"
+    )
+    step_mm: float = Field(100.0, gt=0, le=2000, description="length of one fow/bak step (mm)")
+    step_deg: float = Field(10.0, gt=0, le=180, description="angle of one lft/rgh step (degrees)")
     jpeg_quality: int = Field(80, ge=10, le=100, description="JPEG quality of every image")
     laser_max_age_ms: float = Field(
         500.0, gt=0, description="a laser scan older than this is reported stale"
     )
-    scan_row: int | None = Field(None, ge=0, description="image row of the stereo scan")
-    scan_method: ScanMethod = Field("median", description="stereo scan reducer")
+    scan_row: int | None = Field(
+        None, ge=0, description="image row of the stereo scan (default: the principal row)"
+    )
+    scan_method: ScanMethod = Field(
+        "median", description="how the stereo scan reduces each bearing's window of disparities"
+    )
     stereo_disparities: int = Field(
         96, ge=16, le=512, multiple_of=16,
         description="stereo scan disparity search range in px (96 sees down to ~0.5 m)",
@@ -74,7 +92,23 @@ class ServerSettings(BaseSettings):
         description="where the left eye sits from the laser, 'AHEAD,LEFT' in mm "
         "(default: the simulator's mounting, else 0,0)",
     )
-    calib: Path | None = Field(None, description="stereo calibration file for real cameras")
+    calib: Path | None = Field(
+        None,
+        description="stereo calibration file of real cameras (from morduc-stereo calibrate); "
+        "checked at start-up",
+    )
+    head_forward_mm: float | None = Field(
+        None, description="the stereo head's optical centre ahead of the laser, mm (with --calib; "
+        "default: the simulator's mounting)"
+    )
+    head_height_mm: float | None = Field(
+        None, gt=0, description="the stereo head's optical centre above the floor, mm (with "
+        "--calib; default: the simulator's)"
+    )
+    laser_height_mm: float | None = Field(
+        None, ge=0, description="the laser plane above the floor, mm (with --calib; default: "
+        "the simulator's)"
+    )
     safety_stop_mm: float = Field(
         300.0,
         ge=0,
@@ -88,6 +122,13 @@ class ServerSettings(BaseSettings):
     path_margin_mm: float = Field(
         100.0, ge=0, description="margin each side of the robot's path for the safety stop"
     )
+    laser_latency_ms: float = Field(
+        0.0,
+        ge=0,
+        description="how long before its stamp a scan may have been measured (a delivery "
+        "delay its driver cannot see, e.g. a serial line over a network): the safety stop "
+        "checks each scan from every pose of that window",
+    )
     allow_move: str = Field(
         "127.0.0.0/8,::1", description="clients allowed to move the robot: CIDR,CIDR,..."
     )
@@ -95,13 +136,25 @@ class ServerSettings(BaseSettings):
         None, description="when set, moves need header X-Morduc-Token or query token="
     )
     move_rate: float = Field(10.0, gt=0, description="moves per second allowed per client")
+    trusted_proxy: str | None = Field(
+        None,
+        description="reverse proxies whose X-Forwarded-For / Forwarded name the client: "
+        "CIDR,CIDR,... (from any other peer those headers are ignored)",
+    )
 
-    @field_validator("allow_move")
+    @field_validator("allow_move", "trusted_proxy")
     @classmethod
-    def _cidrs(cls, value: str) -> str:
-        for part in value.split(","):
-            if part.strip():
-                ipaddress.ip_network(part.strip(), strict=False)
+    def _cidrs(cls, value: str | None) -> str | None:
+        _networks(value)
+        return value
+
+    @field_validator("calib")
+    @classmethod
+    def _calibration_file(cls, value: Path | None) -> Path | None:
+        # checked at start-up whatever the laser, not first when the stereo scan opens it
+        if value is not None and not value.is_file():
+            why = "is not a file" if value.exists() else "does not exist"
+            raise ValueError(f"calibration file {value} {why}")
         return value
 
     @field_validator("stereo_offset_mm")
@@ -114,13 +167,22 @@ class ServerSettings(BaseSettings):
             [float(p) for p in parts]
         return value
 
-    def allowed_networks(self) -> list[ipaddress.IPv4Network | ipaddress.IPv6Network]:
+    def allowed_networks(self) -> list[Network]:
         """The parsed ``allow_move`` networks."""
-        return [
-            ipaddress.ip_network(p.strip(), strict=False)
-            for p in self.allow_move.split(",")
-            if p.strip()
-        ]
+        return _networks(self.allow_move)
+
+    def trusted_proxies(self) -> list[Network]:
+        """The parsed ``trusted_proxy`` networks (none by default)."""
+        return _networks(self.trusted_proxy)
+
+
+def _networks(value: str | None) -> list[Network]:
+    """``CIDR,CIDR,...`` parsed; a bad part raises ``ValueError`` naming it."""
+    return [
+        ipaddress.ip_network(part.strip(), strict=False)
+        for part in (value or "").split(",")
+        if part.strip()
+    ]
 
 
 class SettingsError(ValueError):
@@ -153,8 +215,10 @@ def load_settings(config_file: Path | None = None, **flags: Any) -> ServerSettin
     except ValidationError as err:
         first = err.errors()[0]
         where = ".".join(str(p) for p in first["loc"]) or "settings"
+        given = first.get("input")
+        shown = str(given) if isinstance(given, Path) else given
         raise SettingsError(
-            f"bad setting {where}={first.get('input')!r}: {first['msg']}"
+            f"bad setting {where}={shown!r}: {first['msg'].removeprefix('Value error, ')}"
         ) from err
     except ValueError as err:  # a TOML file that does not parse
         raise SettingsError(f"config file {config_file}: {err}") from err

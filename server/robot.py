@@ -26,10 +26,11 @@ from typing import Any, Literal
 import numpy as np
 import numpy.typing as npt
 
-from protocol.headers import NO_RETURN, TICK_WRAP, LaserData, Odometry
+from protocol.headers import NO_RETURN, LaserData, Odometry
 from protocol.laserscan import LaserScan
 from protocol.resources import Move
 from server import images
+from server.clock import ReplyClock, WallClock
 from server.demand import Demand
 from server.errors import DeviceError
 from server.safety import BLOCKED, OK, MotionGate, MotionVerdict, PosedScan, RangeScan
@@ -65,6 +66,9 @@ ENCODE_COUNTERS: dict[View, str] = {
 IMAGE_VIEWS: frozenset[View] = frozenset({"stereo", "left"})
 """Views made from the camera image alone: the same image again reuses their JPEG."""
 CAMERA_RETRY_S = (0.1, 0.2, 0.5, 1.0)
+MAX_ENCODES = 4
+"""Encodes queued or running beyond which the loop waits before its next capture: a busy
+machine lowers the frame rate instead of piling up encodes (and the moves behind them)."""
 """Back-off between attempts to read a camera that failed."""
 
 
@@ -155,6 +159,7 @@ class Robot:
         jpeg_quality: int = 80,
         laser_max_age_ms: float = 500.0,
         move_timeout_s: float = 5.0,
+        clock: ReplyClock | None = None,
     ) -> None:
         self.camera = camera
         self.drive = drive
@@ -167,10 +172,13 @@ class Robot:
         :meth:`count`, read a copy through :meth:`counter_values`."""
         self._counters_lock = threading.Lock()
         self.latest: Snapshot | None = None
-        self._t0 = time.monotonic()
+        self.clock: ReplyClock = clock or WallClock()
         self._seq = 0
         self._capture_pool = concurrent.futures.ThreadPoolExecutor(1, "morduc-capture")
         self._work_pool = concurrent.futures.ThreadPoolExecutor(2, "morduc-work")
+        self._encode_pool = concurrent.futures.ThreadPoolExecutor(2, "morduc-encode")
+        self._encoding = 0
+        self._encoded = asyncio.Event()
         self._move_lock = asyncio.Lock()
         self._next: asyncio.Future[Snapshot] | None = None
         self._task: asyncio.Task[None] | None = None
@@ -218,6 +226,7 @@ class Robot:
             self._next.exception()  # mark retrieved: nobody may be waiting
         self._capture_pool.shutdown(wait=True, cancel_futures=True)
         self._work_pool.shutdown(wait=True, cancel_futures=True)
+        self._encode_pool.shutdown(wait=True, cancel_futures=True)
 
     @property
     def stopped(self) -> bool:
@@ -225,8 +234,8 @@ class Robot:
         return self._stopped
 
     def tick_count_ms(self) -> int:
-        """Milliseconds since the server started, wrapping at 2**32 like GetTickCount."""
-        return int((time.monotonic() - self._t0) * 1000.0) % TICK_WRAP
+        """The TickCount of :attr:`clock`: by default ms since the server started."""
+        return self.clock.tick_count_ms()
 
     def count(self, name: str, n: int = 1) -> None:
         """Add ``n`` to counter ``name`` (safe from any thread)."""
@@ -253,6 +262,9 @@ class Robot:
                 await self._idle(loop)
                 continue
             self.capturing = True
+            while self._encoding > MAX_ENCODES:
+                self._encoded.clear()
+                await self._encoded.wait()
             try:
                 snapshot = await loop.run_in_executor(self._capture_pool, self._capture)
             except RuntimeError:
@@ -376,7 +388,7 @@ class Robot:
             self._laser_now = (None, None, f"no laser scan yet from {source.name}")
             return self._laser_now
         self._laser_now = (reading.laser, reading.stamp, None)
-        return reading.laser, max(0.0, (time.monotonic() - reading.stamp) * 1000.0), None
+        return reading.laser, self.clock.laser_age_ms(reading.stamp), None
 
     def _next_seq(self) -> int:
         self._seq += 1
@@ -443,7 +455,12 @@ class Robot:
         self, gate: MotionGate, move: Move, latest: Snapshot, now: DriveState
     ) -> MotionVerdict:
         checked_at = time.monotonic()
-        posed = [PosedScan(scan, self.pose_at(scan.stamp)) for scan in latest.range_scans]
+        window_s = gate.limits.latency_ms / 1000.0
+        posed = [
+            PosedScan(scan, pose)
+            for scan in latest.range_scans
+            for pose in self.poses_between(scan.stamp - window_s, scan.stamp)
+        ]
         return gate.check(
             move,
             posed,
@@ -457,11 +474,17 @@ class Robot:
         """The odometry pose at ``time.monotonic()`` ``stamp``: after the last step that had
         ended by then (a scan measured during a step is carried from before it, so the
         step's travel counts against it). The oldest remembered pose before the history."""
+        return self.poses_between(stamp, stamp)[0]
+
+    def poses_between(self, start: float, end: float) -> list[DriveState]:
+        """Every odometry pose the robot had from ``start`` to ``end`` (monotonic times),
+        the pose at ``start`` first (see :meth:`pose_at`)."""
         history = self._poses
         if not history:
-            return self.drive.state()
-        index = bisect.bisect_right(history, stamp, key=lambda entry: entry[0])
-        return history[max(0, index - 1)][1]
+            return [self.drive.state()]
+        first = bisect.bisect_right(history, start, key=lambda entry: entry[0])
+        last = bisect.bisect_right(history, end, key=lambda entry: entry[0])
+        return [history[max(0, first - 1)][1]] + [pose for _, pose in history[first:last]]
 
     async def view_jpeg(self, snapshot: Snapshot, view: View) -> bytes:
         """JPEG bytes of one view of ``snapshot``, encoded when first asked for, then shared.
@@ -474,7 +497,9 @@ class Robot:
             future = self._reused_view(snapshot, view)
             if future is None:
                 loop = asyncio.get_running_loop()
-                future = loop.run_in_executor(self._work_pool, self._render_view, snapshot, view)
+                future = loop.run_in_executor(self._encode_pool, self._render_view, snapshot, view)
+                self._encoding += 1
+                future.add_done_callback(self._encode_done)
                 if view in IMAGE_VIEWS and snapshot.frame is not None:
                     self._image_views[view] = (snapshot.frame.image, future)
             snapshot._views[view] = future
@@ -484,6 +509,10 @@ class Robot:
             if future.cancelled() and self._stopped:  # the work pool shut down under us
                 raise RobotStoppedError() from None
             raise
+
+    def _encode_done(self, _: asyncio.Future[bytes]) -> None:
+        self._encoding -= 1
+        self._encoded.set()
 
     def _reused_view(self, snapshot: Snapshot, view: View) -> asyncio.Future[bytes] | None:
         previous = self._image_views.get(view)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import asyncio
 import math
 import shutil
 from collections import Counter, defaultdict
@@ -19,9 +20,17 @@ mcap_reader = pytest.importorskip("mcap.reader", reason="mcap is not installed")
 from rosbags.highlevel import AnyReader  # noqa: E402
 
 from client.cli import main  # noqa: E402
-from client.rosbag import TOPICS, TickClock  # noqa: E402
+from client.rosbag import (  # noqa: E402
+    TOPICS,
+    DriveBag,
+    TickClock,
+)
+from client.teleguide.options import TeleguideConfig  # noqa: E402
+from client.teleguide.session import RobotSession  # noqa: E402
+from protocol.camera import parse_camera_model  # noqa: E402
 from protocol.headers import LASER_SAMPLES, TICK_WRAP, is_no_return  # noqa: E402
 from protocol.reply import MorducReply, parse_reply  # noqa: E402
+from protocol.resources import Move  # noqa: E402
 from server.process import SimulatedServer  # noqa: E402
 
 FIXTURES = Path(__file__).resolve().parents[2] / "fixtures" / "replies"
@@ -204,6 +213,8 @@ def test_record_and_run_write_a_bag_while_driving(
     counts, _ = mcap_topics(tmp_path / "a")
     assert counts["/scan"] == counts["/odom"] == 3
     assert counts["/motion"] == 2 and counts["/camera/left/image_raw/compressed"] == 3
+    ((_, tf),) = read_bag(tmp_path / "a")["/tf_static"]  # the server's /camera.json placed them
+    assert {t.child_frame_id for t in tf.transforms} == {"laser", "camera_left", "camera_right"}
     served = [r.odometry for r in replies(recorded)]
     odometry = [m for _, m in read_bag(tmp_path / "a")["/odom"]]
     assert [round(m.pose.pose.position.x * 1000.0, 2) for m in odometry] == [
@@ -214,3 +225,49 @@ def test_record_and_run_write_a_bag_while_driving(
     bag = read_bag(tmp_path / "b")
     assert len(bag["/augmented/compressed"]) == 3
     assert [m.data for _, m in bag["/motion"]] == ["ok", "ok"]
+
+
+def test_tf_static_places_the_laser_and_the_eyes_from_camera_json(lab_bag: Path) -> None:
+    camera = parse_camera_model((FIXTURES / "lab" / "camera.json").read_bytes())
+    ((_, message),) = read_bag(lab_bag)["/tf_static"]
+    places = {t.child_frame_id: t for t in message.transforms}
+    assert set(places) == {"laser", "camera_left", "camera_right"}
+    assert all(t.header.frame_id == "base_link" for t in places.values())
+    assert places["laser"].transform.translation.z == pytest.approx(
+        camera.laser_height_mm / 1000.0
+    )
+    for side, sign in (("camera_left", 1.0), ("camera_right", -1.0)):
+        where = places[side].transform.translation
+        assert where.x == pytest.approx(camera.head_forward_mm / 1000.0)
+        assert where.y == pytest.approx(sign * camera.baseline_mm / 2000.0)
+        assert where.z == pytest.approx(camera.head_height_mm / 1000.0)
+
+
+@pytest.mark.slow
+async def test_the_teleguide_console_drives_with_the_camera_model_into_a_bag(
+    simulated_server: SimulatedServer, tmp_path: Path
+) -> None:
+    said: list[str] = []
+    bag = DriveBag(tmp_path / "console")
+    session = RobotSession(
+        TeleguideConfig(url=simulated_server.url), notice=said.append, bag=bag
+    )
+    await session.start()
+    try:
+        async with asyncio.timeout(20):
+            while session.latest is None:
+                await asyncio.sleep(0.02)
+            result = await session.move(Move.LEFT, "key ArrowLeft")
+            assert result.status == 200
+            while session.latest.telemetry.get("move") != "lft":
+                await asyncio.sleep(0.02)
+    finally:
+        await session.stop()
+        bag.close()
+    assert session.camera is not None  # the server's /camera.json, fetched once reachable
+    assert session.registration.startswith("registration camera"), session.registration
+    assert session.status()["registration"] == session.registration
+    messages = read_bag(tmp_path / "console")
+    assert messages["/augmented/compressed"] and [m.data for _, m in messages["/motion"]] == ["ok"]
+    ((_, tf),) = messages["/tf_static"]
+    assert {t.child_frame_id for t in tf.transforms} == {"laser", "camera_left", "camera_right"}
