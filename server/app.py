@@ -4,7 +4,8 @@ Routes: every ``/<service>[.<move>].<ext>`` resource (GET, and HEAD where it nam
 HEAD is safe, so a move answers it 405), ``/scan.json``, ``/stream.mjpg``, ``/camera.json``,
 ``/status.json`` and ``/``. Anything else is a 404 with a text body naming the problem and
 the valid forms; other methods are 405. The robot and its sources live on the app under
-typed keys and are opened and closed in ``cleanup_ctx``.
+typed keys: :mod:`server.wiring` opens the robot in ``cleanup_ctx``, and ``Robot.close()``
+closes it.
 """
 
 from __future__ import annotations
@@ -40,7 +41,7 @@ from protocol.resources import (
 from server.access import MoveAccess
 from server.cache import frame_headers, snapshot_for
 from server.config import ServerSettings
-from server.head import no_model_reason, published_camera_model
+from server.head import no_model_reason
 from server.listen import CONNECTIONS
 from server.robot import VIEWS, Robot, RobotStoppedError, Snapshot, UnavailableError, View
 from server.safety import MotionGate, MotionVerdict
@@ -400,7 +401,8 @@ def make_app(
     settings: ServerSettings, robot_factory: RobotFactory | None = None
 ) -> web.Application:
     """The aiohttp application for ``settings`` (sources opened in ``cleanup_ctx``)."""
-    from server.sources.registry import open_robot
+    from server.wiring import camera_model as open_camera_model
+    from server.wiring import open_robot
 
     factory = robot_factory or open_robot
     app = web.Application(middlewares=[plain_errors])
@@ -408,7 +410,7 @@ def make_app(
     async def robot_ctx(app: web.Application) -> AsyncIterator[None]:
         robot = await factory(settings)
         try:
-            camera_model = await asyncio.to_thread(published_camera_model, settings, robot.camera)
+            camera_model = await asyncio.to_thread(open_camera_model, settings, robot.camera)
             await robot.start()
             app[STATE] = ServerState(
                 settings=settings,
@@ -421,7 +423,7 @@ def make_app(
         finally:
             if not robot.stopped:
                 await robot.stop()
-            await asyncio.to_thread(_close_sources, robot)
+            await asyncio.to_thread(robot.close)
 
     app.cleanup_ctx.append(robot_ctx)
     app.on_shutdown.append(_end_streams)
@@ -435,14 +437,3 @@ def make_app(
     app.router.add_get("/{name}", morduc_resource)
     return app
 
-
-def _close_sources(robot: Robot) -> None:
-    closed: set[int] = set()
-    sources: list[Any] = [robot.camera, robot.drive, robot.laser.primary, robot.laser.stereo]
-    for source in sources:
-        if source is not None and id(source) not in closed:
-            closed.add(id(source))
-            try:
-                source.close()
-            except Exception:  # closing must go on for the others
-                log.exception("closing %s failed", getattr(source, "name", source))

@@ -16,7 +16,7 @@ from typing import Any
 
 from server.cliargs import OneLineParser, default_note, quiet_opencv
 from server.config import ServerSettings, SettingsError, load_settings
-from server.errors import DeviceError, SourceSpecError
+from server.errors import RobotError
 
 log = logging.getLogger(__name__)
 
@@ -93,18 +93,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     )
     quiet_opencv(args.verbose > 0)
     flags = {k: v for k, v in vars(args).items() if k in ServerSettings.model_fields}
-    # A bad scene, calibration file or scan row is found while the sources open.
-    from server.sim.scene import SceneError
-    from server.stereo.calibration import CalibrationError
-    from server.stereo.scan import StereoScanError
-
     try:
         settings = load_settings(args.config, **flags)
         asyncio.run(serve(settings))
-    except SettingsError as err:
-        print(f"morduc-server: {err}", file=sys.stderr)
-        return 2
-    except (SourceSpecError, DeviceError, SceneError, CalibrationError, StereoScanError) as err:
+    except (SettingsError, RobotError) as err:  # a bad setting, source, scene or device
         print(f"morduc-server: {err}", file=sys.stderr)
         return 2
     except OSError as err:

@@ -228,6 +228,19 @@ class Robot:
         self._work_pool.shutdown(wait=True, cancel_futures=True)
         self._encode_pool.shutdown(wait=True, cancel_futures=True)
 
+    def close(self) -> None:
+        """Close the sources the robot owns (blocking: after :meth:`stop`, off the loop);
+        each once, the others still closed when one fails."""
+        closed: set[int] = set()
+        sources: list[Any] = [self.camera, self.drive, self.laser.primary, self.laser.stereo]
+        for source in sources:
+            if source is not None and id(source) not in closed:
+                closed.add(id(source))
+                try:
+                    source.close()
+                except Exception:  # closing must go on for the others
+                    log.exception("closing %s failed", getattr(source, "name", source))
+
     @property
     def stopped(self) -> bool:
         """True once :meth:`stop` was called."""

@@ -12,6 +12,7 @@ from aiohttp import web
 from aiohttp.test_utils import TestClient
 
 from protocol.headers import LASER_SAMPLES, LaserData, parse_data_header
+from server import wiring
 from server.config import load_settings
 from server.sources import registry
 from server.sources.base import LaserReading, LaserSource
@@ -96,5 +97,5 @@ def test_a_stereo_scan_that_cannot_open_closes_the_primary_laser_opened_before_i
     broken.write_text("{}")  # a file (start-up checks that), but no calibration in it
     settings = load_settings(laser="both:lms200:/dev/null", calib=str(broken))
     with pytest.raises(ValueError, match=r"calibration file .*broken\.json lacks image_width"):
-        registry.open_sources(settings)
+        wiring.open_sources(settings)
     assert len(opened) == 1 and opened[0].closed
