@@ -7,6 +7,14 @@ import socket
 from pathlib import Path
 
 import pytest
+from hypothesis import HealthCheck, settings
+
+# Hypothesis's per-example deadline is a timed assertion: on a loaded 2-core machine it fails
+# tests whose behaviour is right. Speed is the benchmarks' business.
+settings.register_profile(
+    "morduc", deadline=None, suppress_health_check=[HealthCheck.too_slow], print_blob=True
+)
+settings.load_profile("morduc")
 
 REPO = Path(__file__).resolve().parent.parent
 FIXTURES = REPO / "fixtures"
