@@ -1,19 +1,6 @@
-"""Shared helpers for the regex grammar pieces (in the manner of h11's ``_abnf``)."""
-
-import re
+"""Shared helpers for the grammar's numbers (in the manner of h11's ``_abnf``)."""
 
 from protocol.errors import ProtocolError
-
-
-def validate(
-    regex: re.Pattern[str], data: str, error: type[ProtocolError], msg: str
-) -> re.Match[str]:
-    """Full-match ``data`` against ``regex`` or raise ``error(msg.format(data))``."""
-    match = regex.fullmatch(data)
-    if match is None:
-        raise error(msg.format(data))
-    return match
-
 
 MAX_NUMBER_DIGITS = 20
 """No field of the protocol needs more digits (a 64 MB Content-Length has 8, a TickCount 10);

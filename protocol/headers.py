@@ -15,7 +15,7 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
-from protocol._grammar import bounded, decimal, validate
+from protocol._grammar import bounded, decimal
 from protocol.errors import HeaderError, LaserDataError
 
 LASER_SAMPLES = 181
@@ -145,7 +145,7 @@ def _check_int(what: str, value: object, low: int, high: int) -> None:
 # <PoseX> before <PoseY> (docs/protocol.md section 3). Numbers are decimal.
 _INT = r"\d+"
 _NUMBER = r"-?\d+(?:\.\d+)?"
-_SERVER_LINE = re.compile(r"(?:Server:[ \t]*)?(?P<value>.*)", re.IGNORECASE | re.DOTALL)
+_SERVER_NAME = re.compile(r"Server:", re.IGNORECASE)
 _SERVER_6 = re.compile(
     rf"Morduc/(?P<tick>{_INT})\\(?P<x>{_NUMBER})\\(?P<y>{_NUMBER})\\(?P<theta>{_NUMBER})"
     rf"\\(?P<collisions>{_INT})\\(?P<minlas>{_INT})"
@@ -158,6 +158,13 @@ _SERVER_HELP = (
     "expected Morduc/<TickCount>\\<PoseX>\\<PoseY>\\<PoseTheta>\\<Collisions>\\<minlas> "
     "(or the thesis's 5-field form without <PoseX>)"
 )
+
+
+def _header_value(name: re.Pattern[str], text: str) -> str:
+    """``text`` stripped, without a leading header ``name`` (a header line or its value)."""
+    text = text.strip()
+    match = name.match(text)
+    return text[match.end() :].strip() if match else text
 
 
 def build_server_header(odometry: Odometry) -> str:
@@ -176,7 +183,7 @@ def build_server_header(odometry: Odometry) -> str:
 
 def parse_server_header(text: str) -> Odometry:
     """Parse a ``Server`` header value or whole line, 6- or 5-field, space or none."""
-    value = validate(_SERVER_LINE, text.strip(), HeaderError, "")["value"].strip()
+    value = _header_value(_SERVER_NAME, text)
     match = _SERVER_6.fullmatch(value) or _SERVER_5.fullmatch(value)
     if match is None:
         raise HeaderError(f"illegal Server header {value[:80]!r}: {_SERVER_HELP}")
@@ -272,7 +279,7 @@ class LaserData:
 
 
 # Thesis 4.2: "Data: Laser/<laserdata_1>/<laserdata_2>/...<laserdata_181>/".
-_DATA_LINE = re.compile(r"(?:Data:[ \t]*)?(?P<value>.*)", re.IGNORECASE | re.DOTALL)
+_DATA_NAME = re.compile(r"Data:", re.IGNORECASE)
 _DATA = re.compile(r"Laser/(?P<samples>.*?)/?")
 
 
@@ -283,7 +290,7 @@ def build_data_header(laser: LaserData) -> str:
 
 def parse_data_header(text: str) -> LaserData:
     """Parse a ``Data`` header value, whole line or ``laser.txt`` body."""
-    value = validate(_DATA_LINE, text.strip(), LaserDataError, "")["value"].strip()
+    value = _header_value(_DATA_NAME, text)
     match = _DATA.fullmatch(value)
     if match is None:
         head = value[:40]

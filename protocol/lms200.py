@@ -281,11 +281,6 @@ class Telegram:
         return cls(raw[4], bytes(raw[5:end]), address, None)
 
 
-def build_telegram(telegram: Telegram) -> bytes:
-    """The frame bytes of ``telegram``."""
-    return telegram.build()
-
-
 def parse_telegram(frame: bytes | bytearray | memoryview) -> Telegram:
     """Decode one whole frame (see :meth:`Telegram.parse`)."""
     return Telegram.parse(frame)

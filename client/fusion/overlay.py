@@ -301,16 +301,6 @@ def line_pixels(
     return rows, cols, which
 
 
-def draw_lines(image: Image, lines: list[ObstacleLine]) -> Image:
-    """Draw the lines opaque in their obstacles' colours; returns a new image.
-
-    Where lines cross, the nearer obstacle's (redder) line wins, then the higher strip.
-    """
-    out = np.array(check_image(image, "image"), copy=True, order="C")
-    _paint_lines(out, lines)
-    return out
-
-
 def _paint_lines(out: Image, lines: list[ObstacleLine]) -> None:
     height, width = out.shape[:2]
     rows, cols, which = line_pixels(lines, height, width)
@@ -331,13 +321,6 @@ def _paint_lines(out: Image, lines: list[ObstacleLine]) -> None:
     flat[target, 0] = 0
     flat[target, 1] = greens[winner]
     flat[target, 2] = reds[winner].astype(np.uint8)
-
-
-def draw_labels(image: Image, groups: tuple[ObstacleGroup, ...]) -> Image:
-    """Write each group's distance at its end; returns a new image."""
-    out = np.array(check_image(image, "image"), copy=True, order="C")
-    _write_labels(out, groups)
-    return out
 
 
 def _write_labels(out: Image, groups: tuple[ObstacleGroup, ...]) -> None:

@@ -7,7 +7,6 @@ box). All functions take many rays or segments at once; none loops over rays.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -260,8 +259,3 @@ def unit_directions(angles_rad: Array) -> Array:
     """Unit vectors (R, 2) for headings in radians."""
     return np.stack((np.cos(angles_rad), np.sin(angles_rad)), axis=-1)
 
-
-def rotate(vector: tuple[float, float], theta_rad: float) -> tuple[float, float]:
-    """A 2-vector rotated counter-clockwise by ``theta_rad``."""
-    c, s = math.cos(theta_rad), math.sin(theta_rad)
-    return (c * vector[0] - s * vector[1], s * vector[0] + c * vector[1])
