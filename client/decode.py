@@ -10,11 +10,9 @@ from pathlib import Path
 from typing import Any
 
 from protocol.errors import ProtocolError
+from protocol.names import RESOURCE_HEADER
 from protocol.reply import MorducReply, parse_reply
 from protocol.resources import Resource, parse_resource
-
-RESOURCE_HEADER = "X-Morduc-Resource"
-"""Ours: the resource a reply answers, so a recorded file says what it is."""
 
 _NAME_RESOURCE = re.compile(r"(?P<resource>[A-Za-z]+(?:\.[A-Za-z]+)?\.(?:jpg|txt))", re.I)
 

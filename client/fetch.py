@@ -24,6 +24,7 @@ from yarl import URL
 
 from client.pacing import retry_after_s
 from protocol.errors import ProtocolError, ReplyError
+from protocol.names import TOKEN_HEADER
 from protocol.reply import MAX_BODY_BYTES, MorducReply, ReplyReader
 from protocol.resources import Extension, Move, Resource, Service, build_resource
 
@@ -31,8 +32,6 @@ logger = logging.getLogger(__name__)
 
 USER_AGENT = "MorducTeleGuide/0.1"
 """The thesis's client names itself so (section 4.2)."""
-TOKEN_HEADER = "X-Morduc-Token"
-"""Ours: the move token of a server started with ``--move-token``, sent with each move."""
 NO_MOVE_WORDS = frozenset({"none", "-", "stop", "still"})
 _READ_CHUNK = 64 * 1024
 RETRY_STATUSES = frozenset({429, 503})

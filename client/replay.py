@@ -21,6 +21,7 @@ from client.output import Progress, RunStats
 from client.pipeline import process_reply
 from client.session import count_malformed, frame_writer, require_out
 from protocol.errors import ProtocolError
+from protocol.names import DATA_HEADER
 from protocol.reply import MorducReply, parse_reply
 from protocol.resources import Extension, Resource, Service
 
@@ -52,7 +53,7 @@ def _replayed_resource(reply: MorducReply, path: Path, override: Resource | None
     resource = resource_of(reply, path)
     if resource is not None:
         return resource
-    if reply.header("data") is not None:
+    if reply.header(DATA_HEADER) is not None:
         return Resource(Service.DATILASERANDIMG, None, Extension.JPG)
     return Resource(Service.STEREO, None, Extension.JPG)
 

@@ -31,6 +31,7 @@ from protocol.camera import EyeSide, StereoHeadModel
 from protocol.errors import ProtocolError
 from protocol.headers import TICK_WRAP, LaserData, Odometry
 from protocol.laserscan import LaserScan
+from protocol.names import MOTION_HEADER
 from protocol.reply import MorducReply
 from protocol.resources import Resource, Service
 
@@ -49,7 +50,6 @@ try:
 except ImportError:  # pragma: no cover - the [ros] extra is not installed
     HAVE_ROSBAGS = False
 
-MOTION_HEADER = "X-Morduc-Motion"
 EYE_JPEG_QUALITY = 95
 BASE_FRAME = "base_link"
 LASER_FRAME = "laser"

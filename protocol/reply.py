@@ -22,12 +22,11 @@ from protocol.headers import (
     parse_data_header,
     parse_server_header,
 )
+from protocol.names import DATA_HEADER, SERVER_HEADER, STEREO_LASER_HEADER
 from protocol.resources import Resource
 
 JPEG_SOI = b"\xff\xd8"
 JPEG_EOI = b"\xff\xd9"
-STEREO_LASER_HEADER = "X-Stereo-Laser"
-"""Ours: the stereo-derived scan in the ``Laser/.../`` form, next to the LMS200's ``Data``."""
 MAX_HEADER_BYTES = 64 * 1024
 MAX_BODY_BYTES = 64 * 1024 * 1024
 
@@ -74,7 +73,7 @@ class MorducReply:
         A ``Server`` header of another product (``Python/3.11 aiohttp``) is not odometry.
         Raises :class:`HeaderError` for a malformed ``Morduc/`` header.
         """
-        value = self.header("server")
+        value = self.header(SERVER_HEADER)
         if value is None or not value.lower().startswith("morduc/"):
             return None
         return parse_server_header(value)
@@ -82,7 +81,7 @@ class MorducReply:
     @property
     def laser(self) -> LaserData | None:
         """The 181 samples of the ``Data`` header, else of a ``laser.txt`` body."""
-        value = self.header("data")
+        value = self.header(DATA_HEADER)
         if value is not None:
             return parse_data_header(value)
         if self.content_type == "text/plain" and self.body.lstrip().startswith(b"Laser/"):
@@ -149,11 +148,11 @@ def morduc_headers(
     if parts.odometry:
         if odometry is None:
             raise ReplyError(f"{resource.name} needs odometry")
-        headers.append(("Server", build_server_header(odometry)))
+        headers.append((SERVER_HEADER, build_server_header(odometry)))
     if parts.laser_data:
         if laser is None:
             raise ReplyError(f"{resource.name} needs laser data")
-        headers.append(("Data", build_data_header(laser)))
+        headers.append((DATA_HEADER, build_data_header(laser)))
     headers.append(("Content-Type", resource.content_type))
     return headers
 

@@ -16,13 +16,13 @@ import time
 
 from aiohttp import web
 
+from protocol.names import TOKEN_HEADER
 from protocol.resources import Move
 from server.config import ServerSettings
 from server.forwarded import Client, resolve_client
 
 log = logging.getLogger(__name__)
 
-TOKEN_HEADER = "X-Morduc-Token"
 TOKEN_FAILURES_PER_S = 1.0
 TOKEN_FAILURE_BURST = 5.0
 """Wrong move tokens a client may send: one a second, after a burst of five (then 429)."""

@@ -27,7 +27,14 @@ from protocol.camera import CAMERA_MODEL_PATH, StereoHeadModel, build_camera_mod
 from protocol.errors import ResourceError
 from protocol.headers import build_data_header
 from protocol.laserscan import LaserScan, ScanHeader, to_json
-from protocol.reply import STEREO_LASER_HEADER, morduc_headers
+from protocol.names import (
+    LASER_AGE_HEADER,
+    LASER_STALE_HEADER,
+    MOTION_HEADER,
+    RESOURCE_HEADER,
+    STEREO_LASER_HEADER,
+)
+from protocol.reply import morduc_headers
 from protocol.resources import (
     VALID_FORMS,
     Extension,
@@ -47,9 +54,6 @@ from server.safety import MotionGate, MotionVerdict
 
 log = logging.getLogger(__name__)
 
-RESOURCE_HEADER = "X-Morduc-Resource"
-MOTION_HEADER = "X-Morduc-Motion"
-LASER_AGE_HEADER = "X-Laser-Age-Ms"
 BOUNDARY = "morducframe"
 
 
@@ -195,7 +199,7 @@ async def _build_reply(
         if snapshot.laser_age_ms is not None:
             headers[LASER_AGE_HEADER] = str(round(snapshot.laser_age_ms))
         if snapshot.laser_stale:
-            headers["X-Laser-Stale"] = "1"
+            headers[LASER_STALE_HEADER] = "1"
     if snapshot.stereo_laser is not None and parts.laser_data:
         headers[STEREO_LASER_HEADER] = build_data_header(snapshot.stereo_laser)
     if resource.move is None:

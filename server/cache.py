@@ -11,9 +11,8 @@ from __future__ import annotations
 
 from aiohttp import web
 
+from protocol.names import ACCEL_EXPIRES
 from server.robot import Robot, Snapshot, UnavailableError
-
-ACCEL_EXPIRES = "X-Accel-Expires"
 
 
 def frame_etag(snapshot: Snapshot) -> str:

@@ -27,11 +27,11 @@ from aiohttp import WSMsgType, web
 from client.teleguide.controls import CONTROLS, control_of, next_eye
 from client.teleguide.options import OptionsError, apply_changes, form_fields, to_toml
 from client.teleguide.session import RobotSession
+from protocol.names import PAGE_TOKEN_HEADER
 from protocol.resources import Move
 
 logger = logging.getLogger(__name__)
 
-PAGE_TOKEN_HEADER = "X-Teleguide-Token"
 PAGE_TOKENS_KEPT = 64
 """Tokens of the most recent page loads that stay valid."""
 MAX_BODY_BYTES = 16 * 1024

@@ -27,10 +27,11 @@ from client.pacing import DEFAULT_MOVE_RATE_HZ, Pacer, RepeatFilter, retry_after
 from client.pipeline import process_reply
 from client.rosbag import DriveBag
 from client.teleguide.options import TeleguideConfig
-from client.teleguide.telemetry import MOTION_HEADER, RateMeter, frame_telemetry, motion_banner
+from client.teleguide.telemetry import RateMeter, frame_telemetry, motion_banner
 from protocol.camera import StereoHeadModel
 from protocol.errors import ProtocolError
 from protocol.headers import TICK_WRAP
+from protocol.names import MOTION_HEADER
 from protocol.resources import Extension, Move, Resource, Service
 
 logger = logging.getLogger(__name__)

@@ -14,11 +14,8 @@ from client.fusion import FusionOptions
 from client.pipeline import AugmentedFrame
 from protocol.errors import ProtocolError
 from protocol.headers import AHEAD_BEARING
+from protocol.names import LASER_AGE_HEADER, LASER_STALE_HEADER
 from protocol.reply import MorducReply
-
-MOTION_HEADER = "X-Morduc-Motion"
-LASER_AGE_HEADER = "X-Laser-Age-Ms"
-LASER_STALE_HEADER = "X-Laser-Stale"
 
 _REFUSAL = re.compile(r"refused\s+(?P<reason>[a-z][a-z ]*?)(?:\s+(?P<mm>\d+(?:\.\d+)?))?\s*$")
 # What each refusal reason means for the operator ({mm}: the distance the server gave).
