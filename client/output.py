@@ -22,11 +22,12 @@ from typing import IO, Any, Self
 from aiohttp import web
 from tqdm import tqdm
 
+from protocol import mjpeg
+
 logger = logging.getLogger(__name__)
 
 FRAME_NAME = "frame_{index:06d}.jpg"
 INDEX_NAME = "frames.jsonl"
-MJPEG_BOUNDARY = "morducframe"
 
 
 class FrameWriter:
@@ -231,11 +232,12 @@ class MjpegServer:
     async def _stream(self, request: web.Request) -> web.StreamResponse:
         response = web.StreamResponse(
             headers={
-                "Content-Type": f"multipart/x-mixed-replace; boundary={MJPEG_BOUNDARY}",
+                "Content-Type": mjpeg.CONTENT_TYPE,
                 "Cache-Control": "no-cache",
             }
         )
         await response.prepare(request)
+        await response.write(mjpeg.stream_start())
         seen = 0
         changed = self._changed
         assert changed is not None
@@ -245,12 +247,8 @@ class MjpegServer:
             if self._closing or self._latest is None:
                 break
             seen, jpeg = self._sequence, self._latest
-            part = (
-                f"--{MJPEG_BOUNDARY}\r\nContent-Type: image/jpeg\r\n"
-                f"Content-Length: {len(jpeg)}\r\n\r\n"
-            ).encode("ascii")
             try:
-                await response.write(part + jpeg + b"\r\n")
+                await response.write(mjpeg.stream_part(jpeg))
             except (ConnectionError, RuntimeError):
                 break
         return response

@@ -23,6 +23,7 @@ from typing import Any
 
 from aiohttp import web
 
+from protocol import mjpeg
 from protocol.camera import CAMERA_MODEL_PATH, StereoHeadModel, build_camera_model
 from protocol.errors import ResourceError
 from protocol.headers import build_data_header
@@ -53,8 +54,6 @@ from server.robot import VIEWS, Robot, RobotStoppedError, Snapshot, UnavailableE
 from server.safety import MotionGate, MotionVerdict
 
 log = logging.getLogger(__name__)
-
-BOUNDARY = "morducframe"
 
 
 @dataclass
@@ -254,7 +253,7 @@ async def stream_mjpg(request: web.Request) -> web.StreamResponse:
     await robot.view_jpeg(first, chosen)  # a 503 now rather than a broken stream
     response = web.StreamResponse(
         headers={
-            "Content-Type": f"multipart/x-mixed-replace; boundary={BOUNDARY}",
+            "Content-Type": mjpeg.CONTENT_TYPE,
             "Cache-Control": "no-cache, no-store",
             "Pragma": "no-cache",
         }
@@ -266,10 +265,9 @@ async def stream_mjpg(request: web.Request) -> web.StreamResponse:
                     **{"Retry-After": "5"})
     state.streams.add(response)
     state.counters["streams"] += 1
-    boundary = f"--{BOUNDARY}\r\n".encode()
     try:
         await response.prepare(request)
-        await response.write(boundary)
+        await response.write(mjpeg.stream_start())
         seq: int | None = None
         while not robot.stopped:
             snapshot = await robot.wait_snapshot(after_seq=seq, timeout=30.0)
@@ -280,9 +278,7 @@ async def stream_mjpg(request: web.Request) -> web.StreamResponse:
                 continue
             if robot.stopped:
                 break
-            head = f"Content-Type: image/jpeg\r\nContent-Length: {len(jpeg)}\r\n\r\n".encode()
-            # the next boundary right after the frame, so a browser shows it at once
-            await response.write(head + jpeg + b"\r\n" + boundary)
+            await response.write(mjpeg.stream_part(jpeg))
             state.counters["stream_frames"] += 1
     except (RobotStoppedError, UnavailableError):
         pass

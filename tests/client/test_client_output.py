@@ -16,7 +16,8 @@ from types import ModuleType
 import aiohttp
 import pytest
 
-from client.output import INDEX_NAME, MJPEG_BOUNDARY, FrameWriter, MjpegServer, RunStats
+from client.output import INDEX_NAME, FrameWriter, MjpegServer, RunStats
+from protocol.mjpeg import BOUNDARY as MJPEG_BOUNDARY
 
 REPO = Path(__file__).resolve().parents[2]
 
