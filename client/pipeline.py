@@ -13,10 +13,11 @@ from typing import Any
 import cv2
 import numpy as np
 
-from client.fusion import Eye, FusionOptions, split_stereo
+from client.fusion import Eye, FusionOptions
 from client.fusion.frame import fuse_frame
 from protocol.camera import StereoHeadModel
 from protocol.errors import ProtocolError, ReplyError
+from protocol.image import encode_jpeg, split_stereo
 from protocol.jpeg import jpeg_size
 from protocol.reply import MorducReply
 from protocol.resources import Resource, Service
@@ -109,9 +110,10 @@ def process_reply(
     except ValueError as err:
         raise ReplyError(f"{name}: {err}") from err
     fused_at = time.perf_counter()
-    ok, encoded = cv2.imencode(".jpg", output, [cv2.IMWRITE_JPEG_QUALITY, jpeg_quality])
-    if not ok:
-        raise ReplyError(f"{name}: the augmented image did not encode")
+    try:
+        encoded = encode_jpeg(output, jpeg_quality)
+    except ValueError as err:
+        raise ReplyError(f"{name}: the augmented image did not encode: {err}") from err
     done = time.perf_counter()
     timings = {
         "decode_ms": _ms(decoded - started),
@@ -130,4 +132,4 @@ def process_reply(
         "out_of_view": hidden,
         "timings": timings,
     }
-    return AugmentedFrame(encoded.tobytes(), record)
+    return AugmentedFrame(encoded, record)

@@ -30,6 +30,7 @@ import numpy as np
 from protocol.camera import EyeSide, StereoHeadModel
 from protocol.errors import ProtocolError
 from protocol.headers import TICK_WRAP, LaserData, Odometry
+from protocol.image import encode_jpeg, split_stereo
 from protocol.laserscan import LaserScan
 from protocol.names import MOTION_HEADER
 from protocol.reply import MorducReply
@@ -285,13 +286,13 @@ class DriveBag:
             raise ProtocolError("the reply's JPEG body does not decode")
         if image.shape[1] % 2:
             return  # not a side-by-side pair: the stereo topic holds it
-        half = image.shape[1] // 2
-        for side, eye in ((EyeSide.LEFT, image[:, :half]), (EyeSide.RIGHT, image[:, half:])):
-            ok, data = cv2.imencode(".jpg", eye, [cv2.IMWRITE_JPEG_QUALITY, EYE_JPEG_QUALITY])
-            if not ok:
-                raise ProtocolError(f"the {side.value} eye does not encode as JPEG")
+        for side, eye in zip((EyeSide.LEFT, EyeSide.RIGHT), split_stereo(image), strict=True):
+            try:
+                data = encode_jpeg(eye, EYE_JPEG_QUALITY)
+            except ValueError as err:
+                raise ProtocolError(f"the {side.value} eye does not encode as JPEG: {err}") from err
             frame = f"camera_{side.value}"
-            self._write(side.value, stamp_ns, self._compressed(data.tobytes(), frame, stamp_ns))
+            self._write(side.value, stamp_ns, self._compressed(data, frame, stamp_ns))
 
     def _write_tf_static(self, stamp_ns: int) -> None:
         t = self._types

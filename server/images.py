@@ -7,6 +7,17 @@ import numpy as np
 import numpy.typing as npt
 
 from protocol.headers import BEARING_AHEAD, BEARING_LEFT, BEYOND_MAX, LaserData
+from protocol.image import check_image, encode_jpeg, split_stereo
+
+__all__ = [
+    "MAP_RANGE_MM",
+    "encode_jpeg",
+    "grey_stereo",
+    "laser_map",
+    "laserimg",
+    "ring_labels",
+    "split_eyes",
+]
 
 MAP_RANGE_MM = float(BEYOND_MAX)
 """The map's radius in the world: the LMS200's 8.183 m."""
@@ -18,13 +29,6 @@ _LABEL_FONT = cv2.FONT_HERSHEY_SIMPLEX
 _LABEL_SCALE = 0.35
 _RETURN = (0, 0, 255)
 _ROBOT = (255, 200, 0)
-
-
-def _check_eye(image: npt.NDArray[np.uint8], name: str) -> None:
-    if image.dtype != np.uint8 or image.ndim != 3 or image.shape[2] != 3:
-        raise ValueError(
-            f"{name} must be a BGR uint8 array (H, W, 3), got {image.dtype} {image.shape}"
-        )
 
 
 def laser_map(laser: LaserData, width: int, height: int) -> npt.NDArray[np.uint8]:
@@ -100,7 +104,7 @@ def _label_rings(image: npt.NDArray[np.uint8], centre: tuple[int, int], metre_px
 
 def grey_stereo(stereo: npt.NDArray[np.uint8]) -> npt.NDArray[np.uint8]:
     """The side-by-side stereo frame in grey scale, still 3 channels (H, 2W, 3)."""
-    _check_eye(stereo, "stereo")
+    check_image(stereo, "stereo")
     grey = cv2.cvtColor(stereo, cv2.COLOR_BGR2GRAY)
     return np.asarray(cv2.cvtColor(grey, cv2.COLOR_GRAY2BGR), dtype=np.uint8)
 
@@ -119,17 +123,4 @@ def split_eyes(
     stereo: npt.NDArray[np.uint8],
 ) -> tuple[npt.NDArray[np.uint8], npt.NDArray[np.uint8]]:
     """Left and right eye views of a side-by-side frame (no copy)."""
-    _check_eye(stereo, "stereo")
-    if stereo.shape[1] % 2:
-        raise ValueError(f"stereo frame width {stereo.shape[1]} is odd: not two eyes")
-    half = stereo.shape[1] // 2
-    return stereo[:, :half], stereo[:, half:]
-
-
-def encode_jpeg(image: npt.NDArray[np.uint8], quality: int = 80) -> bytes:
-    """JPEG bytes of a BGR image of shape (H, W, 3), dtype uint8."""
-    _check_eye(image, "image")
-    ok, data = cv2.imencode(".jpg", image, [cv2.IMWRITE_JPEG_QUALITY, quality])
-    if not ok:
-        raise ValueError(f"JPEG encoding failed for an image of shape {image.shape}")
-    return bytes(data)
+    return split_stereo(stereo, "stereo")

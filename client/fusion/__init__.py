@@ -8,7 +8,7 @@ from client.fusion.colormap import (
     red_to_green,
     render_colour_map,
 )
-from client.fusion.edges import detect_edges, split_stereo
+from client.fusion.edges import detect_edges
 from client.fusion.options import Eye, FusionOptions, Mode
 from client.fusion.overlay import (
     FusedEye,
@@ -18,6 +18,7 @@ from client.fusion.overlay import (
     fuse_eye,
     fuse_stereo,
 )
+from protocol.image import split_stereo
 
 __all__ = [
     "Eye",

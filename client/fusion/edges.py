@@ -1,56 +1,13 @@
-"""Edge detection of the thesis (4.3): split the stereo frame, OpenCV's Canny, dilation."""
+"""Edge detection of the thesis (4.3): OpenCV's Canny, then dilation."""
 
 from __future__ import annotations
 
-from typing import Any
-
 import cv2
 import numpy as np
-import numpy.typing as npt
 
-Image = npt.NDArray[np.uint8]
+from protocol.image import Image, check_image
 
 _DILATION_KERNEL = np.ones((3, 3), dtype=np.uint8)
-
-
-def check_image(image: Any, name: str, channels: int | None = 3) -> Image:
-    """Check that ``image`` is a ``uint8`` image with ``channels`` (``None``: grey, 2-D).
-
-    Raises ``TypeError``/``ValueError`` naming the argument.
-    """
-    if not isinstance(image, np.ndarray):
-        raise TypeError(f"{name} must be a numpy array, got {type(image).__name__}")
-    if image.dtype != np.uint8:
-        raise TypeError(f"{name} must have dtype uint8, got {image.dtype}")
-    if channels is None:
-        if image.ndim != 2:
-            raise ValueError(f"{name} must be 2-D (H, W), got shape {image.shape}")
-    elif image.ndim != 3 or image.shape[2] != channels:
-        raise ValueError(f"{name} must have shape (H, W, {channels}), got {image.shape}")
-    if image.shape[0] == 0 or image.shape[1] == 0:
-        raise ValueError(f"{name} is empty: shape {image.shape}")
-    return image
-
-
-def split_stereo(stereo_pair: Image) -> tuple[Image, Image]:
-    """Split a side-by-side stereo frame at ``W`` into its left and right eyes.
-
-    Parameters
-    ----------
-    stereo_pair : (H, 2W, 3) uint8
-        The left eye then the right eye, as the Morduc server sends them.
-
-    Returns
-    -------
-    left, right : (H, W, 3) uint8
-        Views into ``stereo_pair``; copy before writing into them.
-    """
-    check_image(stereo_pair, "stereo_pair")
-    width2 = stereo_pair.shape[1]
-    if width2 % 2:
-        raise ValueError(f"stereo_pair width {width2} is odd: expected two eyes of equal width")
-    width = width2 // 2
-    return stereo_pair[:, :width], stereo_pair[:, width:]
 
 
 def detect_edges(

@@ -11,11 +11,11 @@ from typing import Any
 
 import numpy as np
 
-from client.fusion.edges import Image, split_stereo
 from client.fusion.options import Eye, FusionOptions, Registration
 from client.fusion.overlay import FusedEye, FusedFrame, fuse_eye
 from client.fusion.registered import EyeGeometry, fuse_registered_eye
 from protocol.camera import EyeSide, StereoHeadModel
+from protocol.image import Image, split_stereo
 
 Eyes = dict[EyeSide, Image]
 EyeFusion = Callable[[Eyes, EyeSide, Any, FusionOptions, StereoHeadModel | None], FusedEye]

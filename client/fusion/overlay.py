@@ -19,8 +19,9 @@ import numpy as np
 import numpy.typing as npt
 
 from client.fusion.colormap import LaserColourMap, laser_array, laser_colour_map, red_to_distance
-from client.fusion.edges import Image, check_image, detect_edges, split_stereo
+from client.fusion.edges import detect_edges
 from client.fusion.options import Eye, FusionOptions
+from protocol.image import Image, check_image, split_stereo
 
 if TYPE_CHECKING:
     from client.fusion.registered import OutOfView

@@ -27,7 +27,7 @@ from client.fusion.colormap import (
     red_to_distance,
     red_to_green,
 )
-from client.fusion.edges import Image, check_image, detect_edges
+from client.fusion.edges import detect_edges
 from client.fusion.options import FusionOptions
 from client.fusion.overlay import (
     FusedEye,
@@ -38,6 +38,7 @@ from client.fusion.overlay import (
 )
 from protocol.camera import EyeSide, StereoHeadModel
 from protocol.headers import AHEAD_BEARING, BEYOND_MAX, LASER_SAMPLES, NO_RETURN
+from protocol.image import Image, check_image
 
 FloatArray = npt.NDArray[np.float64]
 

@@ -1,0 +1,80 @@
+"""Camera images as the server and the client both handle them: checks, the stereo split, JPEG.
+
+An image is a ``uint8`` numpy array, BGR ``(H, W, 3)`` or grey ``(H, W)``; a Morduc stereo
+frame is the left eye then the right eye side by side, ``(H, 2W, 3)``. Pure functions, no IO.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import cv2
+import numpy as np
+import numpy.typing as npt
+
+Image = npt.NDArray[np.uint8]
+
+
+class ImageError(ValueError):
+    """An array that is not the image asked for; the message names the argument."""
+
+
+class ImageTypeError(ImageError, TypeError):
+    """Not a ``uint8`` numpy array at all (a ``TypeError`` as well as an :class:`ImageError`)."""
+
+
+def check_image(image: object, name: str, channels: int | None = 3) -> Image:
+    """``image`` if it is a non-empty ``uint8`` image with ``channels`` (``None``: grey, 2-D).
+
+    >>> check_image(np.zeros((2, 4, 3), np.uint8), "eye").shape
+    (2, 4, 3)
+    >>> check_image(np.zeros((2, 4)), "eye")
+    Traceback (most recent call last):
+    ...
+    protocol.image.ImageTypeError: eye must be a BGR uint8 array (H, W, 3), got float64 (2, 4)
+    """
+    if not isinstance(image, np.ndarray):
+        raise ImageTypeError(f"{name} must be a numpy array, got {type(image).__name__}")
+    if channels is None:
+        wanted, fits = "a grey uint8 array (H, W)", image.ndim == 2
+    else:
+        colour = "BGR " if channels == 3 else ""
+        wanted = f"a {colour}uint8 array (H, W, {channels})"
+        fits = image.ndim == 3 and image.shape[2] == channels
+    if image.dtype != np.uint8:
+        raise ImageTypeError(f"{name} must be {wanted}, got {image.dtype} {image.shape}")
+    if not fits:
+        raise ImageError(f"{name} must be {wanted}, got {image.dtype} {image.shape}")
+    if image.shape[0] == 0 or image.shape[1] == 0:
+        raise ImageError(f"{name} is empty: shape {image.shape}")
+    return image
+
+
+def split_stereo(stereo_pair: npt.NDArray[Any], name: str = "stereo_pair") -> tuple[Image, Image]:
+    """The left and right eyes of a side-by-side stereo frame ``(H, 2W, 3)``, split at ``W``.
+
+    Both are views into ``stereo_pair`` (no copy): copy before writing into them.
+
+    >>> left, right = split_stereo(np.zeros((2, 6, 3), np.uint8))
+    >>> left.shape, right.shape
+    ((2, 3, 3), (2, 3, 3))
+    """
+    pair = check_image(stereo_pair, name)
+    width2 = pair.shape[1]
+    if width2 % 2:
+        raise ImageError(f"{name} width {width2} is odd: expected two eyes of equal width")
+    width = width2 // 2
+    return pair[:, :width], pair[:, width:]
+
+
+def encode_jpeg(image: Image, quality: int = 80) -> bytes:
+    """The JPEG bytes of a BGR image ``(H, W, 3)`` at ``quality`` (0..100).
+
+    >>> encode_jpeg(np.zeros((8, 8, 3), np.uint8))[:2]
+    b'\\xff\\xd8'
+    """
+    check_image(image, "image")
+    ok, data = cv2.imencode(".jpg", image, [cv2.IMWRITE_JPEG_QUALITY, quality])
+    if not ok:
+        raise ImageError(f"JPEG encoding failed for an image of shape {image.shape}")
+    return bytes(data)
