@@ -231,17 +231,35 @@ class LaserData:
                 )
 
     @classmethod
-    def from_ranges_mm(cls, ranges: Sequence[float] | npt.NDArray[np.floating[Any]]) -> LaserData:
-        """Build from 181 ranges in mm: NaN/inf becomes 8191, beyond 8183 mm becomes 8183."""
+    def from_ranges_mm(
+        cls,
+        ranges: Sequence[float] | npt.NDArray[np.floating[Any]],
+        no_return: int | npt.NDArray[np.integer[Any]] = NO_RETURN,
+    ) -> LaserData:
+        """Build from 181 ranges in mm, rounded; beyond 8183 mm becomes 8183.
+
+        NaN and infinite ranges take ``no_return``: one code, or one per bearing (181,).
+
+        >>> LaserData.from_ranges_mm([1234.4, float("inf")] + [9000.0] * 179).samples[:3]
+        (1234, 8191, 8183)
+        """
         values = np.asarray(ranges, dtype=np.float64)
         if values.shape != (LASER_SAMPLES,):
             raise LaserDataError(
                 f"expected {LASER_SAMPLES} laser samples, got shape {values.shape}"
             )
-        out = np.full(LASER_SAMPLES, NO_RETURN, dtype=np.int64)
         finite = np.isfinite(values)
-        out[finite] = np.clip(np.rint(values[finite]), 0, BEYOND_MAX)
-        return cls(tuple(int(v) for v in out))
+        mm = np.clip(np.rint(np.where(finite, values, 0.0)), 0, BEYOND_MAX)
+        return cls.from_array(np.where(finite, mm, no_return))
+
+    @classmethod
+    def from_array(cls, samples: npt.ArrayLike) -> LaserData:
+        """Build from 181 samples in an array (codes included), each made an ``int``.
+
+        >>> LaserData.from_array(np.full(181, 8191.0)).samples[0]
+        8191
+        """
+        return cls(tuple(np.asarray(samples).astype(np.int64).tolist()))
 
     def array(self) -> npt.NDArray[np.int64]:
         """The raw samples as an ``int64`` array of shape (181,)."""

@@ -289,12 +289,9 @@ def to_laser_data(scan: LaserScan) -> LaserData:
     )
     picked = np.full(LASER_SAMPLES, math.inf)
     picked[covered] = scan.array()[nearest[covered]]
-    out = np.full(LASER_SAMPLES, NO_RETURN, dtype=np.int64)
-    finite = np.isfinite(picked)
-    out[finite] = np.clip(np.rint(picked[finite] * 1000.0), 0, BEYOND_MAX)
-    out[np.isnan(picked)] = READ_ERROR
-    out[np.isneginf(picked)] = min(round(scan.range_min * 1000.0), BEYOND_MAX)
-    return LaserData(tuple(int(v) for v in out))
+    codes = np.where(np.isnan(picked), READ_ERROR, NO_RETURN)
+    picked[np.isneginf(picked)] = scan.range_min
+    return LaserData.from_ranges_mm(picked * 1000.0, no_return=codes)
 
 
 def to_json(

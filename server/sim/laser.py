@@ -101,5 +101,4 @@ class LaserScanner:
         step = self.spec.resolution_mm
         quantised = np.maximum(np.round(noisy / step) * step, 0.0)
         samples = np.where(quantised > self.spec.max_range_mm, BEYOND_MAX, quantised)
-        samples = np.where(np.isfinite(ranges_mm), samples, NO_RETURN)
-        return LaserData(tuple(int(v) for v in samples))
+        return LaserData.from_array(np.where(np.isfinite(ranges_mm), samples, NO_RETURN))

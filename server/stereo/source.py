@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
-from protocol.headers import AHEAD_BEARING, BEYOND_MAX, LASER_SAMPLES, NO_RETURN, LaserData
+from protocol.headers import AHEAD_BEARING, LASER_SAMPLES, NO_RETURN, LaserData
 from protocol.laserscan import READ_ERROR, LaserScan, to_laser_data
 from server.safety import RangeScan
 from server.sources.base import CameraModel, LaserReading, LaserSource, StereoFrame
@@ -123,8 +123,7 @@ def fuse_nearest(a: LaserData, b: LaserData) -> LaserData:
     raw_a, raw_b = a.array(), b.array()
     valid_a, valid_b = a.valid(), b.valid()
     take_b = valid_b & (~valid_a | (raw_b < raw_a))
-    fused = np.where(take_b, raw_b, raw_a)
-    return LaserData(tuple(int(v) for v in fused))
+    return LaserData.from_array(np.where(take_b, raw_b, raw_a))
 
 
 def reframe(scan: LaserScan, offset_mm: tuple[float, float]) -> LaserData:
@@ -157,8 +156,7 @@ def reframe(scan: LaserScan, offset_mm: tuple[float, float]) -> LaserData:
     seen = (direction >= 0) & (direction < LASER_SAMPLES)
     fallback = np.full(LASER_SAMPLES, NO_RETURN)
     fallback[direction[seen]] = codes[seen]
-    samples = np.where(np.isfinite(out), np.clip(np.rint(out), 0, BEYOND_MAX), fallback)
-    return LaserData(tuple(int(v) for v in samples))
+    return LaserData.from_ranges_mm(out, no_return=fallback)
 
 
 def range_scan(scan: LaserScan, offset_mm: tuple[float, float], stamp: float) -> RangeScan:
