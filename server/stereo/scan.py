@@ -424,6 +424,7 @@ class StereoScanner:
     _matcher: cv2.StereoMatcher = field(init=False, repr=False)
     _near_matcher: cv2.StereoMatcher | None = field(init=False, repr=False)
     _near_first: int = field(init=False, repr=False)
+    _near_min: int = field(init=False, repr=False)
     _lock: threading.Lock = field(init=False, repr=False, default_factory=threading.Lock)
 
     def __post_init__(self) -> None:
@@ -477,14 +478,18 @@ class StereoScanner:
             )
         self._matcher = self._make_matcher()
         self._near_matcher, self._near_first = None, 0
-        if cfg.near_check:
+        # at half width only disparities from about half the search range up can be too near
+        self._near_min = 16 * max(0, (cfg.num_disparities // 2 - 16) // 16)
+        if cfg.near_check and cfg.matcher == "bm":
             half_roi = (rect.valid_roi[0] // 2, rect.valid_roi[1], rect.valid_roi[2] // 2,
                         rect.valid_roi[3])
+            count = cfg.num_disparities - self._near_min
             near_x, _, near_w, _ = cv2.getValidDisparityROI(
-                half_roi, half_roi, 0, cfg.num_disparities, cfg.block_size
+                half_roi, half_roi, self._near_min, count, cfg.block_size
             )
             if near_w > 0:
-                self._near_matcher, self._near_first = self._make_matcher(), int(near_x)
+                self._near_matcher = self._make_matcher(self._near_min, count)
+                self._near_first = int(near_x)
         logger.info(
             "stereo scanner: row %d, band %d..%d, %d rays %.4f..%.4f rad, columns %d..%d",
             self.scan_row,
@@ -524,11 +529,14 @@ class StereoScanner:
         """Rectified baseline in metres."""
         return self.rectification.baseline_mm / 1000.0
 
-    def _make_matcher(self) -> cv2.StereoMatcher:
+    def _make_matcher(
+        self, min_disparity: int = 0, num_disparities: int | None = None
+    ) -> cv2.StereoMatcher:
         cfg = self.config
         matcher: cv2.StereoBM | cv2.StereoSGBM
         if cfg.matcher == "bm":
-            matcher = cv2.StereoBM.create(cfg.num_disparities, cfg.block_size)
+            matcher = cv2.StereoBM.create(num_disparities or cfg.num_disparities, cfg.block_size)
+            matcher.setMinDisparity(min_disparity)
             matcher.setTextureThreshold(cfg.texture_threshold)
             matcher.setUniquenessRatio(cfg.uniqueness_ratio)
         else:
@@ -593,10 +601,11 @@ class StereoScanner:
     def too_near(self, band_left: Image, band_right: Image) -> npt.NDArray[np.bool_]:
         """Which rays see something nearer than ``range_min``, shape (N,).
 
-        The rectified bands are matched again at half width, where the same search range
-        spans twice the disparities: a ray whose window agrees (as for the scan itself) on
-        a disparity beyond the full-width search range is too near to measure. Rays the
-        half-width match cannot reach (the left band) are never too near.
+        The rectified bands are matched again at half width (StereoBM, disparities from
+        about half the search range up), where the search spans twice the full-width
+        disparities: a ray whose window agrees (as for the scan itself) on a disparity
+        beyond the full-width search range is too near to measure. Rays the half-width
+        match cannot reach (the left band) are never too near; nor any with SGBM.
         """
         out = np.zeros(self.columns.size, bool)
         if self._near_matcher is None:
@@ -608,7 +617,7 @@ class StereoScanner:
         with self._lock:
             raw = np.asarray(self._near_matcher.compute(small_left, small_right))
         disparity = 2.0 * raw.astype(np.float64) / _FIXED_POINT
-        disparity[raw < 0] = np.nan
+        disparity[raw < self._near_min * _FIXED_POINT] = np.nan  # (min - 1) * 16: no match
         columns = self.columns // 2
         reachable = (columns >= self._near_first) & (columns < half[0])
         window = disparity[self._window][:, np.clip(columns, 0, half[0] - 1)]
