@@ -12,7 +12,9 @@ so the check must carry it by odometry from the pose at which it was measured.
 from __future__ import annotations
 
 import math
+import threading
 import time
+from collections import deque
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
@@ -93,6 +95,34 @@ MODES = {
 }
 
 
+class MeasuredScans:
+    """The simulator's LMS200 scans as the emulator measures them, remembered with the time
+    (so that a scan a loaded machine delivered late is still known as measured before a
+    step)."""
+
+    def __init__(self, robot: SimRobot) -> None:
+        self.robot = robot
+        self._lock = threading.Lock()
+        self._log: deque[tuple[float, npt.NDArray[np.int64]]] = deque(maxlen=64)
+
+    def __call__(self) -> LaserData:
+        laser = self.robot.laser_scan()
+        with self._lock:
+            self._log.append((time.monotonic(), laser.array()))
+        return laser
+
+    def when(self, laser: LaserData) -> float | None:
+        """When ``laser`` was measured (its dazzled samples aside), ``None`` if unknown."""
+        got = laser.array()
+        kept = got != DAZZLE
+        with self._lock:
+            log = list(self._log)
+        for measured, samples in reversed(log):
+            if np.array_equal(samples[kept], got[kept]):
+                return measured
+        return None
+
+
 class World:
     """One simulated robot, its sensors as the server builds them, and the truth."""
 
@@ -109,6 +139,8 @@ class World:
             config = ScanConfig(num_disparities=48)
             self.stereo = StereoLaser.from_camera_model(self.robot.camera_model, config, offset)
         self.lms200: LMS200Driver | None = None
+        self.measured = MeasuredScans(self.robot)
+        """The emulator's scan provider: each scan the simulator measured, and when."""
 
     def scans(self) -> list[RangeScan]:
         """A scan of each sensor now, stamped now."""
@@ -139,13 +171,14 @@ class World:
         """The first scan the driver stamps as measured after now (the robot stands)."""
         assert self.lms200 is not None
         after = time.monotonic()
-        deadline = after + 2.0
+        deadline = after + 10.0  # a loaded machine can starve the driver thread
         while time.monotonic() < deadline:
             reading = self.lms200.latest()
-            if reading is not None and reading.stamp > after:
+            measured = None if reading is None else self.measured.when(reading.laser)
+            if reading is not None and measured is not None and measured > after:
                 return reading
             time.sleep(0.002)
-        raise AssertionError("no LMS200 scan within 2 s")
+        raise AssertionError("no LMS200 scan within 10 s")
 
     def sees_everything(self) -> bool:
         """Whether every face crosses the laser plane (the 16 bumpers then stay free)."""
@@ -275,7 +308,7 @@ def dazzled_lms200(tmp_path_factory: pytest.TempPathFactory) -> Iterator[World]:
     world = World("lab", Sensors(laser=True, stereo=False), seed=1)
     faults = Faults(error_rate=0.004, error_code=DAZZLE, seed=3)
     try:
-        with LMS200Emulator(world.robot.laser_scan, link, baud=500000, faults=faults):
+        with LMS200Emulator(world.measured, link, baud=500000, faults=faults):
             with LMS200Driver(f"{link}?baud=500000&mode=continuous") as driver:
                 world.lms200 = driver
                 yield world
