@@ -4,8 +4,10 @@ from __future__ import annotations
 
 import contextlib
 import json
+import sys
 from pathlib import Path
 
+from client.camera import fetch_camera_model, save_camera_model
 from client.config import ClientConfig, UsageError
 from client.fetch import Fetched, RawFetcher, parse_server_url
 from client.output import Progress, RunStats
@@ -45,6 +47,10 @@ class _Recorder:
                     fetch_plan(fetcher, plan, config, stats, self.pacer)
                 ) as replies,
             ):
+                known = await fetch_camera_model(fetcher.base_url, config.retry_policy)
+                saved = save_camera_model(known, self.out)
+                kept = f"saved as {saved}" if saved is not None else f"none: {known.source}"
+                print(f"morduc-client record: camera model {kept}", file=sys.stderr)
                 with (self.out / RECORD_INDEX).open("w", encoding="utf-8") as index:
                     async for count, fetched in replies:
                         line = self.save(count, fetched)
