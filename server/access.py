@@ -2,13 +2,15 @@
 
 Moves come only from allowed networks (``--allow-move``), with the move token when one is
 set (``--move-token``), and at most ``move_rate`` per second per client; wrong tokens have a
-bucket of their own, so guessing one meets 429. Read-only services answer everyone.
+bucket of their own, so guessing one meets 429. Read-only services answer everyone. The
+client is the peer, or behind a ``--trusted-proxy`` the address that proxy names
+(``server.forwarded``).
 """
 
 from __future__ import annotations
 
 import hmac
-import ipaddress
+import logging
 import math
 import time
 
@@ -16,6 +18,9 @@ from aiohttp import web
 
 from protocol.resources import Move
 from server.config import ServerSettings
+from server.forwarded import Client, resolve_client
+
+log = logging.getLogger(__name__)
 
 TOKEN_HEADER = "X-Morduc-Token"
 TOKEN_FAILURES_PER_S = 1.0
@@ -29,38 +34,52 @@ class MoveAccess:
     def __init__(self, settings: ServerSettings) -> None:
         self.settings = settings
         self._networks = settings.allowed_networks()
+        self._proxies = settings.trusted_proxies()
         self._moves = TokenBuckets(settings.move_rate, max(1.0, settings.move_rate))
         self._token_failures = TokenBuckets(TOKEN_FAILURES_PER_S, TOKEN_FAILURE_BURST)
 
+    def client(self, request: web.Request) -> Client:
+        """Who ``request`` comes from: its peer, or the client a trusted proxy names."""
+        headers = request.headers
+        return resolve_client(
+            request.remote,
+            headers.getall("X-Forwarded-For", []),
+            headers.getall("Forwarded", []),
+            self._proxies,
+        )
+
     def authorise(self, request: web.Request, move: Move) -> web.HTTPException | None:
         """``None`` when ``request`` may move the robot, else the 403/429 to answer."""
-        peer = request.remote or ""
-        try:
-            address = ipaddress.ip_address(peer.split("%", 1)[0])
-        except ValueError:
-            return web.HTTPForbidden(text=f"moves are not allowed from {peer or 'unknown'}\n")
-        if address.version == 6 and address.ipv4_mapped is not None:
-            address = address.ipv4_mapped
-        if not any(address in network for network in self._networks):
+        client = self.client(request)
+        address = client.address
+        if address is None:
+            log.info("move %s refused: %s", move.value, client.problem or client)
             return web.HTTPForbidden(
-                text=f"moves are not allowed from {address}; read-only services still answer "
+                text=f"moves are not allowed from {client}: {client.problem or 'no address'}\n"
+            )
+        if not any(address in network for network in self._networks):
+            log.info("move %s refused: %s is outside --allow-move", move.value, client)
+            return web.HTTPForbidden(
+                text=f"moves are not allowed from {client}; read-only services still answer "
                 "(the server's --allow-move lists who may drive)\n"
             )
         token = self.settings.move_token
         if token is not None:
-            refusal = self._check_token(request, move, str(address), token)
+            refusal = self._check_token(request, move, client, token)
             if refusal is not None:
+                log.info("move %s refused: no valid move token from %s", move.value, client)
                 return refusal
         rate = self.settings.move_rate
         if not self._moves.take(str(address)):
+            log.info("move %s refused: %s is above %g moves a second", move.value, client, rate)
             return web.HTTPTooManyRequests(
-                text=f"too many moves from {address}: at most {rate:g} per second\n",
+                text=f"too many moves from {client}: at most {rate:g} per second\n",
                 headers={"Retry-After": str(max(1, math.ceil(1.0 / rate)))},
             )
         return None
 
     def _check_token(
-        self, request: web.Request, move: Move, client: str, token: str
+        self, request: web.Request, move: Move, client: Client, token: str
     ) -> web.HTTPException | None:
         """403 for a wrong token; 429 once ``client`` has used up its failed attempts.
 
@@ -68,7 +87,8 @@ class MoveAccess:
         more once it is empty. Header values may carry any bytes (aiohttp keeps the ones
         that are not UTF-8 as surrogates): the comparison is of bytes.
         """
-        if not self._token_failures.has(client):
+        key = str(client.address)
+        if not self._token_failures.has(key):
             return web.HTTPTooManyRequests(
                 text=f"too many wrong move tokens from {client}: at most "
                 f"{TOKEN_FAILURES_PER_S:g} per second\n",
@@ -77,10 +97,10 @@ class MoveAccess:
         given = request.headers.get(TOKEN_HEADER) or request.query.get("token") or ""
         if hmac.compare_digest(_wire_bytes(given), _wire_bytes(token)):
             return None
-        self._token_failures.take(client)
+        self._token_failures.take(key)
         return web.HTTPForbidden(
             text=f"move {move.value} needs the move token "
-            f"(header {TOKEN_HEADER} or query token=)\n"
+            f"(header {TOKEN_HEADER} or query token=); none that fits came from {client}\n"
         )
 
 
