@@ -1,71 +1,194 @@
-"""Requests/s and latency of datilaserandimg.jpg beside a bare aiohttp handler (the ceiling).
+"""The server under wrk: idle CPU, then req/s and CPU of datilaserandimg.jpg by client count.
 
-Both servers run as subprocesses on loopback; the load runs here, 1, 8 and 32 keep-alive
-clients. Also reports the server's JPEG encodes per second beside its camera rate: encodes
-follow the camera, not the requests. Target: >= 0.8 of the ceiling at 32 clients.
+Beside every figure, in the same run and alternated with it (three rounds, medians): a
+bare aiohttp handler returning the same bytes (the framework's ceiling), and wrk against
+nginx serving them as a static file (the load tool's own ceiling; where the bare handler
+comes near it, the row says the figure is wrk's and prints no ratio). Idle: CPU of the
+simulated robot's server with nobody connected, from /proc/PID/stat, beside the bare
+handler's over the same seconds (target <= 2% of one core). Then 1, 32, 256 and 1,024
+keep-alive clients (target >= 0.9 of bare at 32), and laser.txt (a small body: the
+handler's own cost) at 32, with the server's CPU (1.0 = one core), its JPEG encodes per
+second beside the frames asked for (snapshots whose stereo view was served: encodes +
+reuses) and the simulator's renders: encodes follow the frames that change and are asked
+for, never the requests.
+
+    .venv/bin/python bench/bench_server.py [--seconds 3] [--idle-seconds 10]
 """
 
 from __future__ import annotations
 
 import argparse
-import asyncio
 import json
+import statistics
+import time
 import urllib.request
+from dataclasses import dataclass, field
+from typing import Any
 
-from _load import free_port, load, start, stop
+from _load import free_port, start, stop
+from _wrk import (
+    BOUND_NOTE,
+    CpuMeter,
+    StaticCeiling,
+    WrkResult,
+    ratio_or_bound,
+    require_wrk,
+    wrk,
+)
+
+RESOURCE = "/datilaserandimg.jpg"
+SMALL_RESOURCE = "/laser.txt"
+"""A body of about 1 KB, where the handler's own cost shows rather than the copying."""
+RESOURCES = (RESOURCE, SMALL_RESOURCE)
+CLIENTS = (1, 32, 256, 1024)
+TARGET_CLIENTS = 32
+ROUNDS = 3
+"""Each row alternates the three servers this many times (medians): the machine's load
+drifts less between neighbouring short runs than between long ones."""
+IDLE_TARGET = 0.02
 
 
-def status(port: int) -> dict[str, object]:
+def status(port: int) -> dict[str, Any]:
     with urllib.request.urlopen(f"http://127.0.0.1:{port}/status.json") as response:
-        data: dict[str, object] = json.loads(response.read())
-        return data
+        robot: dict[str, Any] = json.loads(response.read())["robot"]
+        return robot
+
+
+def until_idle(port: int, timeout: float = 20.0) -> None:
+    deadline = time.monotonic() + timeout
+    while status(port)["capturing"]:  # /status.json itself asks for no frames
+        if time.monotonic() > deadline:
+            raise RuntimeError(f"the server still captures after {timeout:g} s with no client")
+        time.sleep(0.2)
+
+
+class Servers:
+    """Ours, the bare handler and the static ceiling, all serving the same bytes."""
+
+    def __init__(self) -> None:
+        self.port = free_port()
+        # 1,024 clients are measured, not turned away by the connection guard (512)
+        self.server = start(["-m", "server.cli", "--port", str(self.port),
+                             "--max-connections", str(2 * max(CLIENTS))], self.port)
+        self.bare_port = free_port()
+        copies = [f"--copy-from=http://127.0.0.1:{self.port}{r}" for r in RESOURCES]
+        self.bare = start(["bench/_bare_server.py", "--port", str(self.bare_port), *copies],
+                          self.bare_port)
+        self.ceilings: dict[str, StaticCeiling] = {}
+        for resource in RESOURCES:
+            with urllib.request.urlopen(f"http://127.0.0.1:{self.port}{resource}") as response:
+                self.ceilings[resource] = StaticCeiling(response.read(), resource.lstrip("/"))
+
+    def close(self) -> None:
+        for ceiling in self.ceilings.values():
+            ceiling.close()
+        stop(self.server)
+        stop(self.bare)
+
+
+@dataclass
+class Runs:
+    """One server's share of a row: its wrk runs, CPU seconds and counter increments."""
+
+    url: str
+    pid: int
+    port: int | None = None
+    """The robot's port, for its counters (ours only)."""
+    results: list[WrkResult] = field(default_factory=list)
+    cpu_s: float = 0.0
+    counted: dict[str, float] = field(default_factory=dict)
+
+    def median(self, attribute: str) -> float:
+        return statistics.median(getattr(r, attribute) for r in self.results)
+
+    @property
+    def seconds(self) -> float:
+        return sum(r.seconds for r in self.results)
+
+    @property
+    def errors(self) -> int:
+        return sum(r.errors for r in self.results)
+
+
+def counted(robot: dict[str, Any]) -> dict[str, float]:
+    return {
+        "encodes": robot["counters"].get("jpeg_encodes", 0),
+        "reuses": robot["counters"].get("jpeg_reuses", 0),
+        "renders": robot["camera"]["device"].get("renders", 0),
+    }
+
+
+def measure(runs: Runs, resource: str, clients: int, seconds: float) -> None:
+    """One wrk run added to ``runs``: its server's CPU, and the robot's counters."""
+    port = runs.port
+    before = counted(status(port)) if port is not None else {}
+    meter = CpuMeter(runs.pid)
+    meter.start()
+    result = wrk(runs.url, [resource], clients, seconds)
+    (cores,) = meter.stop()
+    runs.results.append(result)
+    runs.cpu_s += cores * result.seconds
+    if port is not None:
+        for name, value in counted(status(port)).items():
+            runs.counted[name] = runs.counted.get(name, 0.0) + value - before[name]
+
+
+def row(servers: Servers, resource: str, clients: int, seconds: float) -> tuple[str, bool]:
+    """One table row: the three servers under wrk in alternated rounds (medians), CPU and
+    the robot's encode counters."""
+    ceiling = servers.ceilings[resource]
+    top = Runs(ceiling.url, ceiling.proc.pid)
+    bare = Runs(f"http://127.0.0.1:{servers.bare_port}", servers.bare.pid)
+    ours = Runs(f"http://127.0.0.1:{servers.port}", servers.server.pid, servers.port)
+    for _ in range(ROUNDS):
+        for runs in (top, bare, ours):
+            measure(runs, resource, clients, seconds / ROUNDS)
+    rps, bare_rps, top_rps = ours.median("rps"), bare.median("rps"), top.median("rps")
+    rate = {name: value / ours.seconds for name, value in ours.counted.items()}
+    shown = ratio_or_bound(rps, bare_rps, top_rps)
+    line = (f"{resource:<20} {clients:>7} {top_rps:>8.0f} {bare_rps:>8.0f} {rps:>7.0f} "
+            f"{shown:>9} {ours.median('p50_ms'):>7.2f} {ours.median('p99_ms'):>7.2f} "
+            f"{bare.median('p99_ms'):>8.2f} {ours.errors:>4} {ours.cpu_s / ours.seconds:>5.2f} "
+            f"{bare.cpu_s / bare.seconds:>8.2f} {rate['encodes']:>5.1f} "
+            f"{rate['encodes'] + rate['reuses']:>7.1f} {rate['renders']:>6.1f} "
+            f"{status(servers.port)['frame_rate_hz']:>6.1f}")
+    return line, shown == "wrk-bound"
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__)
-    parser.add_argument("--seconds", type=float, default=4.0, help="per measurement")
+    parser.add_argument("--seconds", type=float, default=3.0, help="per wrk run")
+    parser.add_argument("--idle-seconds", type=float, default=10.0)
+    parser.add_argument("--clients", default=",".join(map(str, CLIENTS)))
     args = parser.parse_args()
-    port = free_port()
-    server = start(["-m", "server.cli", "--port", str(port)], port)
-    bare_port = free_port()
-    bare = start(
-        [
-            "bench/_bare_server.py",
-            "--port",
-            str(bare_port),
-            "--copy-from",
-            f"http://127.0.0.1:{port}/datilaserandimg.jpg",
-        ],
-        bare_port,
-    )
+    require_wrk()
+    servers = Servers()
     try:
-        print(
-            f"{'clients':>7} {'morduc rps':>11} {'bare rps':>9} {'ratio':>6} "
-            f"{'p50 ms':>7} {'p99 ms':>7} {'bare p50':>8} {'bare p99':>8} {'errors':>6} "
-            f"{'encodes/s':>9} {'camera Hz':>9}"
-        )
-        for clients in (1, 8, 32):
-            before = status(port)
-            ours = asyncio.run(
-                load([f"http://127.0.0.1:{port}/datilaserandimg.jpg"], clients, args.seconds)
-            )
-            after = status(port)
-            ceiling = asyncio.run(
-                load([f"http://127.0.0.1:{bare_port}/datilaserandimg.jpg"], clients, args.seconds)
-            )
-            robot_b = before["robot"]
-            robot_a = after["robot"]
-            assert isinstance(robot_a, dict) and isinstance(robot_b, dict)
-            encodes = robot_a["counters"]["jpeg_encodes"] - robot_b["counters"]["jpeg_encodes"]
-            print(
-                f"{clients:>7} {ours.rps:>11.0f} {ceiling.rps:>9.0f} "
-                f"{ours.rps / ceiling.rps:>6.2f} {ours.p50:>7.2f} {ours.pct(0.99):>7.2f} "
-                f"{ceiling.p50:>8.2f} {ceiling.pct(0.99):>8.2f} {ours.errors:>6} "
-                f"{encodes / ours.seconds:>9.1f} {robot_a['frame_rate_hz']:>9.1f}"
-            )
+        until_idle(servers.port)
+        meter = CpuMeter(servers.server.pid, servers.bare.pid)
+        meter.start()
+        time.sleep(args.idle_seconds)
+        idle, bare_idle = meter.stop()
+        print(f"idle {args.idle_seconds:g} s, nobody connected: morduc-server "
+              f"{100 * idle:.2f}% of one core, bare aiohttp {100 * bare_idle:.2f}% "
+              f"(target <= {100 * IDLE_TARGET:g}%)")
+        kind = next(iter(servers.ceilings.values())).kind
+        print(f"ceiling: wrk -t1 against {kind} serving the same body; cpu in cores")
+        print(f"{'resource':<20} {'clients':>7} {'wrk ceil':>8} {'bare rps':>8} {'morduc':>7} "
+              f"{'ratio':>9} {'p50 ms':>7} {'p99 ms':>7} {'bare p99':>8} {'err':>4} "
+              f"{'cpu':>5} {'bare cpu':>8} {'enc/s':>5} {'asked/s':>7} {'rend/s':>6} "
+              f"{'cam Hz':>6}")
+        plan = [(RESOURCE, int(c)) for c in args.clients.split(",")]
+        plan.append((SMALL_RESOURCE, TARGET_CLIENTS))
+        bound = False
+        for resource, clients in plan:
+            line, limited = row(servers, resource, clients, args.seconds)
+            bound |= limited
+            print(line)
+        if bound:
+            print(BOUND_NOTE)
     finally:
-        stop(server)
-        stop(bare)
+        servers.close()
 
 
 if __name__ == "__main__":
