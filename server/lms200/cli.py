@@ -12,28 +12,39 @@ scanner does not answer, 1 for any other device error.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import logging
 import math
 import signal
 import sys
 import threading
+import time
 from collections.abc import Sequence
 from types import FrameType
 
 from protocol.headers import BEYOND_MAX, NO_RETURN, NO_RETURN_CODES, build_data_header
 from protocol.lms200 import BAUD_MODES, OperatingMode, Units
-from server.cliargs import EXIT_USAGE, OneLineParser, fraction, quiet_opencv, seconds
+from server.cliargs import (
+    EXIT_USAGE,
+    DefaultsOnceFormatter,
+    OneLineParser,
+    fraction,
+    quiet_opencv,
+    seconds,
+)
 from server.errors import DeviceError, DeviceTimeoutError, SourceSpecError
 from server.lms200.config import LMS200Config
 from server.lms200.driver import LMS200Driver, LMS200PortError
-from server.lms200.emulator import DAZZLE, Faults, LMS200Emulator, ScanProvider, room_scan
+from server.lms200.emulator import DAZZLE, Faults, LMS200Emulator, ScanProvider
+from server.lms200.follow import FollowedRobot
+from server.sim.robot import SimRobot
+from server.sim.scene import SceneError, builtin_scene_names
 
 logger = logging.getLogger(__name__)
 
 EXIT_DEVICE = 1
 EXIT_NO_ANSWER = 3
-BUILTIN_ROOM = "room"
 
 
 def _baud(text: str) -> int:
@@ -68,20 +79,57 @@ def _error_code(text: str) -> int:
     return value
 
 
-def _parser() -> argparse.ArgumentParser:
-    parser = OneLineParser(prog="morduc-lms200", description=__doc__.split("\n")[0])
-    parser.add_argument("-v", "--verbose", action="store_true", help="log debug details")
-    commands = parser.add_subparsers(dest="command", required=True, parser_class=OneLineParser)
+DESCRIPTION = (
+    "The SICK LMS200 line: emulate a scanner on a pseudo-terminal for the server and the tests, "
+    "or probe a real or emulated one."
+)
+EMULATE_DESCRIPTION = (
+    "Run a software LMS200 behind a pty and a symlink to it (--link), answering the host's "
+    "telegrams as the scanner does and streaming or sending scans of a simulator scene, at "
+    "the line rate it is set to. Faults can be injected: garbage, bad CRCs, lost bytes, the "
+    "device vanishing, delayed scans and error codes. With --follow the scans are cast from "
+    "the pose a running morduc-server reports, so its robot sees what it drives toward."
+)
+PROBE_DESCRIPTION = (
+    "The first thing to run with real hardware: find the scanner's line rate, print its "
+    "status and one scan, and leave it at rest (values on request). Exit 2 when the port "
+    "cannot be opened or an option is wrong, 3 when no LMS200 answers, 1 for another "
+    "device error."
+)
 
-    emulate = commands.add_parser("emulate", help="an LMS200 on a pseudo-terminal")
+
+def _parser() -> argparse.ArgumentParser:
+    parser = OneLineParser(
+        prog="morduc-lms200", description=DESCRIPTION, formatter_class=DefaultsOnceFormatter
+    )
+    parser.add_argument("-v", "--verbose", action="store_true", help="log debug details")
+    commands = parser.add_subparsers(
+        dest="command", required=True, metavar="COMMAND", parser_class=OneLineParser
+    )
+
+    emulate = commands.add_parser(
+        "emulate",
+        help="an LMS200 on a pseudo-terminal",
+        description=EMULATE_DESCRIPTION,
+        formatter_class=DefaultsOnceFormatter,
+    )
     emulate.add_argument("--link", required=True, help="symlink to create for the pty")
     emulate.add_argument(
         "--scene",
         default="lab",
-        help=f"simulator scene the scans come from ('{BUILTIN_ROOM}': a built-in empty room)",
+        help="simulator scene the scans come from: a built-in name "
+        f"({', '.join(builtin_scene_names())}) or a .toml path, as morduc-server --scene",
+    )
+    emulate.add_argument(
+        "--follow",
+        metavar="URL",
+        help="cast each scan from the robot pose the morduc-server at URL reports "
+        "(http://HOST:PORT; give it the same --scene)",
     )
     emulate.add_argument("--baud", type=_baud, default=9600, help="line rate at power-up")
-    emulate.add_argument("--units", choices=("mm", "cm"), default="mm")
+    emulate.add_argument(
+        "--units", choices=("mm", "cm"), default="mm", help="units of the measured values"
+    )
     emulate.add_argument(
         "--continuous", action="store_true", help="start streaming, as after a crashed host"
     )
@@ -89,9 +137,19 @@ def _parser() -> argparse.ArgumentParser:
     emulate.add_argument("--corrupt-rate", type=fraction, default=0.0, help="bad CRCs per telegram")
     emulate.add_argument("--drop-rate", type=fraction, default=0.0, help="lost bytes per telegram")
     emulate.add_argument("--disconnect-every", type=seconds, metavar="S", help="vanish every S s")
-    emulate.add_argument("--disconnect-for", type=seconds, default=1.0, metavar="S")
-    emulate.add_argument("--power-cycle-on-return", action="store_true")
-    emulate.add_argument("--seed", type=int, default=0)
+    emulate.add_argument(
+        "--disconnect-for", type=seconds, default=1.0, metavar="S",
+        help="how long each vanishing lasts, in s",
+    )
+    emulate.add_argument(
+        "--power-cycle-on-return",
+        action="store_true",
+        help="come back from a vanishing at 9600 baud and values on request, as after power-up",
+    )
+    emulate.add_argument(
+        "--seed", type=int, default=0,
+        help="seeds the injected faults and the scans' noise, so a run can be repeated",
+    )
     emulate.add_argument(
         "--delay-ms",
         type=_milliseconds,
@@ -113,32 +171,28 @@ def _parser() -> argparse.ArgumentParser:
         help=f"the no-return code injected ({BEYOND_MAX}..{NO_RETURN}; {DAZZLE}: dazzle)",
     )
 
-    probe = commands.add_parser("probe", help="print a scanner's status and one scan")
+    probe = commands.add_parser(
+        "probe",
+        help="print a scanner's status and one scan",
+        description=PROBE_DESCRIPTION,
+        formatter_class=DefaultsOnceFormatter,
+    )
     probe.add_argument("url", help="serial URL: /dev/ttyUSB0, socket://host:port, a pty path")
     probe.add_argument("--baud", type=_baud, default=None, help="rate to try first")
     probe.add_argument("--target-baud", type=_baud, default=None, help="switch to this rate")
-    probe.add_argument("--timeout", type=seconds, default=10.0, help="give up after S seconds")
+    probe.add_argument(
+        "--timeout", type=seconds, default=10.0, metavar="S", help="give up after S seconds"
+    )
     probe.add_argument("--json", action="store_true", help="print one JSON object")
     return parser
 
 
-def scan_provider(scene: str) -> ScanProvider:
-    """The scans for ``scene``: the simulator's robot standing at the scene's start pose.
-
-    ``room`` is a built-in empty room that needs no simulator.
-    """
-    if scene == BUILTIN_ROOM:
-        return room_scan
+def scan_provider(scene: str, seed: int = 0) -> ScanProvider:
+    """The scans for ``scene`` (the server's scene lookup): its robot at the start pose."""
     try:
-        from server.sim.robot import SimRobot
-        from server.sim.scene import SceneError
-    except ImportError as err:
-        raise SourceSpecError(f"scene {scene!r} needs the simulator (server.sim): {err}") from err
-    try:
-        robot = SimRobot.from_scene(scene)
+        robot = SimRobot.from_scene(scene, seed=seed)
     except SceneError as err:
         raise SourceSpecError(f"cannot emulate scene {scene!r}: {err}") from err
-
     return robot.laser_scan
 
 
@@ -154,8 +208,23 @@ def _emulate(args: argparse.Namespace) -> int:
         error_rate=args.error_rate,
         error_code=args.error_code,
     )
+    provider: ScanProvider
+    with contextlib.ExitStack() as stack:
+        if args.follow is not None:
+            try:
+                provider = stack.enter_context(
+                    FollowedRobot(args.scene, args.follow, seed=args.seed)
+                )
+            except SceneError as err:
+                raise SourceSpecError(f"cannot emulate scene {args.scene!r}: {err}") from err
+        else:
+            provider = scan_provider(args.scene, args.seed)
+        return _run_emulator(args, provider, faults)
+
+
+def _run_emulator(args: argparse.Namespace, provider: ScanProvider, faults: Faults) -> int:
     emulator = LMS200Emulator(
-        scan_provider(args.scene),
+        provider,
         args.link,
         baud=args.baud,
         units=Units.MM if args.units == "mm" else Units.CM,
@@ -185,9 +254,10 @@ def _probe(args: argparse.Namespace) -> int:
     if args.target_baud is not None:
         options["target_baud"] = args.target_baud
     config = LMS200Config.from_url(args.url, **options)
+    deadline = time.monotonic() + args.timeout
     with LMS200Driver(config).start(wait=True, timeout_s=args.timeout) as driver:
         status = driver.status()
-        reading = driver.wait_for_scan(args.timeout)
+        reading = driver.wait_for_scan(max(0.0, deadline - time.monotonic()))
         if reading is None:
             raise DeviceTimeoutError(f"LMS200 on {args.url} sent no scan in {args.timeout:g} s")
         summary = {

@@ -2,11 +2,12 @@
 
 from __future__ import annotations
 
+import argparse
 from pathlib import Path
 
 import pytest
 
-from server.lms200.cli import main
+from server.lms200.cli import _parser, main
 from server.lms200.emulator import LMS200Emulator
 
 
@@ -26,7 +27,7 @@ def test_emulate_never_replaces_a_file_or_directory_at_the_link(
         taken.write_text("keep me")
     else:
         taken.mkdir()
-    assert exit_code(["emulate", "--link", str(taken), "--scene", "room"]) == 2
+    assert exit_code(["emulate", "--link", str(taken), "--scene", "empty"]) == 2
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and err.startswith("morduc-lms200: error: "), err
     assert err.endswith(f"link {taken} exists and is not a symlink: not replacing it")
@@ -65,3 +66,25 @@ def test_bad_flags_are_one_line_and_exit_2(
     assert exit_code(argv) == 2
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and message in err, err
+
+
+def test_help_describes_every_command_and_option(capsys: pytest.CaptureFixture[str]) -> None:
+    for argv in (["--help"], ["emulate", "--help"], ["probe", "--help"]):
+        assert exit_code(argv) == 0
+        text = capsys.readouterr().out
+        assert "``" not in text and "(default: None)" not in text, text
+    parser = _parser()
+    commands = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
+    for name, command in commands.choices.items():
+        assert command.description, name
+        for action in command._actions:
+            assert action.help, (name, action.option_strings)
+
+
+def test_emulate_takes_the_servers_scenes_only(capsys: pytest.CaptureFixture[str]) -> None:
+    assert exit_code(["emulate", "--link", "L", "--scene", "room"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1
+    assert "unknown scene 'room': built-in scenes are" in err
+    assert exit_code(["emulate", "--link", "L", "--scene", "lab", "--follow", "x:1"]) == 2
+    assert "needs the server's http:// URL" in capsys.readouterr().err
