@@ -7,10 +7,11 @@ import asyncio
 import contextlib
 import signal
 import sys
+from pathlib import Path
 
 from client.config import UsageError
 from client.output import RunStats
-from client.session import frame_writer, run_session
+from client.session import frame_writer, open_bag, run_session
 from client.teleguide.options import TeleguideConfig
 from client.teleguide.server import make_app, serve
 from client.teleguide.session import RobotSession
@@ -30,6 +31,9 @@ def add_flags(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument("--backoff", type=float, metavar="S", help="first reconnect delay")
     parser.add_argument("--timeout", type=float, metavar="S", help="seconds to wait for a reply")
+    parser.add_argument(
+        "--rosbag", type=Path, metavar="DIR", help="write a ROS 2 bag (MCAP) of the drive as well"
+    )
 
 
 def _say(text: str) -> None:
@@ -38,7 +42,8 @@ def _say(text: str) -> None:
 
 async def _console(config: TeleguideConfig, stats: RunStats) -> None:
     writer = frame_writer(config.out) if config.out is not None else None
-    session = RobotSession(config, writer, notice=_say)
+    bag = open_bag(config.rosbag)
+    session = RobotSession(config, writer, notice=_say, bag=bag)
     stop = asyncio.Event()
     loop = asyncio.get_running_loop()
     for sig in (signal.SIGINT, signal.SIGTERM):
@@ -61,6 +66,8 @@ async def _console(config: TeleguideConfig, stats: RunStats) -> None:
         stats.frames = session.state.counters["fused"]
         if writer is not None:
             writer.close()
+        if bag is not None:
+            bag.close()
 
 
 def run_teleguide(config: TeleguideConfig) -> int:

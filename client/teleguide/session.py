@@ -19,12 +19,16 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
+from client.camera import camera_for, choose_registration
+from client.config import UsageError
 from client.fetch import Fetched, FetchError, HttpFetcher, RetryPolicy
 from client.output import FrameWriter
 from client.pacing import DEFAULT_MOVE_RATE_HZ, Pacer, RepeatFilter, retry_after_s, tick_count
 from client.pipeline import process_reply
+from client.rosbag import DriveBag
 from client.teleguide.options import TeleguideConfig
 from client.teleguide.telemetry import MOTION_HEADER, RateMeter, frame_telemetry, motion_banner
+from protocol.camera import StereoHeadModel
 from protocol.errors import ProtocolError
 from protocol.headers import TICK_WRAP
 from protocol.resources import Extension, Move, Resource, Service
@@ -130,6 +134,7 @@ class RobotSession:
         config: TeleguideConfig,
         writer: FrameWriter | None = None,
         notice: Callable[[str], None] | None = None,
+        bag: DriveBag | None = None,
     ) -> None:
         self.config = config
         self.writer = writer
@@ -153,6 +158,10 @@ class RobotSession:
         """TickCount of the newest frame handed to the fusion worker."""
         self._tasks: list[asyncio.Task[None]] = []
         self._closing = False
+        self.camera: StereoHeadModel | None = None
+        """The head's camera model for ``camera`` registration, once the robot gave it."""
+        self.registration = "not known yet"
+        self.bag = bag
 
     @property
     def version(self) -> int:
@@ -219,6 +228,7 @@ class RobotSession:
             "move_rate_hz": state.move_rate_hz,
             "repeat_hz": round(self.repeat_hz, 2),
             "mode": fusion.mode.value,
+            "registration": self.registration,
             "eye": fusion.eye.value,
             "recording": str(self.writer.out_dir) if self.writer is not None else None,
             "counters": dict(state.counters),
@@ -401,7 +411,9 @@ class RobotSession:
                 telemetry["resource"] = fetched.resource.name
             else:
                 frame = await asyncio.to_thread(
-                    functools.partial(process_reply, max_pixels=config.max_pixels),
+                    functools.partial(
+                        process_reply, max_pixels=config.max_pixels, camera=self.camera
+                    ),
                     reply, fetched.resource, config.fusion, config.jpeg_quality, fetched.elapsed_s,
                 )
                 jpeg, record = frame.jpeg, frame.record
@@ -424,6 +436,14 @@ class RobotSession:
                      "motion": reply.header(MOTION_HEADER)}
             if self.writer is not None:
                 await asyncio.to_thread(self.writer.write, jpeg, {**record, **cause})
+            if self.bag is not None:
+                await asyncio.to_thread(
+                    self.bag.add_reply,
+                    reply,
+                    fetched.resource,
+                    received_wall_s=time.time(),
+                    augmented_jpeg=jpeg,
+                )
             self.state.counters["fused"] += 1
             if not reused:
                 self.fps.tick()
@@ -448,7 +468,26 @@ class RobotSession:
         if self.state.reachable is not True:
             self.state.reachable = True
             self.state.problem = None
+            await self._learn_camera()
             await self._changed()
+
+    async def _learn_camera(self) -> None:
+        """Ask the robot for its camera model (``--camera-model FILE`` instead when given)."""
+        if self.camera is not None or self._fetcher is None:
+            return
+        config = self.config
+        known = await camera_for(
+            config.fusion, config.camera_model, self._fetcher.base_url, config.retry_policy
+        )
+        self.camera = known.model
+        if self.bag is not None:
+            self.bag.camera = known.model
+        try:
+            _, said = choose_registration(config.fusion, known, "teleguide")
+        except UsageError as err:
+            said = f"registration thesis: {err}"
+        self.registration = said.removeprefix("morduc-client teleguide: ")
+        self.notice(self.registration)
 
     async def _robot_says(self, problem: str | None) -> None:
         if self.state.problem != problem:
