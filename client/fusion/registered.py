@@ -288,33 +288,45 @@ def stereo_trim(
     farther behind it. The other eye sees a pixel at the obstacle's depth shifted by the
     disparity ``fx * baseline / depth``; where the two eyes disagree (the mean grey
     difference over a ``STEREO_WINDOW_PX`` window above ``STEREO_MISMATCH`` for
-    ``STEREO_RUN_PX`` rows), the pixel lies at another depth, and the band stops below the
-    lowest such run. ``other_cx`` is the other eye's principal point; the other eye is the
-    right one when ``eye.left_mm > 0``.
+    ``STEREO_RUN_PX`` rows, both eyes compared at half resolution), the pixel lies at another
+    depth, and the band stops below the lowest such run. ``other_cx`` is the other eye's
+    principal point; the other eye is the right one when ``eye.left_mm > 0``.
     """
     height, width = eye_image.shape[:2]
     live = bands.coloured & (bands.top <= bands.bottom)
-    if not live.any():
+    if not live.any() or width < 2:
         return bands
-    pad = STEREO_WINDOW_PX // 2
-    first = max(0, int(bands.top[live].min()) - pad)
+    # Compared at half resolution (2x2 means): a quarter of the work, the same decisions.
+    pad = STEREO_WINDOW_PX
+    first = max(0, int(bands.top[live].min()) - pad) // 2 * 2
     last = min(height, int(bands.bottom[live].max()) + 1 + pad)
+    last = first + (last - first) // 2 * 2
+    if last <= first:
+        return bands
     toward = 1.0 if eye.left_mm > 0 else -1.0  # the right eye sees a point further left
     disparity = np.where(live, eye.fx * baseline_mm / np.where(live, bands.depth_mm, 1.0), 0.0)
     columns = np.arange(width, dtype=np.float64) + (other_cx - eye.cx) - toward * disparity
-    map_x = np.ascontiguousarray(np.broadcast_to(columns.astype(np.float32), (last - first, width)))
+    half_w, half_h = width // 2, (last - first) // 2
+    half_columns = (columns[0 : 2 * half_w : 2] + columns[1 : 2 * half_w : 2]) / 4.0 - 0.25
+    map_x = np.ascontiguousarray(np.broadcast_to(half_columns.astype(np.float32), (half_h, half_w)))
     map_y = np.ascontiguousarray(
-        np.broadcast_to(np.arange(last - first, dtype=np.float32)[:, None], (last - first, width))
+        np.broadcast_to(np.arange(half_h, dtype=np.float32)[:, None], (half_h, half_w))
     )
-    grey = cv2.cvtColor(eye_image[first:last], cv2.COLOR_BGR2GRAY)
-    other_grey = cv2.cvtColor(other_image[first:last], cv2.COLOR_BGR2GRAY)
+    size = (half_w, half_h)
+    grey = cv2.resize(cv2.cvtColor(eye_image[first:last, : 2 * half_w], cv2.COLOR_BGR2GRAY),
+                      size, interpolation=cv2.INTER_AREA)
+    other_grey = cv2.resize(cv2.cvtColor(other_image[first:last], cv2.COLOR_BGR2GRAY),
+                            (width // 2, half_h), interpolation=cv2.INTER_AREA)
     seen = cv2.remap(other_grey, map_x, map_y, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
-    mismatch = cv2.blur(cv2.absdiff(grey, seen), (STEREO_WINDOW_PX, STEREO_WINDOW_PX))
-    seen_by_both = (columns >= 0) & (columns <= width - 1)  # else the other eye cannot tell
-    elsewhere = cv2.erode(
+    window = max(2, STEREO_WINDOW_PX // 2)
+    mismatch = cv2.blur(cv2.absdiff(grey, seen), (window, window))
+    seen_by_both = (half_columns >= 0) & (half_columns <= half_w - 1)  # else it cannot tell
+    half_elsewhere = cv2.erode(
         ((mismatch > STEREO_MISMATCH) & seen_by_both).astype(np.uint8),
-        np.ones((STEREO_RUN_PX, 1), np.uint8),
-    ).astype(bool)
+        np.ones((max(1, STEREO_RUN_PX // 2), 1), np.uint8),
+    )
+    elsewhere = np.zeros((last - first, width), dtype=bool)
+    elsewhere[:, : 2 * half_w] = np.repeat(np.repeat(half_elsewhere, 2, axis=0), 2, axis=1) != 0
     rows = np.arange(first, last, dtype=np.int64)[:, None]
     elsewhere &= (rows >= bands.top) & (rows <= bands.bottom)
     found = elsewhere.any(axis=0)
@@ -360,15 +372,15 @@ def colour_bands(
     if rows.stop <= rows.start:
         return out, edges
     index = np.arange(rows.start, rows.stop, dtype=np.int64)[:, None]
-    ys, xs = np.nonzero((index >= bands.top) & (index <= bands.bottom) & bands.coloured)
-    ys += rows.start
-    weight = bands.weight[xs]
-    alpha = np.where(edges[ys, xs] != 0, weight, weight * np.float32(options.surface_alpha))
-    pixels = out[ys, xs].astype(np.float32)
-    pixels *= (1.0 - alpha)[:, None]
-    pixels[:, 1] += alpha * bands.green[xs]
-    pixels[:, 2] += alpha * bands.red[xs]
-    out[ys, xs] = (pixels + 0.5).astype(np.uint8)
+    inside = (index >= bands.top) & (index <= bands.bottom)
+    weight = bands.weight
+    alpha = np.where(edges[rows] != 0, weight, weight * np.float32(options.surface_alpha))
+    alpha *= inside
+    layer = np.empty((rows.stop - rows.start, width, 3), dtype=np.uint8)
+    layer[..., 0] = 0
+    layer[..., 1] = bands.green
+    layer[..., 2] = bands.red
+    out[rows] = cv2.blendLinear(out[rows], layer, 1.0 - alpha, alpha)
     return out, edges
 
 
