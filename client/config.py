@@ -53,6 +53,7 @@ class ClientConfig(BaseModel):
     duration: float | None = Field(None, gt=0, description="seconds to run")
     rate: float | None = Field(None, gt=0, description="at most this many requests a second")
     out: Path | None = Field(None, description="output directory")
+    rosbag: Path | None = Field(None, description="a new folder for a ROS 2 bag (MCAP) as well")
     jpeg_quality: int = Field(DEFAULT_JPEG_QUALITY, ge=1, le=100, description="JPEG quality")
     max_pixels: int = Field(
         MAX_FRAME_PIXELS, gt=0, description="frames declaring more pixels are refused"

@@ -7,6 +7,7 @@ import contextlib
 import logging
 import signal
 import sys
+import time
 from collections.abc import Iterator
 
 from client.camera import camera_for, choose_registration
@@ -15,11 +16,13 @@ from client.fetch import Fetched, HttpFetcher, parse_server_url
 from client.output import FrameWriter, MjpegServer, Progress, RunStats
 from client.pacing import Pacer, RepeatFilter
 from client.pipeline import process_reply
+from client.rosbag import DriveBag
 from client.session import (
     count_malformed,
     exit_code,
     fetch_plan,
     frame_writer,
+    open_bag,
     plan_of,
     require_out,
     run_session,
@@ -37,10 +40,17 @@ IMAGE_SERVICES = (Service.DATILASERANDIMG, Service.STEREO, Service.LASERIMG, Ser
 class _Run:
     """One live run: a fetching task feeding a processing loop, two frames in flight."""
 
-    def __init__(self, config: ClientConfig, writer: FrameWriter, stats: RunStats) -> None:
+    def __init__(
+        self,
+        config: ClientConfig,
+        writer: FrameWriter,
+        stats: RunStats,
+        bag: DriveBag | None = None,
+    ) -> None:
         self.config = config
         self.writer = writer
         self.stats = stats
+        self.bag = bag
         self.stop = asyncio.Event()
         self.fetcher = HttpFetcher(
             parse_server_url(config.url or ""), config.retry_policy, config.token
@@ -92,6 +102,14 @@ class _Run:
                 continue
             self.repeats.use(fetched.resource, fetched.reply)
             await asyncio.to_thread(self.writer.write, frame.jpeg, frame.record)
+            if self.bag is not None:
+                await asyncio.to_thread(
+                    self.bag.add_reply,
+                    fetched.reply,
+                    fetched.resource,
+                    received_wall_s=time.time(),
+                    augmented_jpeg=frame.jpeg,
+                )
             self.stats.frames += 1
             progress.update(self.stats)
             if self.mjpeg is not None:
@@ -116,6 +134,8 @@ class _Run:
             )
             self.fusion, chosen = choose_registration(config.fusion, known, "run")
             self.camera = known.model
+            if self.bag is not None:
+                self.bag.camera = known.model
             print(chosen, file=sys.stderr)
             async with self.fetcher:
                 producer = asyncio.create_task(self.produce(queue, plan))
@@ -148,7 +168,13 @@ def run_live(config: ClientConfig) -> int:
     out = require_out(config)
     plan, total = plan_of(config)
     stats = RunStats()
-    with frame_writer(out) as writer:
-        code = run_session("run", _Run(config, writer, stats).main(plan, total), stats)
+    bag = open_bag(config.rosbag)
+    try:
+        with frame_writer(out) as writer:
+            session = _Run(config, writer, stats, bag).main(plan, total)
+            code = run_session("run", session, stats)
+    finally:
+        if bag is not None:
+            bag.close()
     print(stats.summary(out))
     return exit_code(stats, code)
