@@ -270,8 +270,8 @@ async def control(request: web.Request) -> web.Response:
         changes = {"fusion.mode": pressed.value}
     elif pressed.action == "eye":
         changes = {"fusion.eye": next_eye(fusion.eye).value}
-    else:
-        changes = {}
+    else:  # stop: the page stops its repeat; nothing changes here
+        return _json({"text": pressed.legend, "status": session.status()})
     await session.reconfigure(apply_changes(session.config, changes))
     return _json({"text": pressed.legend, "status": session.status()})
 

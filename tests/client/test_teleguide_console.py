@@ -167,6 +167,9 @@ async def test_modes_and_the_eye_change_by_control() -> None:
             response = await console.press("eye")
             eyes.append((await response.json())["status"]["eye"])
         assert eyes == ["right", "both", "left"]
+        config = console.session.config
+        assert (await console.press("stop")).status == 200
+        assert console.session.config is config  # stop only ends the page's repeat
         unknown = await console.press("jump")
         assert unknown.status == 400
         assert "unknown control 'jump'" in await unknown.text()
@@ -219,14 +222,18 @@ async def test_one_fusion_per_camera_frame(tmp_path: Path) -> None:
     robot = FakeRobot(fps=10.0)
     with FrameWriter(tmp_path) as writer:
         async with console_on(robot, writer=writer) as console:
-            await asyncio.sleep(1.2)
-            counters = console.session.status()["counters"]
+            async with asyncio.timeout(30):
+                while console.session.state.counters["fused"] < 5:
+                    await asyncio.sleep(0.05)
+            session = console.session
+    counters = session.status()["counters"]  # the loops have stopped: no more frames
+    requests = len(robot.requests)
     records = [json.loads(line) for line in (tmp_path / INDEX_NAME).read_text().splitlines()]
     ticks = [r["odometry"]["tick_count_ms"] for r in records]
-    assert len(ticks) >= 4
+    assert len(ticks) >= 5
     assert ticks == sorted(set(ticks))  # each camera frame fused once, in order
     assert counters["fused"] == len(records)
-    assert len(robot.requests) <= 6 * len(records) + 4  # paced (unpaced: hundreds)
+    assert requests <= 6 * len(records) + 4  # paced (unpaced: hundreds)
 
 
 async def test_recording_names_the_key_that_caused_each_move(tmp_path: Path) -> None:
@@ -234,9 +241,9 @@ async def test_recording_names_the_key_that_caused_each_move(tmp_path: Path) -> 
         async with console_on(FakeRobot(), writer=writer) as console:
             await console.first_frame()
             assert (await console.press("fow")).status == 200
-            async with asyncio.timeout(10):
-                while console.session.latest.telemetry.get("move") != "fow":
-                    await asyncio.sleep(0.01)
+            async with asyncio.timeout(30):  # the move's frame is written (stills follow it)
+                while '"move": "fow"' not in (tmp_path / INDEX_NAME).read_text():
+                    await asyncio.sleep(0.02)
     records = [json.loads(line) for line in (tmp_path / INDEX_NAME).read_text().splitlines()]
     moved = [r for r in records if r["move"] == "fow"]
     assert len(moved) == 1
