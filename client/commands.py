@@ -15,6 +15,7 @@ from pathlib import Path
 from typing import Any
 
 from client.config import EXIT_USAGE, ClientConfig, ConfigT, UsageError, load_config
+from client.convert import run_convert
 from client.decode import resource_arg
 from client.fusion import FusionOptions
 from client.pipeline import MAX_FRAME_PIXELS
@@ -58,8 +59,9 @@ def _default(name: str) -> str:
     return with_default("", getattr(value, "value", value))
 
 
-def _add_common(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--out", type=Path, metavar="DIR", help="output directory")
+def _add_common(parser: argparse.ArgumentParser, out: bool = True) -> None:
+    if out:
+        parser.add_argument("--out", type=Path, metavar="DIR", help="output directory")
     parser.add_argument(
         "--config", type=Path, metavar="FILE.toml", help="options file (flags win over it)"
     )
@@ -155,6 +157,13 @@ def _add_fusion(parser: argparse.ArgumentParser) -> None:
         f"(default {MAX_FRAME_PIXELS}: four 1280x960 stereo frames)",
     )
     group = parser.add_argument_group("fusion options (thesis chapter 5)")
+    group.add_argument(
+        "--camera-model",
+        type=Path,
+        metavar="FILE",
+        help="the head's camera.json for --registration camera (default: the server's "
+        "/camera.json for run, the recording's camera.json for replay)",
+    )
     for name, info in FusionOptions.model_fields.items():
         annotation = info.annotation
         flag = "--" + name.replace("_", "-")
@@ -199,6 +208,7 @@ def add_parsers(subparsers: argparse._SubParsersAction[argparse.ArgumentParser])
         metavar="ADDR",
         help="address of the MJPEG re-server" + _default("mjpeg_host"),
     )
+    _add_rosbag(run)
     _add_fusion(run)
     run.set_defaults(func=_command("run", lambda config, args: run_live(config)))
 
@@ -237,6 +247,7 @@ def add_parsers(subparsers: argparse._SubParsersAction[argparse.ArgumentParser])
         "(e.g. laser.txt,laser.fow.txt,stereo.lft.jpg); instead of --service/--moves/--frames",
     )
     _add_common(record)
+    _add_rosbag(record)
     record.set_defaults(func=_command("record", lambda config, args: run_record(config)))
 
     teleguide = subparsers.add_parser(
@@ -256,4 +267,37 @@ def add_parsers(subparsers: argparse._SubParsersAction[argparse.ArgumentParser])
             TeleguideConfig,
             TELEGUIDE_TABLE,
         )
+    )
+
+    convert = subparsers.add_parser(
+        "convert",
+        help="an .http recording as a ROS 2 bag (MCAP) for ros2 bag play, RViz and Foxglove",
+        description="Write the recorded replies of RECORDING_DIR (or .http files) as a ROS 2 "
+        "bag in MCAP storage: /scan, /stereo_scan, /odom, /bumpers, /motion, the camera "
+        "images and /tf_static (from camera.json beside the recording).",
+    )
+    convert.add_argument("inputs", nargs="+", metavar="RECORDING_DIR", help=".http replies")
+    convert.add_argument(
+        "--camera-model",
+        type=Path,
+        metavar="FILE",
+        help="camera.json to place the eyes (default: camera.json in the recording)",
+    )
+    _add_rosbag(convert, required=True)
+    _add_common(convert, out=False)
+    convert.set_defaults(
+        func=_command(
+            "convert",
+            lambda config, args: run_convert(config, args.inputs, args.rosbag),
+        )
+    )
+
+
+def _add_rosbag(parser: argparse.ArgumentParser, required: bool = False) -> None:
+    parser.add_argument(
+        "--rosbag",
+        type=Path,
+        metavar="DIR",
+        required=required,
+        help="write a ROS 2 bag (MCAP) into this new folder" + ("" if required else " as well"),
     )

@@ -7,22 +7,27 @@ import contextlib
 import logging
 import signal
 import sys
+import time
 from collections.abc import Iterator
 
+from client.camera import camera_for, choose_registration
 from client.config import ClientConfig
 from client.fetch import Fetched, HttpFetcher, parse_server_url
 from client.output import FrameWriter, MjpegServer, Progress, RunStats
 from client.pacing import Pacer, RepeatFilter
 from client.pipeline import process_reply
+from client.rosbag import DriveBag
 from client.session import (
     count_malformed,
     exit_code,
     fetch_plan,
     frame_writer,
+    open_bag,
     plan_of,
     require_out,
     run_session,
 )
+from protocol.camera import StereoHeadModel
 from protocol.errors import ProtocolError
 from protocol.resources import Resource, Service
 
@@ -35,10 +40,17 @@ IMAGE_SERVICES = (Service.DATILASERANDIMG, Service.STEREO, Service.LASERIMG, Ser
 class _Run:
     """One live run: a fetching task feeding a processing loop, two frames in flight."""
 
-    def __init__(self, config: ClientConfig, writer: FrameWriter, stats: RunStats) -> None:
+    def __init__(
+        self,
+        config: ClientConfig,
+        writer: FrameWriter,
+        stats: RunStats,
+        bag: DriveBag | None = None,
+    ) -> None:
         self.config = config
         self.writer = writer
         self.stats = stats
+        self.bag = bag
         self.stop = asyncio.Event()
         self.fetcher = HttpFetcher(
             parse_server_url(config.url or ""), config.retry_policy, config.token
@@ -46,6 +58,8 @@ class _Run:
         self.pacer = Pacer(config.rate)
         self.repeats = RepeatFilter()
         self.mjpeg: MjpegServer | None = None
+        self.fusion = config.fusion
+        self.camera: StereoHeadModel | None = None
 
     def malformed(self, what: str, err: Exception) -> None:
         """Log, count and maybe give up on a malformed reply."""
@@ -77,16 +91,25 @@ class _Run:
                     process_reply,
                     fetched.reply,
                     fetched.resource,
-                    config.fusion,
+                    self.fusion,
                     config.jpeg_quality,
                     fetched.elapsed_s,
                     max_pixels=config.max_pixels,
+                    camera=self.camera,
                 )
             except ProtocolError as err:
                 self.malformed(fetched.resource.name, err)
                 continue
             self.repeats.use(fetched.resource, fetched.reply)
             await asyncio.to_thread(self.writer.write, frame.jpeg, frame.record)
+            if self.bag is not None:
+                await asyncio.to_thread(
+                    self.bag.add_reply,
+                    fetched.reply,
+                    fetched.resource,
+                    received_wall_s=time.time(),
+                    augmented_jpeg=frame.jpeg,
+                )
             self.stats.frames += 1
             progress.update(self.stats)
             if self.mjpeg is not None:
@@ -105,6 +128,15 @@ class _Run:
                 self.mjpeg = MjpegServer(self.config.mjpeg_host, self.config.mjpeg_port)
                 await self.mjpeg.start()
                 print(f"morduc-client: augmented stream on {self.mjpeg.url}", file=sys.stderr)
+            config = self.config
+            known = await camera_for(
+                config.fusion, config.camera_model, self.fetcher.base_url, config.retry_policy
+            )
+            self.fusion, chosen = choose_registration(config.fusion, known, "run")
+            self.camera = known.model
+            if self.bag is not None:
+                self.bag.camera = known.model
+            print(chosen, file=sys.stderr)
             async with self.fetcher:
                 producer = asyncio.create_task(self.produce(queue, plan))
                 try:
@@ -136,7 +168,13 @@ def run_live(config: ClientConfig) -> int:
     out = require_out(config)
     plan, total = plan_of(config)
     stats = RunStats()
-    with frame_writer(out) as writer:
-        code = run_session("run", _Run(config, writer, stats).main(plan, total), stats)
+    bag = open_bag(config.rosbag)
+    try:
+        with frame_writer(out) as writer:
+            session = _Run(config, writer, stats, bag).main(plan, total)
+            code = run_session("run", session, stats)
+    finally:
+        if bag is not None:
+            bag.close()
     print(stats.summary(out))
     return exit_code(stats, code)

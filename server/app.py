@@ -1,10 +1,10 @@
 """The aiohttp application: Morduc resources -> handlers -> protocol-built replies.
 
 Routes: every ``/<service>[.<move>].<ext>`` resource (GET, and HEAD where it names no move:
-HEAD is safe, so a move answers it 405), ``/scan.json``,
-``/stream.mjpg``, ``/status.json`` and ``/``. Anything else is a 404 with a text body naming
-the problem and the valid forms; other methods are 405. The robot and its sources live on
-the app under typed keys and are opened and closed in ``cleanup_ctx``.
+HEAD is safe, so a move answers it 405), ``/scan.json``, ``/stream.mjpg``, ``/camera.json``,
+``/status.json`` and ``/``. Anything else is a 404 with a text body naming the problem and
+the valid forms; other methods are 405. The robot and its sources live on the app under
+typed keys and are opened and closed in ``cleanup_ctx``.
 """
 
 from __future__ import annotations
@@ -23,6 +23,7 @@ from typing import Any
 
 from aiohttp import web
 
+from protocol.camera import CAMERA_MODEL_PATH, StereoHeadModel, build_camera_model
 from protocol.errors import ResourceError
 from protocol.headers import build_data_header
 from protocol.laserscan import LaserScan, ScanHeader, to_json
@@ -37,7 +38,9 @@ from protocol.resources import (
     parse_path,
 )
 from server.access import MoveAccess
+from server.cache import frame_headers, snapshot_for
 from server.config import ServerSettings
+from server.head import no_model_reason, published_camera_model
 from server.listen import CONNECTIONS
 from server.robot import VIEWS, Robot, RobotStoppedError, Snapshot, UnavailableError, View
 from server.safety import MotionGate, MotionVerdict
@@ -61,6 +64,7 @@ class ServerState:
     counters: Counter[str] = field(default_factory=Counter)
     streams: set[web.StreamResponse] = field(default_factory=set)
     started: float = field(default_factory=time.monotonic)
+    camera_model: StereoHeadModel | None = None
 
 
 STATE = web.AppKey("state", ServerState)
@@ -129,7 +133,7 @@ async def morduc_resource(request: web.Request) -> web.StreamResponse:
         if resource.move is not None:
             snapshot, verdict = await move(request, state, resource.move)
         else:
-            snapshot = await robot.wait_snapshot()
+            snapshot = await snapshot_for(request, robot, 1.0 / state.settings.fps)
         return await reply(state, resource, snapshot, verdict)
     except UnavailableError as err:
         state.counters["503"] += 1
@@ -194,6 +198,8 @@ async def _build_reply(
             headers["X-Laser-Stale"] = "1"
     if snapshot.stereo_laser is not None and parts.laser_data:
         headers[STEREO_LASER_HEADER] = build_data_header(snapshot.stereo_laser)
+    if resource.move is None:
+        headers.update(frame_headers(snapshot))
     return body, headers
 
 
@@ -203,7 +209,7 @@ async def scan_json(request: web.Request) -> web.Response:
     source = request.query.get("source", "laser")
     if source not in ("laser", "stereo"):
         return text(400, f"unknown scan source {source!r}; use source=laser or source=stereo")
-    snapshot = await state.robot.wait_snapshot()
+    snapshot = await snapshot_for(request, state.robot, 1.0 / state.settings.fps)
     key = f"scan.json?source={source}"
     cached = snapshot.replies.get(key)
     if cached is None:
@@ -225,8 +231,11 @@ async def scan_json(request: web.Request) -> web.Response:
             scan = LaserScan.from_laser_data(snapshot.laser)
             measured -= (snapshot.laser_age_ms or 0.0) / 1000.0
         header = ScanHeader(wall_time_ns(measured))
-        cached = snapshot.replies[key] = (to_json(scan, header=header).encode("utf-8"), {})
-    return web.Response(body=cached[0], content_type="application/json", charset="utf-8")
+        body = to_json(scan, header=header).encode("utf-8")
+        cached = snapshot.replies[key] = (body, frame_headers(snapshot))
+    return web.Response(
+        body=cached[0], headers=cached[1], content_type="application/json", charset="utf-8"
+    )
 
 
 async def stream_mjpg(request: web.Request) -> web.StreamResponse:
@@ -280,6 +289,16 @@ async def stream_mjpg(request: web.Request) -> web.StreamResponse:
     return response
 
 
+async def camera_json(request: web.Request) -> web.Response:
+    """``/camera.json``: the stereo head's intrinsics and mounting (404 when unknown)."""
+    state = request.app[STATE]
+    if state.camera_model is None:
+        return text(404, no_model_reason(state.settings))
+    return web.Response(
+        text=build_camera_model(state.camera_model), content_type="application/json"
+    )
+
+
 async def status_json(request: web.Request) -> web.Response:
     """``/status.json``: sources, frame rate, laser age, counters."""
     state = request.app[STATE]
@@ -290,6 +309,9 @@ async def status_json(request: web.Request) -> web.Response:
         "streams": len(state.streams),
         "connections": guard.stats() if (guard := request.app.get(CONNECTIONS)) else None,
         "settings": state.settings.model_dump(mode="json", exclude={"move_token"}),
+        "camera_model": (
+            state.camera_model.model_dump(mode="json") if state.camera_model else None
+        ),
     }
     return web.Response(text=json.dumps(body, allow_nan=False, default=_json_default),
                         content_type="application/json")
@@ -349,6 +371,7 @@ async def index(request: web.Request) -> web.Response:
             "/scan.json?source=laser",
             "/scan.json?source=stereo",
             *(f"/stream.mjpg?view={v}" for v in VIEWS),
+            CAMERA_MODEL_PATH,
             "/status.json",
         )
     )
@@ -385,12 +408,14 @@ def make_app(
     async def robot_ctx(app: web.Application) -> AsyncIterator[None]:
         robot = await factory(settings)
         try:
+            camera_model = await asyncio.to_thread(published_camera_model, settings, robot.camera)
             await robot.start()
             app[STATE] = ServerState(
                 settings=settings,
                 robot=robot,
                 access=MoveAccess(settings),
                 gate=MotionGate(settings),
+                camera_model=camera_model,
             )
             yield
         finally:
@@ -406,6 +431,7 @@ def make_app(
     app.router.add_get("/status.json", status_json)
     app.router.add_get("/scan.json", scan_json)
     app.router.add_get("/stream.mjpg", stream_mjpg)
+    app.router.add_get(CAMERA_MODEL_PATH, camera_json)
     app.router.add_get("/{name}", morduc_resource)
     return app
 
