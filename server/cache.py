@@ -17,8 +17,12 @@ ACCEL_EXPIRES = "X-Accel-Expires"
 
 
 def frame_etag(snapshot: Snapshot) -> str:
-    """The ``ETag`` of every reply built from ``snapshot``."""
-    return f'"{snapshot.seq}"'
+    """The ``ETag`` of every reply built from ``snapshot``: its TickCount.
+
+    Unique per frame on the wall clock; on the step clock (``--clock steps``) frames that
+    share a TickCount are the same bytes, and so share the tag.
+    """
+    return f'"{snapshot.tick_count_ms}"'
 
 
 def frame_headers(snapshot: Snapshot) -> dict[str, str]:

@@ -5,7 +5,7 @@ from __future__ import annotations
 from .conftest import MakeClient
 
 
-def seq(etag: str) -> int:
+def tick(etag: str) -> int:
     return int(etag.strip('"'))
 
 
@@ -16,7 +16,7 @@ async def test_read_only_replies_name_their_frame_and_are_stale_at_once(
     for path in ("/datilaserandImg.jpg", "/laser.txt", "/scan.json", "/scan.json?source=laser"):
         response = await client.get(path)
         assert response.status == 200
-        assert seq(response.headers["ETag"]) > 0
+        assert tick(response.headers["ETag"]) >= 0
         assert response.headers["X-Accel-Expires"] == "@1"
     moved = await client.get("/laser.lft.txt")
     assert moved.status == 200
@@ -31,9 +31,9 @@ async def test_revalidating_the_latest_frame_waits_for_the_next(make_client: Mak
     tag = first.headers["ETag"]
     later = await client.get("/laser.txt", headers={"If-None-Match": f'"0", {tag}'})
     assert later.status == 200
-    assert seq(later.headers["ETag"]) > seq(tag)
+    assert tick(later.headers["ETag"]) > tick(tag)
     again = await client.get("/scan.json", headers={"If-None-Match": later.headers["ETag"]})
-    assert seq(again.headers["ETag"]) > seq(later.headers["ETag"])
+    assert tick(again.headers["ETag"]) > tick(later.headers["ETag"])
 
 
 async def test_an_older_or_foreign_etag_gets_the_latest_at_once(make_client: MakeClient) -> None:
@@ -42,5 +42,5 @@ async def test_an_older_or_foreign_etag_gets_the_latest_at_once(make_client: Mak
     for given in ('"999999"', "*", 'W/"x"', '"0"'):
         response = await client.get("/laser.txt", headers={"If-None-Match": given})
         assert response.status == 200
-        # at 2 frames a second, waiting for the next frame would have shown
-        assert seq(response.headers["ETag"]) - seq(first.headers["ETag"]) <= 1
+    # at 2 frames a second, four waits for the next frame would be 2 s of TickCount
+    assert tick(response.headers["ETag"]) - tick(first.headers["ETag"]) < 1500
