@@ -73,14 +73,17 @@ def require_wrk() -> str:
     return WRK
 
 
-def wrk(base_url: str, paths: list[str], clients: int, seconds: float) -> WrkResult:
-    """``clients`` keep-alive connections from one wrk thread, rotating over ``paths``."""
+def wrk(
+    base_url: str, paths: list[str], clients: int, seconds: float, threads: int = 1
+) -> WrkResult:
+    """``clients`` keep-alive connections from ``threads`` wrk threads (one unless told),
+    rotating over ``paths``."""
     tool = require_wrk()
     with tempfile.NamedTemporaryFile("w", suffix=".lua", delete=False) as script:
         script.write(LUA)
     try:
         out = subprocess.run(
-            [tool, "-t1", f"-c{clients}", f"-d{seconds:g}s", "--timeout", "10s",
+            [tool, f"-t{threads}", f"-c{clients}", f"-d{seconds:g}s", "--timeout", "10s",
              "-s", script.name, base_url + paths[0], "--", *paths],
             capture_output=True, text=True, timeout=seconds + 60, check=False,
         )

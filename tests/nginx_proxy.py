@@ -3,12 +3,12 @@
 The template is rendered with the robot's port and a free port of its own, and nginx runs it
 in the foreground under a temporary prefix (cache, temp files, pid, error log). Used by the
 proxy tests and ``bench/bench_proxy.py``; load with ``importlib`` (the tests are not a package).
+The load itself comes from ``bench/_wrk.py``.
 """
 
 from __future__ import annotations
 
 import os
-import re
 import shutil
 import signal
 import socket
@@ -16,7 +16,6 @@ import subprocess
 import tempfile
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
 from pathlib import Path
 from types import TracebackType
 from typing import Self
@@ -123,79 +122,3 @@ class NginxProxy:
     ) -> None:
         self.close()
 
-
-@dataclass
-class WrkResult:
-    """What one wrk run measured; ``cpu_s`` is wrk's own CPU time (user + system)."""
-
-    requests: int
-    seconds: float
-    errors: int
-    latency_ms: dict[str, float]
-    cpu_s: float
-    output: str
-
-    @property
-    def rps(self) -> float:
-        return self.requests / self.seconds if self.seconds else 0.0
-
-
-_UNITS_MS = {"us": 0.001, "ms": 1.0, "s": 1000.0, "m": 60_000.0}
-_LATENCY = re.compile(r"^\s+(50|75|90|99)%\s+([\d.]+)(us|ms|s|m)\s*$", re.MULTILINE)
-_DONE = re.compile(r"(\d+) requests in ([\d.]+)(us|ms|s|m)")
-_SOCKET = re.compile(r"Socket errors: connect (\d+), read (\d+), write (\d+), timeout (\d+)")
-_NON_2XX = re.compile(r"Non-2xx or 3xx responses: (\d+)")
-
-
-def wrk_binary() -> str | None:
-    """The wrk executable, or ``None`` where it is not installed."""
-    return shutil.which("wrk")
-
-
-def run_wrk(
-    base_url: str, paths: list[str], connections: int, seconds: float, *, threads: int = 2,
-    timeout_s: float = 10.0,
-) -> WrkResult:
-    """``connections`` keep-alive clients of wrk requesting ``paths`` in turn for ``seconds``.
-
-    Any socket error, timeout (``timeout_s``) or reply that is not 2xx/3xx is an error.
-    """
-    binary = wrk_binary()
-    if binary is None:
-        raise FileNotFoundError("wrk is not installed")
-    with tempfile.NamedTemporaryFile("w", suffix=".lua", delete=False) as script:
-        listed = ", ".join(f'"{p}"' for p in paths)
-        script.write(
-            f"local paths = {{{listed}}}\nlocal i = 0\n"
-            "request = function()\n  i = i + 1\n"
-            '  return wrk.format("GET", paths[(i % #paths) + 1])\nend\n'
-        )
-    try:
-        process = subprocess.Popen(
-            [binary, f"-t{threads}", f"-c{connections}", f"-d{seconds:g}s",
-             f"--timeout={timeout_s:g}s", "--latency", "-s", script.name, base_url],
-            stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
-        )
-        assert process.stdout is not None
-        with process.stdout:
-            output = process.stdout.read().decode(errors="replace")
-        _, status, usage = os.wait4(process.pid, 0)
-        process.returncode = os.waitstatus_to_exitcode(status)
-    finally:
-        os.unlink(script.name)
-    done = _DONE.search(output)
-    if process.returncode != 0 or done is None:
-        raise RuntimeError(f"wrk failed ({process.returncode}): {output.strip()[-500:]}")
-    socket_errors = _SOCKET.search(output)
-    non_2xx = _NON_2XX.search(output)
-    errors = sum(int(n) for n in socket_errors.groups()) if socket_errors else 0
-    errors += int(non_2xx.group(1)) if non_2xx else 0
-    latency = {f"p{q}": float(v) * _UNITS_MS[u] for q, v, u in _LATENCY.findall(output)}
-    return WrkResult(
-        requests=int(done.group(1)),
-        seconds=float(done.group(2)) * _UNITS_MS[done.group(3)] / 1000.0,
-        errors=errors,
-        latency_ms=latency,
-        cpu_s=usage.ru_utime + usage.ru_stime,
-        output=output,
-    )

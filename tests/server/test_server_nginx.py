@@ -31,12 +31,14 @@ def _load(path: Path) -> Any:
     spec = importlib.util.spec_from_file_location(path.stem, path)
     assert spec is not None and spec.loader is not None
     module = importlib.util.module_from_spec(spec)
-    sys.modules[path.stem] = module  # its dataclasses look their module up
+    sys.modules[path.stem] = module  # its dataclasses, and _wrk's import, look it up
     spec.loader.exec_module(module)
     return module
 
 
 nginx: Any = _load(REPO / "tests" / "nginx_proxy.py")
+load: Any = _load(REPO / "bench" / "_load.py")  # _wrk imports it by that name
+wrk: Any = _load(REPO / "bench" / "_wrk.py")
 
 pytestmark = pytest.mark.skipif(
     nginx.nginx_binary() is None, reason="nginx not installed (Debian nginx-light)"
@@ -189,20 +191,19 @@ def test_a_thousand_viewers_cost_the_robot_one_request_per_resource_per_frame(
     if soft < 4096 <= hard or soft < hard < 4096:
         resource.setrlimit(resource.RLIMIT_NOFILE, (hard, hard))
     before = status(robot)
-    if nginx.wrk_binary() is not None:
-        result = nginx.run_wrk(proxy.url, READ_ONLY, connections=1000, seconds=20)
-        requests, errors, detail = result.requests, result.errors, result.output
+    if wrk.WRK is not None:
+        result = wrk.wrk(proxy.url, READ_ONLY, clients=1000, seconds=20)
+        requests, errors = result.requests, result.errors
     else:  # an async client instead, from the benchmarks
-        load = _load(REPO / "bench" / "_load.py")
         urls = [proxy.url + path for path in READ_ONLY]
         ran = asyncio.run(load.load(urls, 1000, 20.0))
-        requests, errors, detail = ran.requests, ran.errors, f"{ran.requests} requests"
+        requests, errors = ran.requests, ran.errors
     after = status(robot)
     frames = after["robot"]["counters"]["frames"] - before["robot"]["counters"]["frames"]
     answered = after["http"]["requests"] - before["http"]["requests"] - 1  # less this status
     per_frame = answered / (len(READ_ONLY) * frames)
     print(f"{requests} requests through nginx, the robot answered {answered} in {frames} "
           f"frames: {per_frame:.2f} per resource per frame")
-    assert errors == 0, detail
-    assert requests > 10 * answered, detail  # the cache answered nearly all
+    assert errors == 0
+    assert requests > 10 * answered  # the cache answered nearly all
     assert per_frame <= 2.0
