@@ -5,6 +5,7 @@ from __future__ import annotations
 import contextlib
 import json
 import sys
+import time
 from pathlib import Path
 
 from client.camera import fetch_camera_model, save_camera_model
@@ -12,10 +13,12 @@ from client.config import ClientConfig, UsageError
 from client.fetch import Fetched, RawFetcher, parse_server_url
 from client.output import Progress, RunStats
 from client.pacing import Pacer, RepeatFilter
+from client.rosbag import DriveBag
 from client.session import (
     count_malformed,
     exit_code,
     fetch_plan,
+    open_bag,
     plan_of,
     require_out,
     run_session,
@@ -28,10 +31,13 @@ RECORD_INDEX = "record.jsonl"
 class _Recorder:
     """One recording: each reply's bytes to a file and a line in ``record.jsonl``."""
 
-    def __init__(self, config: ClientConfig, out: Path, stats: RunStats) -> None:
+    def __init__(
+        self, config: ClientConfig, out: Path, stats: RunStats, bag: DriveBag | None = None
+    ) -> None:
         self.config = config
         self.out = out
         self.stats = stats
+        self.bag = bag
         self.pacer = Pacer(config.rate)
         self.repeats = RepeatFilter()
 
@@ -49,6 +55,8 @@ class _Recorder:
             ):
                 known = await fetch_camera_model(fetcher.base_url, config.retry_policy)
                 saved = save_camera_model(known, self.out)
+                if self.bag is not None:
+                    self.bag.camera = known.model
                 kept = f"saved as {saved}" if saved is not None else f"none: {known.source}"
                 print(f"morduc-client record: camera model {kept}", file=sys.stderr)
                 with (self.out / RECORD_INDEX).open("w", encoding="utf-8") as index:
@@ -64,6 +72,7 @@ class _Recorder:
     def save(self, count: int, fetched: Fetched) -> dict[str, object] | None:
         """Write one reply's bytes, unless it repeats the frame saved last; its
         ``record.jsonl`` line (with its problem, if any)."""
+        wall_time = time.time()
         raw = fetched.raw or b""
         resource, reply = fetched.resource, fetched.reply
         problem = None
@@ -76,6 +85,11 @@ class _Recorder:
             return None
         path = self.out / f"{count:06d}_{resource.name}.http"
         path.write_bytes(raw)
+        if problem is None and self.bag is not None:
+            try:
+                self.bag.add_reply(reply, resource, received_wall_s=wall_time)
+            except ProtocolError as err:
+                problem = err
         if problem is None:
             self.repeats.use(resource, reply)
             self.stats.frames += 1
@@ -89,6 +103,7 @@ class _Recorder:
             "status": reply.status,
             "bytes": len(raw),
             "fetch_ms": round(fetched.elapsed_s * 1000, 2),
+            "wall_time": round(wall_time, 6),
             "problem": None if problem is None else str(problem),
         }
 
@@ -104,6 +119,11 @@ def run_record(config: ClientConfig) -> int:
     except OSError as err:
         raise UsageError(f"cannot write to --out {out}: {err.strerror or err}") from err
     stats = RunStats()
-    code = run_session("record", _Recorder(config, out, stats).main(), stats)
+    bag = open_bag(config.rosbag)
+    try:
+        code = run_session("record", _Recorder(config, out, stats, bag).main(), stats)
+    finally:
+        if bag is not None:
+            bag.close()
     print(stats.summary(out, "replies"))
     return exit_code(stats, code)

@@ -24,6 +24,8 @@ from client.config import (
 from client.fetch import Fetched, Fetcher, FetchError, drive_plan, parse_server_url
 from client.output import FrameWriter, RunStats
 from client.pacing import Pacer
+from client.rosbag import BagError, DriveBag
+from protocol.camera import StereoHeadModel
 from protocol.errors import ProtocolError, StatusError
 from protocol.resources import Resource
 
@@ -127,6 +129,16 @@ def count_malformed(stats: RunStats, config: ClientConfig, what: str, err: objec
             f"giving up after {stats.bad} bad replies ({stats.malformed} malformed, "
             f"{stats.refused} HTTP refusals; --max-errors {config.max_errors}); last: {err}"
         )
+
+
+def open_bag(path: Path | None, camera: StereoHeadModel | None = None) -> DriveBag | None:
+    """The ROS 2 bag of ``--rosbag`` (``None`` without it); a bad folder is a usage error."""
+    if path is None:
+        return None
+    try:
+        return DriveBag(path, camera)
+    except BagError as err:
+        raise UsageError(str(err)) from err
 
 
 def exit_code(stats: RunStats, code: int) -> int:

@@ -19,8 +19,8 @@ ACCEL_EXPIRES = "X-Accel-Expires"
 def frame_etag(snapshot: Snapshot) -> str:
     """The ``ETag`` of every reply built from ``snapshot``: its TickCount.
 
-    Unique per frame on the wall clock; on the step clock (``--clock steps``) frames that
-    share a TickCount are the same bytes, and so share the tag.
+    Snapshots of one instant share it (under ``--clock steps`` a standing robot's frames are
+    one frame), so a recording of an unchanged project is the same bytes again.
     """
     return f'"{snapshot.tick_count_ms}"'
 
