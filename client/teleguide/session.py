@@ -427,10 +427,11 @@ class RobotSession:
             return
         async with self._publish_lock:
             tick = tick_count(fetched.reply)
-            if not reused and self._repeat(fetched, self._last_tick):
+            newer = not self._repeat(fetched, self._last_tick)
+            if pending.move is None and not newer:
                 self.state.counters["dropped"] += 1  # another worker published a newer frame
                 return
-            if tick is not None:
+            if tick is not None and newer:  # a move's frame is always published and written
                 self._last_tick = tick
             cause = {"cause": pending.cause, "move": pending.move.value if pending.move else None,
                      "motion": reply.header(MOTION_HEADER)}
