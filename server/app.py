@@ -23,11 +23,19 @@ from typing import Any
 
 from aiohttp import web
 
+from protocol import mjpeg
 from protocol.camera import CAMERA_MODEL_PATH, StereoHeadModel, build_camera_model
 from protocol.errors import ResourceError
 from protocol.headers import build_data_header
 from protocol.laserscan import LaserScan, ScanHeader, to_json
-from protocol.reply import STEREO_LASER_HEADER, morduc_headers
+from protocol.names import (
+    LASER_AGE_HEADER,
+    LASER_STALE_HEADER,
+    MOTION_HEADER,
+    RESOURCE_HEADER,
+    STEREO_LASER_HEADER,
+)
+from protocol.reply import morduc_headers
 from protocol.resources import (
     VALID_FORMS,
     Extension,
@@ -46,11 +54,6 @@ from server.robot import VIEWS, Robot, RobotStoppedError, Snapshot, UnavailableE
 from server.safety import MotionGate, MotionVerdict
 
 log = logging.getLogger(__name__)
-
-RESOURCE_HEADER = "X-Morduc-Resource"
-MOTION_HEADER = "X-Morduc-Motion"
-LASER_AGE_HEADER = "X-Laser-Age-Ms"
-BOUNDARY = "morducframe"
 
 
 @dataclass
@@ -195,7 +198,7 @@ async def _build_reply(
         if snapshot.laser_age_ms is not None:
             headers[LASER_AGE_HEADER] = str(round(snapshot.laser_age_ms))
         if snapshot.laser_stale:
-            headers["X-Laser-Stale"] = "1"
+            headers[LASER_STALE_HEADER] = "1"
     if snapshot.stereo_laser is not None and parts.laser_data:
         headers[STEREO_LASER_HEADER] = build_data_header(snapshot.stereo_laser)
     if resource.move is None:
@@ -250,7 +253,7 @@ async def stream_mjpg(request: web.Request) -> web.StreamResponse:
     await robot.view_jpeg(first, chosen)  # a 503 now rather than a broken stream
     response = web.StreamResponse(
         headers={
-            "Content-Type": f"multipart/x-mixed-replace; boundary={BOUNDARY}",
+            "Content-Type": mjpeg.CONTENT_TYPE,
             "Cache-Control": "no-cache, no-store",
             "Pragma": "no-cache",
         }
@@ -262,10 +265,9 @@ async def stream_mjpg(request: web.Request) -> web.StreamResponse:
                     **{"Retry-After": "5"})
     state.streams.add(response)
     state.counters["streams"] += 1
-    boundary = f"--{BOUNDARY}\r\n".encode()
     try:
         await response.prepare(request)
-        await response.write(boundary)
+        await response.write(mjpeg.stream_start())
         seq: int | None = None
         while not robot.stopped:
             snapshot = await robot.wait_snapshot(after_seq=seq, timeout=30.0)
@@ -276,9 +278,7 @@ async def stream_mjpg(request: web.Request) -> web.StreamResponse:
                 continue
             if robot.stopped:
                 break
-            head = f"Content-Type: image/jpeg\r\nContent-Length: {len(jpeg)}\r\n\r\n".encode()
-            # the next boundary right after the frame, so a browser shows it at once
-            await response.write(head + jpeg + b"\r\n" + boundary)
+            await response.write(mjpeg.stream_part(jpeg))
             state.counters["stream_frames"] += 1
     except (RobotStoppedError, UnavailableError):
         pass
