@@ -92,7 +92,8 @@ class TickClock:
 
     A count smaller than the last is a wrap when the last was within an hour of 2**32, else
     the robot restarted: the clock then starts again from that reply's wall time. A reply
-    without TickCount takes the last stamp plus the wall time since it.
+    without TickCount (``laser.txt``) takes the last stamp, or its wall time before any
+    TickCount was seen, so it never moves the TickCount timeline.
 
     >>> clock = TickClock()
     >>> clock.stamp_ns(TICK_WRAP - 10, 10**9), clock.stamp_ns(5, 10**9), clock.stamp_ns(None, 0)
@@ -107,14 +108,13 @@ class TickClock:
         self._wraps = 0
         self._last_tick_ms: int | None = None
         self._last_ns = 0
-        self._last_wall_ns = 0
 
     def stamp_ns(self, tick_count_ms: int | None, wall_ns: int) -> int:
         """The stamp of a reply with this TickCount (or none) that arrived at ``wall_ns``."""
         if self.first_wall_ns is None:
             self.first_wall_ns = self._anchor_ns = wall_ns
-        if tick_count_ms is None:
-            stamp = self._last_ns + max(0, wall_ns - self._last_wall_ns)
+        if tick_count_ms is None:  # laser.txt: the last stamp, or the wall's before any tick
+            stamp = wall_ns if self.first_tick_ms is None else self._last_ns
         else:
             if self.first_tick_ms is None:
                 self.first_tick_ms = self._anchor_tick_ms = tick_count_ms
@@ -128,7 +128,6 @@ class TickClock:
             elapsed_ms = tick_count_ms + self._wraps * TICK_WRAP - self._anchor_tick_ms
             stamp = self._anchor_ns + elapsed_ms * 1_000_000
         self._last_ns = max(self._last_ns, stamp)
-        self._last_wall_ns = wall_ns
         return self._last_ns
 
 

@@ -189,7 +189,7 @@ def test_tick_clock_unwraps_the_32_bit_wrap_and_survives_a_restart() -> None:
     ticks = [TICK_WRAP - 20, TICK_WRAP - 1, 3, 40]
     stamps = [clock.stamp_ns(t, wall) for t in ticks]
     assert stamps == [5_000_000_000, 5_019_000_000, 5_023_000_000, 5_060_000_000]
-    assert clock.stamp_ns(None, wall + 10**9) == 6_060_000_000  # no TickCount: by the wall
+    assert clock.stamp_ns(None, wall + 10**9) == 5_060_000_000  # no TickCount: the last stamp
     restarted = clock.stamp_ns(7, wall + 20 * 10**9)  # a robot restart, not a wrap
     assert restarted == wall + 20 * 10**9
     assert clock.stamp_ns(107, wall) == restarted + 100_000_000
