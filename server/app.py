@@ -51,8 +51,9 @@ from server.cache import frame_headers, snapshot_for
 from server.config import ServerSettings
 from server.head import no_model_reason
 from server.listen import CONNECTIONS
-from server.robot import VIEWS, Robot, RobotStoppedError, Snapshot, UnavailableError, View
+from server.robot import Robot, RobotStoppedError, Snapshot, UnavailableError
 from server.safety import MotionGate, MotionVerdict
+from server.views import SERVICE_VIEWS, VIEW_NAMES, View
 
 log = logging.getLogger(__name__)
 
@@ -187,12 +188,8 @@ async def _build_reply(
     if resource.extension is Extension.TXT:
         assert laser is not None
         body = build_data_header(laser).encode("ascii")
-    elif resource.service is Service.LASER:
-        body = await robot.view_jpeg(snapshot, "laser")
-    elif resource.service is Service.LASERIMG:
-        body = await robot.view_jpeg(snapshot, "laserimg")
     else:
-        body = await robot.view_jpeg(snapshot, "stereo")
+        body = await robot.view_jpeg(snapshot, SERVICE_VIEWS[resource.service])
     headers = dict(morduc_headers(resource, snapshot.odometry(), laser))
     headers[RESOURCE_HEADER] = resource.name
     if parts.laser_data or parts.laser_map:
@@ -246,8 +243,8 @@ async def stream_mjpg(request: web.Request) -> web.StreamResponse:
     """``/stream.mjpg?view=...``: multipart/x-mixed-replace; slow viewers drop frames."""
     state = request.app[STATE]
     view = request.query.get("view", "stereo")
-    if view not in VIEWS:
-        return text(400, f"unknown view {view!r}; use one of {', '.join(VIEWS)}")
+    if view not in VIEW_NAMES:
+        return text(400, f"unknown view {view!r}; use one of {', '.join(VIEW_NAMES)}")
     chosen: View = view
     robot = state.robot
     first = await robot.wait_snapshot()
@@ -371,7 +368,7 @@ async def index(request: web.Request) -> web.Response:
         for u in (
             "/scan.json?source=laser",
             "/scan.json?source=stereo",
-            *(f"/stream.mjpg?view={v}" for v in VIEWS),
+            *(f"/stream.mjpg?view={v}" for v in VIEW_NAMES),
             CAMERA_MODEL_PATH,
             "/status.json",
         )

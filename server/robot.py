@@ -41,10 +41,10 @@ from server.sources.base import (
     LaserSource,
     StereoFrame,
 )
+from server.views import VIEWS, View
 
 log = logging.getLogger(__name__)
 
-View = Literal["stereo", "left", "laser", "laserimg"]
 LaserMode = Literal["primary", "stereo", "both", "fused"]
 RANGE_SENSORS: dict[LaserMode, tuple[str, ...]] = {
     "primary": ("primary",),
@@ -55,16 +55,6 @@ RANGE_SENSORS: dict[LaserMode, tuple[str, ...]] = {
 """Which range sensors each laser mode has: the safety stop reads every one."""
 POSE_HISTORY = 256
 """Steps remembered, so that a scan is carried from the pose at which it was measured."""
-VIEWS: tuple[View, ...] = ("stereo", "left", "laser", "laserimg")
-ENCODE_COUNTERS: dict[View, str] = {
-    "stereo": "jpeg_encodes",
-    "left": "jpeg_encodes_left",
-    "laser": "jpeg_encodes_laser",
-    "laserimg": "jpeg_encodes_laserimg",
-}
-"""The ``/status.json`` counter of each view's encodes."""
-IMAGE_VIEWS: frozenset[View] = frozenset({"stereo", "left"})
-"""Views made from the camera image alone: the same image again reuses their JPEG."""
 CAMERA_RETRY_S = (0.1, 0.2, 0.5, 1.0)
 MAX_ENCODES = 4
 """Encodes queued or running beyond which the loop waits before its next capture: a busy
@@ -513,7 +503,7 @@ class Robot:
                 future = loop.run_in_executor(self._encode_pool, self._render_view, snapshot, view)
                 self._encoding += 1
                 future.add_done_callback(self._encode_done)
-                if view in IMAGE_VIEWS and snapshot.frame is not None:
+                if VIEWS[view].image_only and snapshot.frame is not None:
                     self._image_views[view] = (snapshot.frame.image, future)
             snapshot._views[view] = future
         try:
@@ -538,28 +528,17 @@ class Robot:
 
     @staticmethod
     def _check_view(snapshot: Snapshot, view: View) -> None:
-        if view in ("stereo", "left", "laserimg") and snapshot.frame is None:
+        """:class:`UnavailableError` naming the part ``view`` needs that ``snapshot`` lacks."""
+        spec = VIEWS[view]
+        if spec.needs_frame and snapshot.frame is None:
             raise UnavailableError(f"camera unavailable: {snapshot.camera_error or 'no frame'}")
-        if view in ("laser", "laserimg") and snapshot.laser is None:
+        if spec.needs_laser and snapshot.laser is None:
             raise UnavailableError(snapshot.laser_error or "no laser scan yet")
 
     def _render_view(self, snapshot: Snapshot, view: View) -> bytes:
-        image: npt.NDArray[np.uint8]
-        frame, laser = snapshot.frame, snapshot.laser
-        if view == "stereo" and frame is not None:
-            image = frame.image
-        elif view == "left" and frame is not None:
-            image = images.split_eyes(frame.image)[0]
-        elif view == "laser" and laser is not None:
-            height = frame.image.shape[0] if frame is not None else 480
-            width = frame.image.shape[1] if frame is not None else 1280
-            image = images.laser_map(laser, width, height)
-        elif view == "laserimg" and frame is not None and laser is not None:
-            image = images.laserimg(frame.image, laser)
-        else:  # pragma: no cover - _check_view guards every case
-            raise UnavailableError(f"view {view} unavailable")
-        jpeg = images.encode_jpeg(image, self.jpeg_quality)
-        self.count(ENCODE_COUNTERS[view])
+        spec = VIEWS[view]
+        jpeg = images.encode_jpeg(spec.render(snapshot.frame, snapshot.laser), self.jpeg_quality)
+        self.count(spec.counter)
         return jpeg
 
     def status(self) -> dict[str, Any]:

@@ -16,8 +16,9 @@ from aiohttp.test_utils import TestClient
 
 from protocol.headers import parse_server_header
 from server.app import STATE
-from server.robot import MAX_ENCODES, LaserRig, Robot, Snapshot, UnavailableError, View
+from server.robot import MAX_ENCODES, LaserRig, Robot, Snapshot, UnavailableError
 from server.sources.base import StereoFrame
+from server.views import View
 
 from .conftest import MakeClient
 from .test_server_robot import FRAME, CountingDrive, ScriptedCamera, ScriptedLaser
