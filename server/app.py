@@ -17,7 +17,6 @@ import json
 import logging
 import math
 import time
-from collections import Counter
 from collections.abc import AsyncIterator, Awaitable, Callable
 from dataclasses import dataclass, field
 from typing import Any
@@ -49,6 +48,7 @@ from protocol.resources import (
 from server.access import MoveAccess
 from server.cache import frame_headers, snapshot_for
 from server.config import ServerSettings
+from server.counters import Counters
 from server.head import no_model_reason
 from server.listen import CONNECTIONS
 from server.robot import Robot, RobotStoppedError, Snapshot, UnavailableError
@@ -66,7 +66,7 @@ class ServerState:
     robot: Robot
     access: MoveAccess
     gate: MotionGate
-    counters: Counter[str] = field(default_factory=Counter)
+    counters: Counters = field(default_factory=Counters)
     streams: set[web.StreamResponse] = field(default_factory=set)
     started: float = field(default_factory=time.monotonic)
     camera_model: StereoHeadModel | None = None
@@ -89,20 +89,20 @@ async def plain_errors(
 ) -> web.StreamResponse:
     """Every error reply is text/plain naming the problem; never a traceback."""
     state = request.app[STATE]
-    state.counters["requests"] += 1
+    state.counters.count("requests")
     try:
         return await handler(request)
     except web.HTTPNotFound:
-        state.counters["404"] += 1
+        state.counters.count("404")
         return text(404, f"no such resource {request.path!r}; {VALID_FORMS}")
     except web.HTTPMethodNotAllowed as err:
-        state.counters["405"] += 1
+        state.counters.count("405")
         allowed = ", ".join(sorted(err.allowed_methods))
         return text(405, f"method {request.method} not allowed here; use {allowed}",
                     Allow=allowed)
     except web.HTTPException as err:
         if err.status >= 400:
-            state.counters[str(err.status)] += 1
+            state.counters.count(str(err.status))
             return text(err.status, err.text or err.reason, **{
                 k: v for k, v in err.headers.items() if k.lower() in ("allow", "retry-after")
             })
@@ -112,7 +112,7 @@ async def plain_errors(
     except asyncio.CancelledError:
         raise
     except Exception:
-        state.counters["500"] += 1
+        state.counters.count("500")
         log.exception("internal error answering %s %s", request.method, request.path)
         return text(500, "internal server error (logged on the server)")
 
@@ -128,7 +128,7 @@ async def morduc_resource(request: web.Request) -> web.StreamResponse:
     try:
         resource = _parse_cached(request.path)
     except ResourceError as err:
-        state.counters["404"] += 1
+        state.counters.count("404")
         return text(404, str(err))
     robot = state.robot
     verdict: MotionVerdict | None = None
@@ -141,7 +141,7 @@ async def morduc_resource(request: web.Request) -> web.StreamResponse:
             snapshot = await snapshot_for(request, robot, 1.0 / state.settings.fps)
         return await reply(state, resource, snapshot, verdict)
     except UnavailableError as err:
-        state.counters["503"] += 1
+        state.counters.count("503")
         return text(503, f"{resource.name}: {err}", **{"Retry-After": "1"})
 
 
@@ -151,11 +151,11 @@ async def move(
     """Apply one move if the client may and it is safe; the snapshot after it."""
     refusal = state.access.authorise(request, move_)
     if refusal is not None:
-        state.counters[str(refusal.status)] += 1
+        state.counters.count(str(refusal.status))
         raise refusal
     result = await state.robot.step(move_, state.gate)
     if not result.verdict.allowed:
-        state.counters["moves_refused"] += 1
+        state.counters.count("moves_refused")
     return result.snapshot, result.verdict
 
 
@@ -169,7 +169,7 @@ async def reply(
     body, headers = cached
     if verdict is not None:
         headers = {**headers, MOTION_HEADER: verdict.header()}
-    state.counters["replies"] += 1
+    state.counters.count("replies")
     return web.Response(body=body, headers=headers)
 
 
@@ -258,11 +258,11 @@ async def stream_mjpg(request: web.Request) -> web.StreamResponse:
     )
     limit = state.settings.max_streams
     if len(state.streams) >= limit:  # no await since the check: the count stays true
-        state.counters["streams_refused"] += 1
+        state.counters.count("streams_refused")
         return text(503, f"too many stream viewers (at most {limit}); try again later",
                     **{"Retry-After": "5"})
     state.streams.add(response)
-    state.counters["streams"] += 1
+    state.counters.count("streams")
     try:
         await response.prepare(request)
         await response.write(mjpeg.stream_start())
@@ -277,11 +277,11 @@ async def stream_mjpg(request: web.Request) -> web.StreamResponse:
             if robot.stopped:
                 break
             await response.write(mjpeg.stream_part(jpeg))
-            state.counters["stream_frames"] += 1
+            state.counters.count("stream_frames")
     except (RobotStoppedError, UnavailableError):
         pass
     except ConnectionError:  # the viewer left (a paused write says only "Connection lost")
-        state.counters["streams_left"] += 1
+        state.counters.count("streams_left")
     finally:
         state.streams.discard(response)
     return response
@@ -303,7 +303,7 @@ async def status_json(request: web.Request) -> web.Response:
     body = {
         "uptime_s": round(time.monotonic() - state.started, 1),
         "robot": state.robot.status(),
-        "http": dict(state.counters),
+        "http": state.counters.values(),
         "streams": len(state.streams),
         "connections": guard.stats() if (guard := request.app.get(CONNECTIONS)) else None,
         "settings": state.settings.model_dump(mode="json", exclude={"move_token"}),

@@ -26,6 +26,7 @@ from aiohttp.web_server import Server
 from yarl import URL
 
 from server.config import ServerSettings
+from server.counters import Counters
 
 log = logging.getLogger(__name__)
 
@@ -61,11 +62,11 @@ class ConnectionGuard:
         self.max_connections = max_connections
         self.header_timeout_s = header_timeout_s
         self.live: set[GuardedConnection] = set()
-        self.counters: dict[str, int] = {"refused_full": 0, "head_timeouts": 0}
+        self.counters = Counters("refused_full", "head_timeouts")
 
     def stats(self) -> dict[str, int]:
         """What ``/status.json`` shows of the connections."""
-        return {"open": len(self.live), "max": self.max_connections, **self.counters}
+        return {"open": len(self.live), "max": self.max_connections, **self.counters.values()}
 
 
 CONNECTIONS = web.AppKey("connections", ConnectionGuard)
@@ -89,7 +90,7 @@ class GuardedConnection(asyncio.Protocol):
         guard = self._guard
         self._transport = transport
         if len(guard.live) >= guard.max_connections:
-            guard.counters["refused_full"] += 1
+            guard.counters.count("refused_full")
             transport.write(FULL_REPLY)
             transport.close()
             return
@@ -108,7 +109,7 @@ class GuardedConnection(asyncio.Protocol):
         transport = self._transport
         if transport is None or transport.is_closing():
             return
-        self._guard.counters["head_timeouts"] += 1
+        self._guard.counters.count("head_timeouts")
         if self._began:
             transport.write(head_timeout_reply(self._guard.header_timeout_s))
         transport.close()

@@ -16,12 +16,9 @@ import bisect
 import concurrent.futures
 import logging
 import math
-import threading
 import time
-from collections import Counter
-from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any, Literal
+from typing import Any
 
 import numpy as np
 import numpy.typing as npt
@@ -31,28 +28,22 @@ from protocol.laserscan import LaserScan
 from protocol.resources import Move
 from server import images
 from server.clock import ReplyClock, WallClock
+from server.counters import Counters
 from server.demand import Demand
 from server.errors import DeviceError
+from server.laser_rig import LaserRig, PrimaryRead
 from server.safety import BLOCKED, OK, MotionGate, MotionVerdict, PosedScan, RangeScan
 from server.sources.base import (
     CameraSource,
     DriveSource,
     DriveState,
-    LaserSource,
     StereoFrame,
+    close_each,
 )
 from server.views import VIEWS, View
 
 log = logging.getLogger(__name__)
 
-LaserMode = Literal["primary", "stereo", "both", "fused"]
-RANGE_SENSORS: dict[LaserMode, tuple[str, ...]] = {
-    "primary": ("primary",),
-    "stereo": ("stereo",),
-    "both": ("primary", "stereo"),
-    "fused": ("primary", "stereo"),
-}
-"""Which range sensors each laser mode has: the safety stop reads every one."""
 POSE_HISTORY = 256
 """Steps remembered, so that a scan is carried from the pose at which it was measured."""
 CAMERA_RETRY_S = (0.1, 0.2, 0.5, 1.0)
@@ -121,22 +112,6 @@ class Snapshot:
         return self._odometry
 
 
-@dataclass(frozen=True, slots=True)
-class LaserRig:
-    """How the laser of the replies is made: a primary source, the stereo scan, or both.
-
-    ``mode`` is ``primary`` (the LMS200 or the simulator's), ``stereo`` (the stereo scan in
-    its place), ``both`` (primary in ``Data``, stereo in ``X-Stereo-Laser``) or ``fused``
-    (per bearing the nearer valid of the two).
-    """
-
-    mode: LaserMode
-    primary: LaserSource | None
-    stereo: Any = None
-    """A :class:`server.stereo.source.StereoLaser` where the mode needs one."""
-    fuse: Callable[[LaserData, LaserData], LaserData] | None = None
-
-
 class Robot:
     """Runs the frame loop over its sources and serialises moves."""
 
@@ -157,10 +132,8 @@ class Robot:
         self.jpeg_quality = jpeg_quality
         self.laser_max_age_ms = laser_max_age_ms
         self.move_timeout_s = move_timeout_s
-        self.counters: Counter[str] = Counter()
-        """Written from the capture and work threads and the event loop: count through
-        :meth:`count`, read a copy through :meth:`counter_values`."""
-        self._counters_lock = threading.Lock()
+        self.counters = Counters()
+        """Written from the capture and work threads and the event loop."""
         self.latest: Snapshot | None = None
         self.clock: ReplyClock = clock or WallClock()
         self._seq = 0
@@ -186,8 +159,8 @@ class Robot:
         """Snapshots up to this one were taken before the loop last slept: not served."""
         self._frame_times: list[float] = []
         self._last_rate = 0.0
-        self._laser_now: tuple[LaserData | None, float | None, str | None] = (None, None, None)
-        """The primary laser's latest read: scan, its stamp, error (capture or idle)."""
+        self._laser_now = PrimaryRead()
+        """The primary laser's latest read (capture or idle)."""
         self._image_views: dict[View, tuple[npt.NDArray[np.uint8], asyncio.Future[bytes]]] = {}
         """The last encode of each image-only view, with the image it was made from."""
         self._poses: list[tuple[float, DriveState]] = []
@@ -221,15 +194,7 @@ class Robot:
     def close(self) -> None:
         """Close the sources the robot owns (blocking: after :meth:`stop`, off the loop);
         each once, the others still closed when one fails."""
-        closed: set[int] = set()
-        sources: list[Any] = [self.camera, self.drive, self.laser.primary, self.laser.stereo]
-        for source in sources:
-            if source is not None and id(source) not in closed:
-                closed.add(id(source))
-                try:
-                    source.close()
-                except Exception:  # closing must go on for the others
-                    log.exception("closing %s failed", getattr(source, "name", source))
+        close_each((self.camera, self.drive, self.laser))
 
     @property
     def stopped(self) -> bool:
@@ -242,13 +207,11 @@ class Robot:
 
     def count(self, name: str, n: int = 1) -> None:
         """Add ``n`` to counter ``name`` (safe from any thread)."""
-        with self._counters_lock:
-            self.counters[name] += n
+        self.counters.count(name, n)
 
     def counter_values(self) -> dict[str, int]:
         """A consistent copy of the counters (safe from any thread)."""
-        with self._counters_lock:
-            return dict(self.counters)
+        return self.counters.values()
 
     def frame_rate(self) -> float:
         """Snapshots per second over the last few seconds of capture (idle: the last run's)."""
@@ -312,7 +275,6 @@ class Robot:
     def _capture(self) -> Snapshot:
         """Take one snapshot (worker thread): frame, laser and odometry of one instant."""
         started = time.monotonic()
-        rig = self.laser
         frame: StereoFrame | None = None
         camera_error: str | None = None
         if started >= self._camera_retry_at:
@@ -334,64 +296,34 @@ class Robot:
             camera_error = self._camera_error
             time.sleep(self.idle_period_s)  # laser-only snapshots at about the frame rate
         laser, age, laser_error = self._read_primary()
-        measured = self._laser_now[1]
-        ranging: dict[str, RangeScan] = {}
-        if laser is not None and measured is not None and rig.primary is not None:
-            ranging["primary"] = RangeScan.from_laser_data(laser, measured, rig.primary.name)
-        scan: LaserScan | None = None
-        stereo: LaserData | None = None
-        if rig.stereo is not None and frame is not None:
-            try:
-                stereo_reading = rig.stereo.update(frame)
-                scan = rig.stereo.latest_scan()
-                stereo = stereo_reading.laser
-                ranging["stereo"] = rig.stereo.range_scan()
-                self.count("stereo_scans")
-            except (DeviceError, ValueError) as err:
-                self.count("stereo_errors")
-                laser_error = f"stereo scan failed: {err}"
-        if rig.mode == "stereo":
-            laser, age = stereo, 0.0 if stereo is not None else None
-        elif rig.mode == "fused" and rig.fuse is not None:
-            if laser is not None and stereo is not None:
-                laser = rig.fuse(laser, stereo)
-            elif laser is None:
-                laser = stereo
+        rig = self.laser.compose(
+            PrimaryRead(laser, self._laser_now.stamp, laser_error), age, frame, self.counters
+        )
         return Snapshot(
             seq=self._next_seq(),
             taken=frame.stamp if frame is not None else started,
             tick_count_ms=self.tick_count_ms(),
             frame=frame,
-            laser=laser,
-            laser_age_ms=age,
-            laser_stale=age is None or age > self.laser_max_age_ms,
-            stereo_scan=scan,
-            stereo_laser=stereo if rig.mode == "both" else None,
+            laser=rig.laser,
+            laser_age_ms=rig.age_ms,
+            laser_stale=rig.age_ms is None or rig.age_ms > self.laser_max_age_ms,
+            stereo_scan=rig.stereo_scan,
+            stereo_laser=rig.stereo_laser,
             drive=self.drive.state(),
             camera_error=camera_error,
-            laser_error=laser_error,
-            range_scans=tuple(ranging[k] for k in RANGE_SENSORS[rig.mode] if k in ranging),
+            laser_error=rig.error,
+            range_scans=rig.range_scans,
         )
 
     def _read_primary(self) -> tuple[LaserData | None, float | None, str | None]:
         """The primary laser's scan, its age (ms) and error now (worker thread)."""
-        source = self.laser.primary
-        if source is None:
+        read = self.laser.read_primary(self.counters)
+        if read is None:
             return None, None, None
-        self.count("laser_reads")
-        try:
-            reading = source.read()
-        except Exception as err:  # any backend failure: this snapshot has no laser
-            self.count("laser_errors")
-            if not isinstance(err, DeviceError | OSError):
-                log.exception("laser %s failed", source.name)
-            self._laser_now = (None, None, f"laser {source.name} failed: {err}")
-            return self._laser_now
-        if reading is None:
-            self._laser_now = (None, None, f"no laser scan yet from {source.name}")
-            return self._laser_now
-        self._laser_now = (reading.laser, reading.stamp, None)
-        return reading.laser, self.clock.laser_age_ms(reading.stamp), None
+        self._laser_now = read
+        if read.laser is None or read.stamp is None:
+            return None, None, read.error
+        return read.laser, self.clock.laser_age_ms(read.stamp), None
 
     def _next_seq(self) -> int:
         self._seq += 1
@@ -469,7 +401,7 @@ class Robot:
             posed,
             now,
             self.drive.geometry,
-            sensors=len(RANGE_SENSORS[self.laser.mode]),
+            sensors=len(self.laser.sensors),
             ages_ms=[max(0.0, (checked_at - p.scan.stamp) * 1000.0) for p in posed],
         )
 
@@ -572,7 +504,8 @@ class Robot:
         laser: LaserData | None
         age: float | None
         if self.laser.mode in ("primary", "both") and self.laser.primary is not None:
-            laser, stamp, error = self._laser_now
+            now_read = self._laser_now
+            laser, stamp, error = now_read.laser, now_read.stamp, now_read.error
             age = None if stamp is None else max(0.0, (now - stamp) * 1000.0)
         elif snap is not None:
             laser, error = snap.laser, snap.laser_error

@@ -18,7 +18,8 @@ from server.clock import StepClock
 from server.config import ServerSettings
 from server.errors import SourceSetupError, SourceSpecError
 from server.head import published_camera_model
-from server.robot import LaserRig, Robot
+from server.laser_rig import LaserRig
+from server.robot import Robot
 from server.sources import registry
 from server.sources.base import CameraModel, CameraSource, DriveSource
 from server.sources.registry import World

@@ -8,6 +8,8 @@ sensor, subclass one of these and register a scheme in :mod:`server.sources.regi
 from __future__ import annotations
 
 import abc
+import logging
+from collections.abc import Iterable
 from dataclasses import dataclass
 from types import TracebackType
 from typing import Any, Self
@@ -17,6 +19,8 @@ import numpy.typing as npt
 
 from protocol.headers import BUMPER_MASK, LaserData, normalise_degrees
 from protocol.resources import Move
+
+log = logging.getLogger(__name__)
 
 
 @dataclass(frozen=True, slots=True)
@@ -159,3 +163,16 @@ class DriveSource(Source):
     @abc.abstractmethod
     def geometry(self) -> BaseGeometry:
         """The base's own hull radius, step length and bumper positions."""
+
+
+def close_each(sources: Iterable[Any]) -> None:
+    """Close every source given (``None`` skipped, each object once), going on past one
+    that fails to close (logged)."""
+    closed: set[int] = set()
+    for source in sources:
+        if source is not None and id(source) not in closed:
+            closed.add(id(source))
+            try:
+                source.close()
+            except Exception:  # closing must go on for the others
+                log.exception("closing %s failed", getattr(source, "name", source))

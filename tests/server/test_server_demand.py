@@ -16,7 +16,8 @@ from aiohttp.test_utils import TestClient
 
 from protocol.headers import parse_server_header
 from server.app import STATE
-from server.robot import MAX_ENCODES, LaserRig, Robot, Snapshot, UnavailableError
+from server.laser_rig import LaserRig
+from server.robot import MAX_ENCODES, Robot, Snapshot, UnavailableError
 from server.sources.base import StereoFrame
 from server.views import View
 

@@ -11,7 +11,8 @@ import pytest
 from protocol.headers import LASER_SAMPLES, LaserData
 from protocol.resources import Move
 from server.errors import DeviceError
-from server.robot import LaserRig, Robot, UnavailableError
+from server.laser_rig import LaserRig
+from server.robot import Robot, UnavailableError
 from server.sources.base import (
     BaseGeometry,
     CameraSource,

@@ -21,7 +21,8 @@ from protocol.headers import LASER_SAMPLES, NO_RETURN, LaserData
 from protocol.resources import Move
 from server.app import STATE, make_app
 from server.config import ServerSettings, load_settings
-from server.robot import LaserRig, Robot
+from server.laser_rig import LaserRig
+from server.robot import Robot
 from server.safety import (
     MotionGate,
     MotionVerdict,

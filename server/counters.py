@@ -1,0 +1,35 @@
+"""Named counts that any thread may add to (capture, encode and work threads, the event
+loop), read as one consistent copy for ``/status.json``."""
+
+from __future__ import annotations
+
+import threading
+from collections import Counter
+
+
+class Counters:
+    """Thread-safe named counts; the ``names`` given start at 0 so a reader sees them all."""
+
+    def __init__(self, *names: str) -> None:
+        self._lock = threading.Lock()
+        self._counts: Counter[str] = Counter(dict.fromkeys(names, 0))
+
+    def count(self, name: str, n: int = 1) -> None:
+        """Add ``n`` to counter ``name``."""
+        with self._lock:
+            self._counts[name] += n
+
+    def __getitem__(self, name: str) -> int:
+        """Counter ``name`` now (0 when never counted)."""
+        with self._lock:
+            return self._counts[name]
+
+    def __contains__(self, name: object) -> bool:
+        """Whether counter ``name`` was ever counted (or named at the start)."""
+        with self._lock:
+            return name in self._counts
+
+    def values(self) -> dict[str, int]:
+        """A consistent copy of every counter."""
+        with self._lock:
+            return dict(self._counts)
