@@ -1,5 +1,5 @@
 # make demo: simulated robot server + teleguide client, augmented JPEGs under out/demo
-# make test: ruff, mypy and pytest
+# make test: ruff (lint and format), mypy and pytest
 # the first Python >= 3.11 that runs (pyenv shims may exist for versions that do not)
 PYTHON ?= $(shell for p in python3 python3.13 python3.12 python3.11; do \
 	$$p -c 'import sys; sys.exit(sys.version_info < (3, 11))' 2>/dev/null && { echo $$p; break; }; \
@@ -22,6 +22,7 @@ demo: $(STAMP)
 
 lint: $(STAMP)
 	$(BIN)/ruff check .
+	$(BIN)/ruff format --check .
 
 typecheck: $(STAMP)
 	$(BIN)/mypy

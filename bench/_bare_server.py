@@ -14,8 +14,12 @@ KEEP = ("Server", "Data", "Content-Type", "X-Morduc-Resource", "X-Laser-Age-Ms")
 def main() -> None:
     parser = argparse.ArgumentParser()
     parser.add_argument("--port", type=int, required=True)
-    parser.add_argument("--copy-from", required=True, action="append",
-                        help="URL whose reply to serve at its own path (repeatable)")
+    parser.add_argument(
+        "--copy-from",
+        required=True,
+        action="append",
+        help="URL whose reply to serve at its own path (repeatable)",
+    )
     args = parser.parse_args()
     replies: dict[str, tuple[bytes, dict[str, str]]] = {}
     for url in args.copy_from:

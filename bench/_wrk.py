@@ -83,9 +83,23 @@ def wrk(
         script.write(LUA)
     try:
         out = subprocess.run(
-            [tool, f"-t{threads}", f"-c{clients}", f"-d{seconds:g}s", "--timeout", "10s",
-             "-s", script.name, base_url + paths[0], "--", *paths],
-            capture_output=True, text=True, timeout=seconds + 60, check=False,
+            [
+                tool,
+                f"-t{threads}",
+                f"-c{clients}",
+                f"-d{seconds:g}s",
+                "--timeout",
+                "10s",
+                "-s",
+                script.name,
+                base_url + paths[0],
+                "--",
+                *paths,
+            ],
+            capture_output=True,
+            text=True,
+            timeout=seconds + 60,
+            check=False,
         )
     finally:
         os.unlink(script.name)
@@ -124,8 +138,9 @@ class CpuMeter:
 
     def stop(self) -> list[float]:
         elapsed = time.monotonic() - self._t0
-        return [(cpu_seconds(p) - c0) / elapsed for p, c0 in zip(self.pids, self._cpu0,
-                                                                 strict=True)]
+        return [
+            (cpu_seconds(p) - c0) / elapsed for p, c0 in zip(self.pids, self._cpu0, strict=True)
+        ]
 
 
 NGINX_CONF = """
@@ -154,8 +169,16 @@ class StaticCeiling:
             args = [NGINX, "-p", str(root), "-c", str(root / "nginx.conf")]
             self.kind = "nginx, 1 worker"
         else:
-            args = [sys.executable, "-m", "http.server", str(self.port), "--bind", "127.0.0.1",
-                    "--directory", str(root)]
+            args = [
+                sys.executable,
+                "-m",
+                "http.server",
+                str(self.port),
+                "--bind",
+                "127.0.0.1",
+                "--directory",
+                str(root),
+            ]
             self.kind = "Python http.server (no nginx: a low bound)"
         self.proc = subprocess.Popen(args, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
         deadline = time.monotonic() + 10.0
@@ -193,5 +216,7 @@ def ratio_or_bound(ours: float, bare: float, ceiling: float) -> str:
     return f"{ours / bare:.2f}"
 
 
-BOUND_NOTE = (f"wrk-bound: the bare handler reached >= {GENERATOR_BOUND:g} of wrk's own "
-              "ceiling, so that row measures the load tool and gives no ratio")
+BOUND_NOTE = (
+    f"wrk-bound: the bare handler reached >= {GENERATOR_BOUND:g} of wrk's own "
+    "ceiling, so that row measures the load tool and gives no ratio"
+)

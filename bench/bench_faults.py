@@ -71,19 +71,25 @@ def main() -> None:
         link = Path(folder) / "ttyLMS"
         clean = run(link, args.seconds / 2, Faults(), 0, 0.0)
         noisy = run(
-            link, args.seconds,
+            link,
+            args.seconds,
             Faults(garbage_rate=0.2, corrupt_rate=0.1, drop_rate=0.1, seed=1),
-            args.outages, args.outage_s,
+            args.outages,
+            args.outage_s,
         )
     print(f"{'run':<28} {'scans/s':>8} {'dropped':>8} {'garbage B':>9} {'reconnects':>10}")
     for name, r in (("fault-free (baseline)", clean), ("garbage+crc+drops+outages", noisy)):
-        print(f"{name:<28} {r['scans_per_s']:>8.2f} {r['dropped_frames']:>8.0f} "
-              f"{r['garbage_bytes']:>9.0f} {r['reconnects']:>10.0f}")
+        print(
+            f"{name:<28} {r['scans_per_s']:>8.2f} {r['dropped_frames']:>8.0f} "
+            f"{r['garbage_bytes']:>9.0f} {r['reconnects']:>10.0f}"
+        )
     ratio = noisy["scans_per_s"] / clean["scans_per_s"]
     print(f"scans delivered under faults: {ratio:.2f} of the fault-free rate")
-    print(f"time from the device's return to the next scan: median "
-          f"{noisy['recover_median_s']:.2f} s, max {noisy['recover_max_s']:.2f} s "
-          f"over {args.outages} outages (target < 2 s)")
+    print(
+        f"time from the device's return to the next scan: median "
+        f"{noisy['recover_median_s']:.2f} s, max {noisy['recover_max_s']:.2f} s "
+        f"over {args.outages} outages (target < 2 s)"
+    )
 
 
 if __name__ == "__main__":

@@ -94,17 +94,27 @@ def vectorised_frame(
     stereo = cv2.imdecode(np.frombuffer(jpeg, np.uint8), cv2.IMREAD_COLOR)
     t1 = time.thread_time()
     left, _ = split_stereo(stereo)
-    edges = detect_edges(left, options.canny_low_threshold, options.canny_high_threshold,
-                         options.canny_aperture, options.edge_dilation,
-                         blur=options.canny_blur_px)
+    edges = detect_edges(
+        left,
+        options.canny_low_threshold,
+        options.canny_high_threshold,
+        options.canny_aperture,
+        options.edge_dilation,
+        blur=options.canny_blur_px,
+    )
     t2 = time.thread_time()
     fused = fuse_eye(left, laser, options, edges)
     t3 = time.thread_time()
     ok, out = cv2.imencode(".jpg", fused.image, [cv2.IMWRITE_JPEG_QUALITY, 85])
     t4 = time.thread_time()
     assert ok
-    for name, seconds in (("decode", t1 - t0), ("edges", t2 - t1), ("fusion", t3 - t2),
-                          ("encode", t4 - t3), ("frame", t4 - t0)):
+    for name, seconds in (
+        ("decode", t1 - t0),
+        ("edges", t2 - t1),
+        ("fusion", t3 - t2),
+        ("encode", t4 - t3),
+        ("frame", t4 - t0),
+    ):
         stages.setdefault(name, []).append(seconds * 1000.0)
     return bytes(out.tobytes())
 
@@ -113,8 +123,7 @@ def bare_frame(jpeg: bytes, times: list[float]) -> None:
     """The same frame's decode and the encode of one eye, nothing between."""
     t0 = time.thread_time()
     stereo = cv2.imdecode(np.frombuffer(jpeg, np.uint8), cv2.IMREAD_COLOR)
-    ok, _ = cv2.imencode(".jpg", stereo[:, : stereo.shape[1] // 2],
-                         [cv2.IMWRITE_JPEG_QUALITY, 85])
+    ok, _ = cv2.imencode(".jpg", stereo[:, : stereo.shape[1] // 2], [cv2.IMWRITE_JPEG_QUALITY, 85])
     times.append((time.thread_time() - t0) * 1000.0)
     assert ok
 
@@ -123,8 +132,9 @@ def child_cpu_s(args: list[str]) -> float:
     """User + system CPU seconds of one child process run to its end."""
     before = resource.getrusage(resource.RUSAGE_CHILDREN)
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
-    subprocess.run(args, cwd=ROOT, env=env, check=True, stdout=subprocess.DEVNULL,
-                   stderr=subprocess.DEVNULL)
+    subprocess.run(
+        args, cwd=ROOT, env=env, check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL
+    )
     after = resource.getrusage(resource.RUSAGE_CHILDREN)
     return (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
 
@@ -132,7 +142,8 @@ def child_cpu_s(args: list[str]) -> float:
 def whole_processes(rounds: int = 2) -> tuple[float, float]:
     """Median CPU s of replaying 150 recorded frames, and of the bare process, alternated."""
     sources = sorted(
-        p for scene in ("lab", "desk_2m_a")
+        p
+        for scene in ("lab", "desk_2m_a")
         for p in (ROOT / "fixtures" / "replies" / scene).glob("*_datilaserandimg*.http")
     )
     replay_s, bare_s = [], []
@@ -140,16 +151,28 @@ def whole_processes(rounds: int = 2) -> tuple[float, float]:
         frames = Path(tmp) / "recorded"
         frames.mkdir()
         for index in range(REPLAYED_FRAMES):
-            shutil.copy(sources[index % len(sources)],
-                        frames / f"{index + 1:06d}_datilaserandimg.jpg.http")
+            shutil.copy(
+                sources[index % len(sources)], frames / f"{index + 1:06d}_datilaserandimg.jpg.http"
+            )
         for turn in range(rounds):
             out = Path(tmp) / f"out{turn}"
             out.mkdir()
-            replay_s.append(child_cpu_s([
-                sys.executable, "-m", "client.cli", "replay", str(frames), "--out",
-                str(out / "fused"), "--config", str(ROOT / "tools" / "demo.toml")]))
-            bare_s.append(child_cpu_s([sys.executable, "-c", BARE_REPLAY, str(frames),
-                                       str(out)]))
+            replay_s.append(
+                child_cpu_s(
+                    [
+                        sys.executable,
+                        "-m",
+                        "client.cli",
+                        "replay",
+                        str(frames),
+                        "--out",
+                        str(out / "fused"),
+                        "--config",
+                        str(ROOT / "tools" / "demo.toml"),
+                    ]
+                )
+            )
+            bare_s.append(child_cpu_s([sys.executable, "-c", BARE_REPLAY, str(frames), str(out)]))
     return statistics.median(replay_s), statistics.median(bare_s)
 
 
@@ -208,8 +231,12 @@ def main() -> int:
     parser.add_argument(
         "--synthetic", action="store_true", help="synthetic boxes instead of the simulated lab"
     )
-    parser.add_argument("--no-processes", dest="processes", action="store_false",
-                        help="skip the whole-process replay comparison")
+    parser.add_argument(
+        "--no-processes",
+        dest="processes",
+        action="store_false",
+        help="skip the whole-process replay comparison",
+    )
     args = parser.parse_args()
     cv2.setNumThreads(1)
     reference = load_reference()
@@ -247,8 +274,9 @@ def main() -> int:
     slow_median = statistics.median(slow)
     bare_median = statistics.median(bare)
     ratio = slow_median / fast_median
-    stage = {name: statistics.median(values) for name, values in fast_stages.items()
-             if name != "frame"}
+    stage = {
+        name: statistics.median(values) for name, values in fast_stages.items() if name != "frame"
+    }
     work = stage["edges"] + stage["fusion"]
     stage_ratio = statistics.median(slow_stages["edges+fusion"]) / work
     print(f"input: 8 stereo frames of two 640x480 eyes from {source}")

@@ -91,8 +91,10 @@ def motions(base: str) -> tuple[int, int]:
 
 
 def read_row(name: str, result: WrkResult) -> str:
-    return (f"{name:<26} {result.rps:>7.0f} {result.p50_ms:>7.1f} {result.p99_ms:>7.1f} "
-            f"{result.max_ms:>7.1f} {result.errors:>6}")
+    return (
+        f"{name:<26} {result.rps:>7.0f} {result.p50_ms:>7.1f} {result.p99_ms:>7.1f} "
+        f"{result.max_ms:>7.1f} {result.errors:>6}"
+    )
 
 
 def main() -> None:
@@ -117,43 +119,56 @@ def main() -> None:
         start_mb = rss_mb(server.pid)
         baseline = wrk(base, READS, readers, args.baseline_seconds)
         box: list[WrkResult] = []
-        reads = threading.Thread(
-            target=lambda: box.append(wrk(base, READS, readers, args.seconds))
-        )
+        reads = threading.Thread(target=lambda: box.append(wrk(base, READS, readers, args.seconds)))
         made_before, refused_before = motions(base)
         reads.start()
         moved = asyncio.run(move_clients(base, movers, args.seconds))
         reads.join()
         mixed = box[0]
         end_mb = rss_mb(server.pid)
-        made, refused = (n - n0 for n, n0 in zip(motions(base), (made_before, refused_before),
-                                                 strict=True))
+        made, refused = (
+            n - n0 for n, n0 in zip(motions(base), (made_before, refused_before), strict=True)
+        )
     finally:
         ceiling.close()
         stop(server)
-    print(f"warm-up: {warm.requests} requests; {readers} wrk read clients and {movers} move "
-          f"clients, {args.seconds:g} s; wrk's ceiling ({ceiling.kind}, "
-          f"{READS[0]}'s bytes, {args.clients} clients): {top.rps:.0f} req/s")
+    print(
+        f"warm-up: {warm.requests} requests; {readers} wrk read clients and {movers} move "
+        f"clients, {args.seconds:g} s; wrk's ceiling ({ceiling.kind}, "
+        f"{READS[0]}'s bytes, {args.clients} clients): {top.rps:.0f} req/s"
+    )
     print(f"{'run':<26} {'req/s':>7} {'p50 ms':>7} {'p99 ms':>7} {'max ms':>7} {'errors':>6}")
     print(read_row("read-only (baseline)", baseline))
     print(read_row("mixed: reads", mixed))
     lat = sorted(moved.latencies_ms)
     if lat:
         p99 = lat[min(len(lat) - 1, int(0.99 * len(lat)))]
-        print(f"{'mixed: moves':<26} {len(lat) / moved.seconds:>7.0f} "
-              f"{statistics.median(lat):>7.1f} {p99:>7.1f} {lat[-1]:>7.1f} {moved.errors:>6}")
-    print(f"moves: {made} made, {refused} refused by the safety stop "
-          f"({refused / max(1, made + refused):.1%} refused)")
+        print(
+            f"{'mixed: moves':<26} {len(lat) / moved.seconds:>7.0f} "
+            f"{statistics.median(lat):>7.1f} {p99:>7.1f} {lat[-1]:>7.1f} {moved.errors:>6}"
+        )
+    print(
+        f"moves: {made} made, {refused} refused by the safety stop "
+        f"({refused / max(1, made + refused):.1%} refused)"
+    )
     if baseline.rps >= GENERATOR_BOUND * top.rps:
-        print(f"read-only load at {baseline.rps / top.rps:.2f} of wrk's ceiling: the figures "
-              "measure the load tool, no ratio")
+        print(
+            f"read-only load at {baseline.rps / top.rps:.2f} of wrk's ceiling: the figures "
+            "measure the load tool, no ratio"
+        )
     else:
-        print(f"reads under the mixed load at {mixed.rps / baseline.rps:.2f} of the read-only "
-              f"rate; read-only at {baseline.rps / top.rps:.2f} of wrk's ceiling")
-    print(f"errors: baseline {baseline.errors}, mixed reads {mixed.errors}, moves {moved.errors} "
-          "(target 0)")
-    print(f"server RSS: start {start_mb:.1f} MB, end {end_mb:.1f} MB, "
-          f"growth {end_mb - start_mb:+.1f} MB (target < 20 MB)")
+        print(
+            f"reads under the mixed load at {mixed.rps / baseline.rps:.2f} of the read-only "
+            f"rate; read-only at {baseline.rps / top.rps:.2f} of wrk's ceiling"
+        )
+    print(
+        f"errors: baseline {baseline.errors}, mixed reads {mixed.errors}, moves {moved.errors} "
+        "(target 0)"
+    )
+    print(
+        f"server RSS: start {start_mb:.1f} MB, end {end_mb:.1f} MB, "
+        f"growth {end_mb - start_mb:+.1f} MB (target < 20 MB)"
+    )
 
 
 if __name__ == "__main__":

@@ -47,8 +47,20 @@ from server.sim.sources import open_sim
 ROOT = Path(__file__).resolve().parent.parent
 SCENES = ("lab", "desk_2m_a", "corridor")
 DRIVE = (
-    Move.FORWARD, Move.FORWARD, Move.LEFT, Move.FORWARD, Move.FORWARD, Move.RIGHT, Move.RIGHT,
-    Move.FORWARD, Move.FORWARD, Move.LEFT, Move.FORWARD, Move.FORWARD, Move.RIGHT, Move.FORWARD,
+    Move.FORWARD,
+    Move.FORWARD,
+    Move.LEFT,
+    Move.FORWARD,
+    Move.FORWARD,
+    Move.RIGHT,
+    Move.RIGHT,
+    Move.FORWARD,
+    Move.FORWARD,
+    Move.LEFT,
+    Move.FORWARD,
+    Move.FORWARD,
+    Move.RIGHT,
+    Move.FORWARD,
 )
 SERVER_JPEG_QUALITY = 80
 REPEATS = 3
@@ -105,35 +117,46 @@ def truth(depth: npt.NDArray[np.float32], model: StereoHeadModel) -> tuple[Float
     return ranges, up
 
 
-def thesis_colours(eye: npt.NDArray[np.uint8], samples: npt.NDArray[np.int64],
-                   options: FusionOptions) -> tuple[Mask, Floats]:
+def thesis_colours(
+    eye: npt.NDArray[np.uint8], samples: npt.NDArray[np.int64], options: FusionOptions
+) -> tuple[Mask, Floats]:
     """The pixels the thesis's method colours and the distance each colour stands for."""
-    edges = detect_edges(eye, options.canny_low_threshold, options.canny_high_threshold,
-                         options.canny_aperture, options.edge_dilation,
-                         blur=options.canny_blur_px)
+    edges = detect_edges(
+        eye,
+        options.canny_low_threshold,
+        options.canny_high_threshold,
+        options.canny_aperture,
+        options.edge_dilation,
+        blur=options.canny_blur_px,
+    )
     colour_map = laser_colour_map(samples, eye.shape[1], options)
     base_row, _ = obstacle_bases(edges, options.map_top_px)
     mask = colour_mask(edges, base_row, colour_map, options)
-    distance = red_to_distance(colour_map.red, options.min_laser_dist_mm,
-                               options.max_laser_dist_mm)
+    distance = red_to_distance(colour_map.red, options.min_laser_dist_mm, options.max_laser_dist_mm)
     return mask, np.broadcast_to(distance, mask.shape)
 
 
-def camera_colours(left: npt.NDArray[np.uint8], right: npt.NDArray[np.uint8],
-                   samples: npt.NDArray[np.int64], options: FusionOptions,
-                   model: StereoHeadModel) -> tuple[Mask, Floats]:
+def camera_colours(
+    left: npt.NDArray[np.uint8],
+    right: npt.NDArray[np.uint8],
+    samples: npt.NDArray[np.int64],
+    options: FusionOptions,
+    model: StereoHeadModel,
+) -> tuple[Mask, Floats]:
     """The pixels the registered method colours and the distance each colour stands for."""
     eye = EyeGeometry.of(model, EyeSide.LEFT)
     bands = obstacle_bands(bearing_view(samples, eye), eye, options)
-    bands = stereo_trim(bands, left, right, eye, other_cx=model.right.cx,
-                        baseline_mm=model.baseline_mm)
+    bands = stereo_trim(
+        bands, left, right, eye, other_cx=model.right.cx, baseline_mm=model.baseline_mm
+    )
     mask = bands.mask(left.shape[0]) & bands.coloured[None, :]
     distance = red_to_distance(bands.red, options.min_laser_dist_mm, options.max_laser_dist_mm)
     return mask, np.broadcast_to(distance, mask.shape)
 
 
-def measure(mask: Mask, distance: Floats, ranges: Floats, up: Floats,
-            options: FusionOptions) -> Tally:
+def measure(
+    mask: Mask, distance: Floats, ranges: Floats, up: Floats, options: FusionOptions
+) -> Tally:
     with np.errstate(invalid="ignore"):
         allowed = np.maximum(RANGE_SHARE * distance, RANGE_MIN_MM)
         precise = np.abs(ranges - distance) <= allowed
@@ -156,8 +179,13 @@ def jpeg_round_trip(image: npt.NDArray[np.uint8]) -> npt.NDArray[np.uint8]:
     return np.asarray(cv2.imdecode(data, cv2.IMREAD_COLOR), dtype=np.uint8)
 
 
-def fusion_ms(stereo: npt.NDArray[np.uint8], samples: npt.NDArray[np.int64],
-              options: FusionOptions, model: StereoHeadModel, repeats: int = 3) -> float:
+def fusion_ms(
+    stereo: npt.NDArray[np.uint8],
+    samples: npt.NDArray[np.int64],
+    options: FusionOptions,
+    model: StereoHeadModel,
+    repeats: int = 3,
+) -> float:
     best = float("inf")
     for _ in range(repeats):
         started = time.perf_counter()
@@ -184,8 +212,9 @@ def run_scene(scene: str, poses: int, base: FusionOptions) -> dict[Registration,
         left, right = stereo[:, : model.left.width], stereo[:, model.left.width :]
         found = {
             Registration.THESIS: thesis_colours(left, samples, colors[Registration.THESIS]),
-            Registration.CAMERA: camera_colours(left, right, samples,
-                                                colors[Registration.CAMERA], model),
+            Registration.CAMERA: camera_colours(
+                left, right, samples, colors[Registration.CAMERA], model
+            ),
         }
         for method in METHODS:
             tally = measure(*found[method], ranges, up, colors[method])
@@ -213,8 +242,10 @@ def main(argv: list[str] | None = None) -> int:
     fusion = tomllib.loads(args.config.read_text(encoding="utf-8")).get("fusion", {})
     base = FusionOptions(**fusion)
     scenes = args.scene or list(SCENES)
-    print(f"bench_overlay: {len(scenes)} scenes x {args.poses} poses, options {args.config.name}, "
-          "colors mode, one core")
+    print(
+        f"bench_overlay: {len(scenes)} scenes x {args.poses} poses, options {args.config.name}, "
+        "colors mode, one core"
+    )
     print(f"{'':10s} | {'thesis (baseline)':^20s} | {'camera':^20s}")
     print(f"{'scene':10s} | " + " | ".join([f"{'prec':>6s} {'floor':>6s} {'recall':>6s}"] * 2))
     total = {m: Tally() for m in METHODS}
@@ -227,8 +258,10 @@ def main(argv: list[str] | None = None) -> int:
     costs = {m: statistics.median(total[m].costs_ms) for m in METHODS}
     ratio = costs[Registration.CAMERA] / costs[Registration.THESIS]
     thesis_ms, camera_ms = costs[Registration.THESIS], costs[Registration.CAMERA]
-    print(f"per-frame fusion (one eye, colors+lines, median): thesis {thesis_ms:.2f} ms "
-          f"(baseline), camera {camera_ms:.2f} ms, ratio {ratio:.2f}")
+    print(
+        f"per-frame fusion (one eye, colors+lines, median): thesis {thesis_ms:.2f} ms "
+        f"(baseline), camera {camera_ms:.2f} ms, ratio {ratio:.2f}"
+    )
     figures = total[Registration.CAMERA].figures()
     met = (
         figures["precision"] >= TARGETS["precision"]
@@ -236,9 +269,11 @@ def main(argv: list[str] | None = None) -> int:
         and figures["recall"] >= TARGETS["recall"]
         and ratio <= 1.0
     )
-    print(f"targets for camera: precision >= {TARGETS['precision']:.0%}, floor share <= "
-          f"{TARGETS['floor']:.0%}, recall >= {TARGETS['recall']:.0%}, cost <= thesis: "
-          f"{'met' if met else 'NOT met'}")
+    print(
+        f"targets for camera: precision >= {TARGETS['precision']:.0%}, floor share <= "
+        f"{TARGETS['floor']:.0%}, recall >= {TARGETS['recall']:.0%}, cost <= thesis: "
+        f"{'met' if met else 'NOT met'}"
+    )
     return 0
 
 

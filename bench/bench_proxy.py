@@ -103,8 +103,10 @@ def main() -> None:
 
 
 def report(seconds: float, port: int, proxy: Any, ceiling: StaticCeiling) -> None:
-    print(f"{'clients':>7} {'path':>8} {'req/s':>8} {'p50 ms':>8} {'p99 ms':>8} {'errors':>6} "
-          f"{'robot req/s':>11} {'per res/frame':>13} {'camera Hz':>9}")
+    print(
+        f"{'clients':>7} {'path':>8} {'req/s':>8} {'p50 ms':>8} {'p99 ms':>8} {'errors':>6} "
+        f"{'robot req/s':>11} {'per res/frame':>13} {'camera Hz':>9}"
+    )
     for clients in (32, 1000):
         runs = {
             "direct": measured(f"http://127.0.0.1:{port}", port, clients, seconds),
@@ -112,18 +114,23 @@ def report(seconds: float, port: int, proxy: Any, ceiling: StaticCeiling) -> Non
         }
         for name, run in runs.items():
             result = run["result"]
-            print(f"{clients:>7} {name:>8} {result.rps:>8.0f} {result.p50_ms:>8.2f} "
-                  f"{result.p99_ms:>8.2f} {result.errors:>6} {run['robot_rps']:>11.0f} "
-                  f"{run['per_frame']:>13.2f} {run['camera_hz']:>9.1f}")
+            print(
+                f"{clients:>7} {name:>8} {result.rps:>8.0f} {result.p50_ms:>8.2f} "
+                f"{result.p99_ms:>8.2f} {result.errors:>6} {run['robot_rps']:>11.0f} "
+                f"{run['per_frame']:>13.2f} {run['camera_hz']:>9.1f}"
+            )
         cached = runs["nginx"]["result"].rps
         top = timed_wrk(ceiling.url, READ_ONLY[:1], clients, seconds)[0].rps
         cores = runs["nginx"]["wrk_cores"]
         free = cores < SATURATED * WRK_THREADS or cached < GENERATOR_BOUND * top
         verdict = "wrk is not the bottleneck" if free else "wrk may be the bottleneck"
-        print(f"{clients:>7} clients: nginx {cached / runs['direct']['result'].rps:.1f}x the "
-              f"direct rate; wrk used {cores:.2f} of its {WRK_THREADS} threads' cores and "
-              f"drove {top:.0f} req/s at {ceiling.kind} serving {READ_ONLY[0]} as a static "
-              f"file ({cached / top:.2f} of it cached): {verdict}")
+        print(
+            f"{clients:>7} clients: nginx {cached / runs['direct']['result'].rps:.1f}x the "
+            f"direct rate; wrk used {cores:.2f} of its {WRK_THREADS} threads' cores and "
+            f"drove {top:.0f} req/s at {ceiling.kind} serving {READ_ONLY[0]} as a static "
+            f"file ({cached / top:.2f} of it cached): {verdict}"
+        )
+
 
 if __name__ == "__main__":
     main()

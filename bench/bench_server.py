@@ -68,12 +68,22 @@ class Servers:
     def __init__(self) -> None:
         self.port = free_port()
         # 1,024 clients are measured, not turned away by the connection guard (512)
-        self.server = start(["-m", "server.cli", "--port", str(self.port),
-                             "--max-connections", str(2 * max(CLIENTS))], self.port)
+        self.server = start(
+            [
+                "-m",
+                "server.cli",
+                "--port",
+                str(self.port),
+                "--max-connections",
+                str(2 * max(CLIENTS)),
+            ],
+            self.port,
+        )
         self.bare_port = free_port()
         copies = [f"--copy-from=http://127.0.0.1:{self.port}{r}" for r in RESOURCES]
-        self.bare = start(["bench/_bare_server.py", "--port", str(self.bare_port), *copies],
-                          self.bare_port)
+        self.bare = start(
+            ["bench/_bare_server.py", "--port", str(self.bare_port), *copies], self.bare_port
+        )
         self.ceilings: dict[str, StaticCeiling] = {}
         for resource in RESOURCES:
             with urllib.request.urlopen(f"http://127.0.0.1:{self.port}{resource}") as response:
@@ -146,12 +156,14 @@ def row(servers: Servers, resource: str, clients: int, seconds: float) -> tuple[
     rps, bare_rps, top_rps = ours.median("rps"), bare.median("rps"), top.median("rps")
     rate = {name: value / ours.seconds for name, value in ours.counted.items()}
     shown = ratio_or_bound(rps, bare_rps, top_rps)
-    line = (f"{resource:<20} {clients:>7} {top_rps:>8.0f} {bare_rps:>8.0f} {rps:>7.0f} "
-            f"{shown:>9} {ours.median('p50_ms'):>7.2f} {ours.median('p99_ms'):>7.2f} "
-            f"{bare.median('p99_ms'):>8.2f} {ours.errors:>4} {ours.cpu_s / ours.seconds:>5.2f} "
-            f"{bare.cpu_s / bare.seconds:>8.2f} {rate['encodes']:>5.1f} "
-            f"{rate['encodes'] + rate['reuses']:>7.1f} {rate['renders']:>6.1f} "
-            f"{status(servers.port)['frame_rate_hz']:>6.1f}")
+    line = (
+        f"{resource:<20} {clients:>7} {top_rps:>8.0f} {bare_rps:>8.0f} {rps:>7.0f} "
+        f"{shown:>9} {ours.median('p50_ms'):>7.2f} {ours.median('p99_ms'):>7.2f} "
+        f"{bare.median('p99_ms'):>8.2f} {ours.errors:>4} {ours.cpu_s / ours.seconds:>5.2f} "
+        f"{bare.cpu_s / bare.seconds:>8.2f} {rate['encodes']:>5.1f} "
+        f"{rate['encodes'] + rate['reuses']:>7.1f} {rate['renders']:>6.1f} "
+        f"{status(servers.port)['frame_rate_hz']:>6.1f}"
+    )
     return line, shown == "wrk-bound"
 
 
@@ -169,15 +181,19 @@ def main() -> None:
         meter.start()
         time.sleep(args.idle_seconds)
         idle, bare_idle = meter.stop()
-        print(f"idle {args.idle_seconds:g} s, nobody connected: morduc-server "
-              f"{100 * idle:.2f}% of one core, bare aiohttp {100 * bare_idle:.2f}% "
-              f"(target <= {100 * IDLE_TARGET:g}%)")
+        print(
+            f"idle {args.idle_seconds:g} s, nobody connected: morduc-server "
+            f"{100 * idle:.2f}% of one core, bare aiohttp {100 * bare_idle:.2f}% "
+            f"(target <= {100 * IDLE_TARGET:g}%)"
+        )
         kind = next(iter(servers.ceilings.values())).kind
         print(f"ceiling: wrk -t1 against {kind} serving the same body; cpu in cores")
-        print(f"{'resource':<20} {'clients':>7} {'wrk ceil':>8} {'bare rps':>8} {'morduc':>7} "
-              f"{'ratio':>9} {'p50 ms':>7} {'p99 ms':>7} {'bare p99':>8} {'err':>4} "
-              f"{'cpu':>5} {'bare cpu':>8} {'enc/s':>5} {'asked/s':>7} {'rend/s':>6} "
-              f"{'cam Hz':>6}")
+        print(
+            f"{'resource':<20} {'clients':>7} {'wrk ceil':>8} {'bare rps':>8} {'morduc':>7} "
+            f"{'ratio':>9} {'p50 ms':>7} {'p99 ms':>7} {'bare p99':>8} {'err':>4} "
+            f"{'cpu':>5} {'bare cpu':>8} {'enc/s':>5} {'asked/s':>7} {'rend/s':>6} "
+            f"{'cam Hz':>6}"
+        )
         plan = [(RESOURCE, int(c)) for c in args.clients.split(",")]
         plan.append((SMALL_RESOURCE, TARGET_CLIENTS))
         bound = False

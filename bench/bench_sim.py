@@ -165,13 +165,16 @@ def cost_by_size(scene: str, frames: int) -> None:
     """Median render, server encode and client fusion per frame, for each image size."""
     demo = tomllib.loads(DEMO.read_text(encoding="utf-8"))
     options = FusionOptions(**{**demo["fusion"], "eye": "left"})
-    print(f"per-frame cost by size (median CPU ms over {frames} poses, 1 thread; fusion: decode "
-          "the stereo JPEG, Canny and fusion of the left eye, encode at 85)")
+    print(
+        f"per-frame cost by size (median CPU ms over {frames} poses, 1 thread; fusion: decode "
+        "the stereo JPEG, Canny and fusion of the left eye, encode at 85)"
+    )
     print(f"{'per eye':>9} {'render':>7} {'encode':>7} {'JPEG KB':>7} {'fusion':>7}")
     for width, height in SIZES:
         render, encode, fuse, size_kb = size_costs(scene, width, height, frames, options)
-        print(f"{f'{width}x{height}':>9} {render:>7.2f} {encode:>7.2f} {size_kb:>7.0f} "
-              f"{fuse:>7.2f}")
+        print(
+            f"{f'{width}x{height}':>9} {render:>7.2f} {encode:>7.2f} {size_kb:>7.0f} {fuse:>7.2f}"
+        )
 
 
 def main() -> int:

@@ -41,9 +41,7 @@ async def measure(robot_port: int, seconds: float) -> tuple[float, float, float,
             async with http.get(origin + "/") as page:
                 token = re.search(r'teleguide-token" content="([^"]+)"', await page.text())
             assert token is not None
-            ws = await http.ws_connect(
-                f"{origin}/ws?token={token[1]}", headers={"Origin": origin}
-            )
+            ws = await http.ws_connect(f"{origin}/ws?token={token[1]}", headers={"Origin": origin})
             while session.latest is None:  # warm up: the first frames, the rates read
                 await asyncio.sleep(0.05)
             await asyncio.sleep(1.0)
@@ -69,8 +67,12 @@ async def measure(robot_port: int, seconds: float) -> tuple[float, float, float,
             fused = session.state.counters["fused"] - fused_before
             await ws.close()
         print(f"counters: {session.state.counters}")
-        return (fused / elapsed, received / elapsed, (frames_after - frames_before) / elapsed,
-                statistics.median(work_ms))
+        return (
+            fused / elapsed,
+            received / elapsed,
+            (frames_after - frames_before) / elapsed,
+            statistics.median(work_ms),
+        )
     finally:
         await runner.cleanup()
         await session.stop()
@@ -89,9 +91,11 @@ def main() -> None:
     print(f"fused {fused:.1f} frames/s (left eye, 640x480), page received {received:.1f}/s")
     print(f"baseline: the server's own frame rate {camera:.1f} frames/s in the same window")
     print(f"ratio fused/server {fused / camera:.2f}; target >= 25 fused frames/s")
-    print(f"one frame's decode + fusion + encode: median {work_ms:.1f} ms "
-          f"({FUSION_WORKERS} workers: a ceiling of {FUSION_WORKERS * 1000 / work_ms:.0f} "
-          "frames/s with a core each)")
+    print(
+        f"one frame's decode + fusion + encode: median {work_ms:.1f} ms "
+        f"({FUSION_WORKERS} workers: a ceiling of {FUSION_WORKERS * 1000 / work_ms:.0f} "
+        "frames/s with a core each)"
+    )
 
 
 if __name__ == "__main__":

@@ -128,8 +128,8 @@ def choose_registration(
             f"--registration camera needs a camera model, but {known.source}; give "
             "--camera-model FILE or --registration thesis"
         )
-    why = known.source if chosen is Registration.CAMERA else (
-        "asked for" if asked else known.source
+    why = (
+        known.source if chosen is Registration.CAMERA else ("asked for" if asked else known.source)
     )
     said = f"morduc-client {command}: registration {chosen.value} ({why})"
     return options.model_copy(update={"registration": chosen}), said

@@ -47,6 +47,7 @@ try:
     )
     from rosbags.rosbag2 import StoragePlugin, Writer, WriterError
     from rosbags.typesys import Stores, get_typestore
+
     HAVE_ROSBAGS = True
 except ImportError:  # pragma: no cover - the [ros] extra is not installed
     HAVE_ROSBAGS = False

@@ -83,14 +83,11 @@ def parse_camera_model(data: bytes | str) -> StereoHeadModel:
     except (json.JSONDecodeError, UnicodeDecodeError) as err:
         raise CameraModelError(f"camera model is not JSON: {err}") from err
     if not isinstance(document, dict):
-        raise CameraModelError(
-            f"camera model must be a JSON object, got {type(document).__name__}"
-        )
+        raise CameraModelError(f"camera model must be a JSON object, got {type(document).__name__}")
     try:
         return StereoHeadModel.model_validate(document)
     except ValidationError as err:
         problems = "; ".join(
-            f"{'.'.join(str(p) for p in e['loc']) or 'document'}: {e['msg']}"
-            for e in err.errors()
+            f"{'.'.join(str(p) for p in e['loc']) or 'document'}: {e['msg']}" for e in err.errors()
         )
         raise CameraModelError(f"camera model: {problems}") from err

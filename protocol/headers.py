@@ -218,12 +218,12 @@ class LaserData:
         if not isinstance(samples, tuple):
             object.__setattr__(self, "samples", samples := tuple(samples))
         if len(samples) != LASER_SAMPLES:
-            raise LaserDataError(
-                f"expected {LASER_SAMPLES} laser samples, got {len(samples)}"
-            )
+            raise LaserDataError(f"expected {LASER_SAMPLES} laser samples, got {len(samples)}")
         for index, value in enumerate(samples):
-            if isinstance(value, bool) or not isinstance(value, int) or not (
-                0 <= value <= MAX_SAMPLE
+            if (
+                isinstance(value, bool)
+                or not isinstance(value, int)
+                or not (0 <= value <= MAX_SAMPLE)
             ):
                 raise LaserDataError(
                     f"laser sample {index} is {value!r}: not an integer in 0..{MAX_SAMPLE} mm "

@@ -294,9 +294,7 @@ def to_laser_data(scan: LaserScan) -> LaserData:
     return LaserData.from_ranges_mm(picked * 1000.0, no_return=codes)
 
 
-def to_json(
-    scan: LaserScan, *, header: ScanHeader | None = None, indent: int | None = None
-) -> str:
+def to_json(scan: LaserScan, *, header: ScanHeader | None = None, indent: int | None = None) -> str:
     """The scan as strict JSON; non-finite ranges as ``"Infinity"``, ``"-Infinity"``, ``"NaN"``."""
     return json.dumps(scan.to_dict(header), indent=indent, allow_nan=False)
 

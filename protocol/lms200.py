@@ -849,9 +849,7 @@ class StreamReader:
             "naks": self.naks,
         }
 
-    def _skip(
-        self, buf: bytearray, start: int, end: int, events: list[tuple[Event, int]]
-    ) -> None:
+    def _skip(self, buf: bytearray, start: int, end: int, events: list[tuple[Event, int]]) -> None:
         if buf.find(ACK, start, end) < 0 and buf.find(NAK, start, end) < 0:
             self.garbage_bytes += end - start
             return

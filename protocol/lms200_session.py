@@ -155,7 +155,11 @@ class HostSession:
     # --- the command in flight -----------------------------------------------------------
 
     def send(
-        self, request: Telegram, expect: int, now: float, ack_timeout_s: float,
+        self,
+        request: Telegram,
+        expect: int,
+        now: float,
+        ack_timeout_s: float,
         reply_timeout_s: float,
     ) -> bytes:
         """Start an exchange: the bytes to write for ``request``, which ``expect`` answers.

@@ -343,9 +343,7 @@ def _content_length(headers: Sequence[tuple[str, str]]) -> int | None:
         raise ReplyError(f"conflicting Content-Length values {sorted(v[:24] for v in values)}")
     value = values.pop()
     if len(value) > MAX_NUMBER_DIGITS or not value.isascii() or not value.isdigit():
-        raise ReplyError(
-            f"illegal Content-Length {value[:24]!r}: expected a decimal byte count"
-        )
+        raise ReplyError(f"illegal Content-Length {value[:24]!r}: expected a decimal byte count")
     return int(value)
 
 

@@ -134,7 +134,5 @@ class TokenBuckets:
             return False
         self._buckets[client] = (tokens - 1.0, now)
         if len(self._buckets) > 10_000:  # forget idle clients
-            self._buckets = {
-                k: v for k, v in self._buckets.items() if now - v[1] < 60.0
-            }
+            self._buckets = {k: v for k, v in self._buckets.items() if now - v[1] < 60.0}
         return True

@@ -98,14 +98,15 @@ async def plain_errors(
     except web.HTTPMethodNotAllowed as err:
         state.counters.count("405")
         allowed = ", ".join(sorted(err.allowed_methods))
-        return text(405, f"method {request.method} not allowed here; use {allowed}",
-                    Allow=allowed)
+        return text(405, f"method {request.method} not allowed here; use {allowed}", Allow=allowed)
     except web.HTTPException as err:
         if err.status >= 400:
             state.counters.count(str(err.status))
-            return text(err.status, err.text or err.reason, **{
-                k: v for k, v in err.headers.items() if k.lower() in ("allow", "retry-after")
-            })
+            return text(
+                err.status,
+                err.text or err.reason,
+                **{k: v for k, v in err.headers.items() if k.lower() in ("allow", "retry-after")},
+            )
         raise
     except (RobotStoppedError, ConnectionResetError):
         return text(503, "the robot server is shutting down")
@@ -259,8 +260,11 @@ async def stream_mjpg(request: web.Request) -> web.StreamResponse:
     limit = state.settings.max_streams
     if len(state.streams) >= limit:  # no await since the check: the count stays true
         state.counters.count("streams_refused")
-        return text(503, f"too many stream viewers (at most {limit}); try again later",
-                    **{"Retry-After": "5"})
+        return text(
+            503,
+            f"too many stream viewers (at most {limit}); try again later",
+            **{"Retry-After": "5"},
+        )
     state.streams.add(response)
     state.counters.count("streams")
     try:
@@ -311,8 +315,10 @@ async def status_json(request: web.Request) -> web.Response:
             state.camera_model.model_dump(mode="json") if state.camera_model else None
         ),
     }
-    return web.Response(text=json.dumps(body, allow_nan=False, default=_json_default),
-                        content_type="application/json")
+    return web.Response(
+        text=json.dumps(body, allow_nan=False, default=_json_default),
+        content_type="application/json",
+    )
 
 
 def wall_time_ns(monotonic_s: float) -> int:
@@ -376,7 +382,9 @@ async def index(request: web.Request) -> web.Response:
     primary = robot.laser.primary.name if robot.laser.primary is not None else "none"
     laser = LASER_WORDS[robot.laser.mode].format(primary=primary)
     page = INDEX_TEMPLATE.format(
-        camera=html.escape(robot.camera.name), laser=html.escape(laser), services=services,
+        camera=html.escape(robot.camera.name),
+        laser=html.escape(laser),
+        services=services,
         extras=extras,
     )
     return web.Response(text=page, content_type="text/html")
@@ -433,4 +441,3 @@ def make_app(
     app.router.add_get(CAMERA_MODEL_PATH, camera_json)
     app.router.add_get("/{name}", morduc_resource)
     return app
-

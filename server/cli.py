@@ -74,9 +74,11 @@ async def serve(settings: ServerSettings, ready: asyncio.Event | None = None) ->
             host, port = address[0], address[1]
             shown = f"[{host}]" if ":" in host else host
             also = " (IPv4 too)" if site.dual_stack else ""
-            print(f"morduc-server: serving http://{shown}:{port}/{also} (camera "
-                  f"{settings.camera}, laser {settings.laser}, scene {settings.scene})",
-                  flush=True)
+            print(
+                f"morduc-server: serving http://{shown}:{port}/{also} (camera "
+                f"{settings.camera}, laser {settings.laser}, scene {settings.scene})",
+                flush=True,
+            )
         if ready is not None:
             ready.set()
         await stop.wait()
@@ -100,9 +102,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"morduc-server: {err}", file=sys.stderr)
         return 2
     except OSError as err:
-        print(f"morduc-server: cannot serve on {args.host or '127.0.0.1'}:"
-              f"{args.port if args.port is not None else 8080}: {err.strerror or err}",
-              file=sys.stderr)
+        print(
+            f"morduc-server: cannot serve on {args.host or '127.0.0.1'}:"
+            f"{args.port if args.port is not None else 8080}: {err.strerror or err}",
+            file=sys.stderr,
+        )
         return 2
     except KeyboardInterrupt:
         return 130

@@ -68,9 +68,7 @@ class ServerSettings(BaseSettings):
     fps: float = Field(30.0, gt=0, le=240, description="camera frame rate to capture at")
     width: int = Field(640, ge=16, le=4096, description="simulated camera width per eye (px)")
     height: int = Field(480, ge=16, le=4096, description="simulated camera height (px)")
-    baseline_mm: float = Field(
-        120.0, ge=50, le=200, description="simulated stereo baseline (mm)"
-    )
+    baseline_mm: float = Field(120.0, ge=50, le=200, description="simulated stereo baseline (mm)")
     step_mm: float = Field(100.0, gt=0, le=2000, description="length of one fow/bak step (mm)")
     step_deg: float = Field(10.0, gt=0, le=180, description="angle of one lft/rgh step (degrees)")
     jpeg_quality: int = Field(80, ge=10, le=100, description="JPEG quality of every image")
@@ -84,7 +82,10 @@ class ServerSettings(BaseSettings):
         "median", description="how the stereo scan reduces each bearing's window of disparities"
     )
     stereo_disparities: int = Field(
-        96, ge=16, le=512, multiple_of=16,
+        96,
+        ge=16,
+        le=512,
+        multiple_of=16,
         description="stereo scan disparity search range in px (96 sees down to ~0.5 m)",
     )
     stereo_offset_mm: str | None = Field(
@@ -98,16 +99,20 @@ class ServerSettings(BaseSettings):
         "checked at start-up",
     )
     head_forward_mm: float | None = Field(
-        None, description="the stereo head's optical centre ahead of the laser, mm (with --calib; "
-        "default: the simulator's mounting)"
+        None,
+        description="the stereo head's optical centre ahead of the laser, mm (with --calib; "
+        "default: the simulator's mounting)",
     )
     head_height_mm: float | None = Field(
-        None, gt=0, description="the stereo head's optical centre above the floor, mm (with "
-        "--calib; default: the simulator's)"
+        None,
+        gt=0,
+        description="the stereo head's optical centre above the floor, mm (with "
+        "--calib; default: the simulator's)",
     )
     laser_height_mm: float | None = Field(
-        None, ge=0, description="the laser plane above the floor, mm (with --calib; default: "
-        "the simulator's)"
+        None,
+        ge=0,
+        description="the laser plane above the floor, mm (with --calib; default: the simulator's)",
     )
     safety_stop_mm: float = Field(
         300.0,
@@ -116,7 +121,9 @@ class ServerSettings(BaseSettings):
         "return in the path",
     )
     robot_width_mm: float | None = Field(
-        None, gt=0, description="the robot's width for the safety stop's path "
+        None,
+        gt=0,
+        description="the robot's width for the safety stop's path "
         "(default: the drive's own, twice its radius: 500 for the simulator)",
     )
     path_margin_mm: float = Field(

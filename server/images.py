@@ -98,8 +98,9 @@ def _label_rings(image: npt.NDArray[np.uint8], centre: tuple[int, int], metre_px
     for metres, label in ring_labels(metre_px):
         (width, _), _ = cv2.getTextSize(label, _LABEL_FONT, _LABEL_SCALE, 1)
         x = centre[0] + round(metres * metre_px) - width - 3
-        cv2.putText(image, label, (x, centre[1] - 3), _LABEL_FONT, _LABEL_SCALE, _RING_LABEL, 1,
-                    cv2.LINE_AA)
+        cv2.putText(
+            image, label, (x, centre[1] - 3), _LABEL_FONT, _LABEL_SCALE, _RING_LABEL, 1, cv2.LINE_AA
+        )
 
 
 def grey_stereo(stereo: npt.NDArray[np.uint8]) -> npt.NDArray[np.uint8]:

@@ -94,7 +94,10 @@ class LaserRig:
         return PrimaryRead(reading.laser, reading.stamp)
 
     def compose(
-        self, primary: PrimaryRead, age_ms: float | None, frame: StereoFrame | None,
+        self,
+        primary: PrimaryRead,
+        age_ms: float | None,
+        frame: StereoFrame | None,
         counters: Counters,
     ) -> RigReading:
         """The snapshot's laser from the primary's read (``age_ms`` old) and ``frame``

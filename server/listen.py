@@ -39,8 +39,13 @@ FD_RESERVE = 64
 def plain_reply(status: str, body: str, *headers: str) -> bytes:
     """A whole ``Connection: close`` text reply, for a connection aiohttp never sees."""
     data = body.encode()
-    head = [f"HTTP/1.1 {status}", "Content-Type: text/plain", *headers, "Connection: close",
-            f"Content-Length: {len(data)}"]
+    head = [
+        f"HTTP/1.1 {status}",
+        "Content-Type: text/plain",
+        *headers,
+        "Connection: close",
+        f"Content-Length: {len(data)}",
+    ]
     return ("\r\n".join(head) + "\r\n\r\n").encode() + data
 
 
@@ -138,7 +143,7 @@ class GuardedConnection(asyncio.Protocol):
             if self._deadline is not None:
                 self._deadline.cancel()
                 self._deadline = None
-        self._tail = seen[max(start, len(seen) - 3):]
+        self._tail = seen[max(start, len(seen) - 3) :]
 
     def eof_received(self) -> None:
         if self._inner is not None:
@@ -175,8 +180,13 @@ def connection_budget(wanted: int) -> int:
             pass
     if soft != resource.RLIM_INFINITY and soft < need:
         allowed = max(1, soft - FD_RESERVE)
-        log.warning("--max-connections %d is beyond the file-descriptor limit %d; "
-                    "taking at most %d connections", wanted, soft, allowed)
+        log.warning(
+            "--max-connections %d is beyond the file-descriptor limit %d; "
+            "taking at most %d connections",
+            wanted,
+            soft,
+            allowed,
+        )
         return allowed
     return wanted
 
@@ -197,16 +207,21 @@ class QuietAcceptErrors:
 
     def __call__(self, loop: asyncio.AbstractEventLoop, context: dict[str, Any]) -> None:
         err = context.get("exception")
-        if isinstance(err, OSError) and err.errno in FD_LIMIT_ERRNOS and "accept" in str(
-            context.get("message", "")
+        if (
+            isinstance(err, OSError)
+            and err.errno in FD_LIMIT_ERRNOS
+            and "accept" in str(context.get("message", ""))
         ):
             now = time.monotonic()
             if now - self._last < self.EVERY_S:
                 self.suppressed += 1
                 return
-            log.warning("cannot accept connections: %s (%d more since the last report; "
-                        "raise the fd limit or lower --max-connections)",
-                        err.strerror or err, self.suppressed)
+            log.warning(
+                "cannot accept connections: %s (%d more since the last report; "
+                "raise the fd limit or lower --max-connections)",
+                err.strerror or err,
+                self.suppressed,
+            )
             self._last, self.suppressed = now, 0
             return
         if self._previous is not None:
@@ -285,8 +300,11 @@ class GuardedSite(web.BaseSite):
 
         if self.dual_stack:
             sock = socket.create_server(
-                ("::", self._port), family=socket.AF_INET6, backlog=self._backlog,
-                reuse_port=False, dualstack_ipv6=True,
+                ("::", self._port),
+                family=socket.AF_INET6,
+                backlog=self._backlog,
+                reuse_port=False,
+                dualstack_ipv6=True,
             )
             sock.setblocking(False)
             self._server = await loop.create_server(factory, sock=sock, backlog=self._backlog)
@@ -296,9 +314,9 @@ class GuardedSite(web.BaseSite):
             )
 
 
-async def start_site(app: web.Application, settings: ServerSettings) -> tuple[
-    web.AppRunner, GuardedSite
-]:
+async def start_site(
+    app: web.Application, settings: ServerSettings
+) -> tuple[web.AppRunner, GuardedSite]:
     """Set up ``app`` and listen as ``settings`` say; the runner to clean up and the site."""
     loop = asyncio.get_running_loop()
     loop.set_exception_handler(QuietAcceptErrors(loop))
@@ -306,7 +324,10 @@ async def start_site(app: web.Application, settings: ServerSettings) -> tuple[
     guard = ConnectionGuard(connection_budget(settings.max_connections), settings.header_timeout_s)
     app[CONNECTIONS] = guard
     runner = web.AppRunner(
-        app, handle_signals=False, access_log=None, shutdown_timeout=2.0,
+        app,
+        handle_signals=False,
+        access_log=None,
+        shutdown_timeout=2.0,
         keepalive_timeout=settings.keepalive_timeout_s,
     )
     await runner.setup()

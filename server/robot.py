@@ -289,9 +289,12 @@ class Robot:
                 self._camera_retry_at = time.monotonic() + delay
                 self._camera_failures += 1
                 if self._camera_failures in (1, 10) or self._camera_failures % 100 == 0:
-                    log.warning("%s failed (%d in a row)", self._camera_error,
-                                self._camera_failures,
-                                exc_info=not isinstance(err, DeviceError | OSError))
+                    log.warning(
+                        "%s failed (%d in a row)",
+                        self._camera_error,
+                        self._camera_failures,
+                        exc_info=not isinstance(err, DeviceError | OSError),
+                    )
         if frame is None:
             camera_error = self._camera_error
             time.sleep(self.idle_period_s)  # laser-only snapshots at about the frame rate
@@ -342,9 +345,12 @@ class Robot:
         deadline = time.monotonic() + timeout
         while True:
             latest = self.latest
-            if latest is not None and latest.seq > self._stale_seq and (
-                after_seq is None or latest.seq > after_seq
-            ) and (newer_than is None or latest.taken >= newer_than):
+            if (
+                latest is not None
+                and latest.seq > self._stale_seq
+                and (after_seq is None or latest.seq > after_seq)
+                and (newer_than is None or latest.taken >= newer_than)
+            ):
                 return latest
             if self._stopped or self._next is None:
                 raise RobotStoppedError()
@@ -381,7 +387,9 @@ class Robot:
             del self._poses[:-POSE_HISTORY]
             self.count("moves")
         moved = (after.x_mm, after.y_mm, after.theta_deg) != (
-            before.x_mm, before.y_mm, before.theta_deg
+            before.x_mm,
+            before.y_mm,
+            before.theta_deg,
         )
         snapshot = await self.wait_snapshot(newer_than=done, timeout=self.move_timeout_s)
         return StepResult(snapshot, OK if moved else BLOCKED)
@@ -509,8 +517,10 @@ class Robot:
             age = None if stamp is None else max(0.0, (now - stamp) * 1000.0)
         elif snap is not None:
             laser, error = snap.laser, snap.laser_error
-            age = None if snap.laser_age_ms is None else (
-                snap.laser_age_ms + max(0.0, now - snap.taken) * 1000.0
+            age = (
+                None
+                if snap.laser_age_ms is None
+                else (snap.laser_age_ms + max(0.0, now - snap.taken) * 1000.0)
             )
         else:
             laser, age, error = None, None, None
@@ -519,6 +529,7 @@ class Robot:
             "stale": age is None or age > self.laser_max_age_ms,
             "error": error,
             "min_mm": laser.min_mm if laser is not None else None,
-            "stereo_min_range_mm": None if self.laser.stereo is None
+            "stereo_min_range_mm": None
+            if self.laser.stereo is None
             else round(self.laser.stereo.min_range_mm),
         }

@@ -195,9 +195,7 @@ def nearest_in_path(
     return max(0.0, float(np.min(np.hypot(ahead[hit], left[hit]))) - base.radius_mm)
 
 
-def _unknown_reach(
-    posed: PosedScan, others: Sequence[PosedScan]
-) -> tuple[FloatArray, FloatArray]:
+def _unknown_reach(posed: PosedScan, others: Sequence[PosedScan]) -> tuple[FloatArray, FloatArray]:
     """How far out each bearing is unknown (NaN codes) and too near (-inf), 0 where known.
 
     An unknown bearing another sensor measured (a return or nothing there) is known: the
@@ -326,6 +324,4 @@ class MotionGate:
         ages_ms: Sequence[float] = (),
     ) -> MotionVerdict:
         """:func:`check_step` under this server's limits."""
-        return check_step(
-            move, scans, now, base, self.limits, sensors=sensors, ages_ms=ages_ms
-        )
+        return check_step(move, scans, now, base, self.limits, sensors=sensors, ages_ms=ages_ms)

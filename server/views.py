@@ -67,13 +67,28 @@ def _laserimg(frame: StereoFrame | None, laser: LaserData | None) -> Image:
 
 
 VIEWS: dict[View, ViewSpec] = {
-    "stereo": ViewSpec(_stereo, needs_frame=True, needs_laser=False,
-                       counter="jpeg_encodes", services=(Service.STEREO, Service.DATILASERANDIMG)),
+    "stereo": ViewSpec(
+        _stereo,
+        needs_frame=True,
+        needs_laser=False,
+        counter="jpeg_encodes",
+        services=(Service.STEREO, Service.DATILASERANDIMG),
+    ),
     "left": ViewSpec(_left, needs_frame=True, needs_laser=False, counter="jpeg_encodes_left"),
-    "laser": ViewSpec(_laser_map, needs_frame=False, needs_laser=True,
-                      counter="jpeg_encodes_laser", services=(Service.LASER,)),
-    "laserimg": ViewSpec(_laserimg, needs_frame=True, needs_laser=True,
-                         counter="jpeg_encodes_laserimg", services=(Service.LASERIMG,)),
+    "laser": ViewSpec(
+        _laser_map,
+        needs_frame=False,
+        needs_laser=True,
+        counter="jpeg_encodes_laser",
+        services=(Service.LASER,),
+    ),
+    "laserimg": ViewSpec(
+        _laserimg,
+        needs_frame=True,
+        needs_laser=True,
+        counter="jpeg_encodes_laserimg",
+        services=(Service.LASERIMG,),
+    ),
 }
 VIEW_NAMES: tuple[View, ...] = tuple(VIEWS)
 """The views in the order the index page and the errors list them."""

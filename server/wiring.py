@@ -84,9 +84,7 @@ def open_stereo(settings: ServerSettings, camera: CameraSource, world: World) ->
     return StereoLaser.from_camera_model(model, config, offset)
 
 
-def open_laser(
-    spec: str, settings: ServerSettings, camera: CameraSource, world: World
-) -> LaserRig:
+def open_laser(spec: str, settings: ServerSettings, camera: CameraSource, world: World) -> LaserRig:
     """The laser rig named by ``spec``; its sources are closed with ``world.stack``."""
     stack = world.stack
     mode, _, primary_spec = spec.partition(":")

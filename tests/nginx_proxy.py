@@ -80,9 +80,19 @@ class NginxProxy:
         conf = self.prefix / "nginx.conf"
         conf.write_text(self.config)
         self.process = subprocess.Popen(
-            [self.binary, "-p", f"{self.prefix}/", "-c", str(conf), "-e", "stderr",
-             "-g", "daemon off;"],
-            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
+            [
+                self.binary,
+                "-p",
+                f"{self.prefix}/",
+                "-c",
+                str(conf),
+                "-e",
+                "stderr",
+                "-g",
+                "daemon off;",
+            ],
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.PIPE,
         )
         deadline = time.monotonic() + 20.0
         while time.monotonic() < deadline:
@@ -121,4 +131,3 @@ class NginxProxy:
         tb: TracebackType | None,
     ) -> None:
         self.close()
-

@@ -24,8 +24,16 @@ from selenium.webdriver.common.keys import Keys
 from server.process import SimulatedServer, free_port
 
 REPO = Path(__file__).resolve().parent.parent
-FLAGS = ("--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
-         "--disable-background-networking", "--disable-component-update", "--disable-sync")
+FLAGS = (
+    "--headless",
+    "--no-sandbox",
+    "--disable-gpu",
+    "--disable-quic",
+    "--no-first-run",
+    "--disable-background-networking",
+    "--disable-component-update",
+    "--disable-sync",
+)
 
 
 def _answers(url: str) -> bool:
@@ -44,8 +52,16 @@ def main() -> int:
     with SimulatedServer("lab") as robot:
         port = free_port("127.0.0.1")
         console = subprocess.Popen(
-            [sys.executable, "-m", "client.cli", "teleguide", "--url", robot.url,
-             "--port", str(port)]
+            [
+                sys.executable,
+                "-m",
+                "client.cli",
+                "teleguide",
+                "--url",
+                robot.url,
+                "--port",
+                str(port),
+            ]
         )
         try:
             url = f"http://127.0.0.1:{port}/"

@@ -23,14 +23,20 @@ OTHER_SIDE = {EyeSide.LEFT: EyeSide.RIGHT, EyeSide.RIGHT: EyeSide.LEFT}
 
 
 def _thesis(
-    eyes: Eyes, side: EyeSide, laser_scan: Any, options: FusionOptions,
+    eyes: Eyes,
+    side: EyeSide,
+    laser_scan: Any,
+    options: FusionOptions,
     camera: StereoHeadModel | None,
 ) -> FusedEye:
     return fuse_eye(eyes[side], laser_scan, options)
 
 
 def _camera(
-    eyes: Eyes, side: EyeSide, laser_scan: Any, options: FusionOptions,
+    eyes: Eyes,
+    side: EyeSide,
+    laser_scan: Any,
+    options: FusionOptions,
     camera: StereoHeadModel | None,
 ) -> FusedEye:
     if camera is None:
@@ -56,9 +62,7 @@ EYE_SIDES: dict[Eye, tuple[EyeSide, ...]] = {
 }
 
 
-def effective_registration(
-    options: FusionOptions, camera: StereoHeadModel | None
-) -> Registration:
+def effective_registration(options: FusionOptions, camera: StereoHeadModel | None) -> Registration:
     """The method a frame is fused with: ``camera`` only where a camera model is known."""
     if options.registration is Registration.CAMERA and camera is None:
         return Registration.THESIS

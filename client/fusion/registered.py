@@ -314,10 +314,16 @@ def stereo_trim(
         np.broadcast_to(np.arange(half_h, dtype=np.float32)[:, None], (half_h, half_w))
     )
     size = (half_w, half_h)
-    grey = cv2.resize(cv2.cvtColor(eye_image[first:last, : 2 * half_w], cv2.COLOR_BGR2GRAY),
-                      size, interpolation=cv2.INTER_AREA)
-    other_grey = cv2.resize(cv2.cvtColor(other_image[first:last], cv2.COLOR_BGR2GRAY),
-                            (width // 2, half_h), interpolation=cv2.INTER_AREA)
+    grey = cv2.resize(
+        cv2.cvtColor(eye_image[first:last, : 2 * half_w], cv2.COLOR_BGR2GRAY),
+        size,
+        interpolation=cv2.INTER_AREA,
+    )
+    other_grey = cv2.resize(
+        cv2.cvtColor(other_image[first:last], cv2.COLOR_BGR2GRAY),
+        (width // 2, half_h),
+        interpolation=cv2.INTER_AREA,
+    )
     seen = cv2.remap(other_grey, map_x, map_y, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
     window = max(2, STEREO_WINDOW_PX // 2)
     mismatch = cv2.blur(cv2.absdiff(grey, seen), (window, window))
@@ -395,9 +401,9 @@ def registered_lines(
     the contact is below the image (the obstacle is nearer than the floor the eye sees).
     """
     samples = view.samples
-    chosen = np.flatnonzero(
-        view.in_view & view.returned & (samples <= options.max_line_dist_mm)
-    )[::-1]
+    chosen = np.flatnonzero(view.in_view & view.returned & (samples <= options.max_line_dist_mm))[
+        ::-1
+    ]
     if chosen.size == 0:
         return [], []
     red = distance_to_red(samples[chosen], options.min_laser_dist_mm, options.max_laser_dist_mm)
@@ -541,9 +547,7 @@ def out_of_view(
     if hidden.size == 0:
         return None
     bearing = int(hidden[np.argmin(view.samples[hidden])])
-    left = bearing > AHEAD_BEARING or (
-        bearing == AHEAD_BEARING and eye.left_mm < 0
-    )
+    left = bearing > AHEAD_BEARING or (bearing == AHEAD_BEARING and eye.left_mm < 0)
     laser_mm = int(view.samples[bearing])
     label = f"{laser_mm} mm"
     taken = _group_boxes(groups)
@@ -554,8 +558,9 @@ def out_of_view(
 
 def draw_out_of_view(out: Image, hidden: OutOfView, options: FusionOptions) -> None:
     """The arrow at the image's edge pointing at the hidden return, and its distance."""
-    red = int(distance_to_red(hidden.laser_mm, options.min_laser_dist_mm,
-                              options.max_laser_dist_mm))
+    red = int(
+        distance_to_red(hidden.laser_mm, options.min_laser_dist_mm, options.max_laser_dist_mm)
+    )
     colour = (0, int(red_to_green(red, options.laser_disparity)), red)
     x, y = hidden.tip
     tail = x + ARROW_LENGTH_PX if hidden.left else x - ARROW_LENGTH_PX

@@ -21,12 +21,16 @@ NAME = "morduc-client teleguide"
 
 def add_flags(parser: argparse.ArgumentParser) -> None:
     """The console's own flags (the fusion flags and --out/--config are added beside them)."""
-    parser.add_argument("--url", metavar="URL", help="the Morduc server, e.g. http://127.0.0.1:8080")
+    parser.add_argument(
+        "--url", metavar="URL", help="the Morduc server, e.g. http://127.0.0.1:8080"
+    )
     parser.add_argument("--host", metavar="ADDR", help="address of the console (default 127.0.0.1)")
     parser.add_argument("--port", type=int, metavar="P", help="port of the console (default 8090)")
     parser.add_argument("--token", metavar="T", help="X-Morduc-Token sent with every move")
     parser.add_argument(
-        "--repeat-hz", type=float, metavar="HZ",
+        "--repeat-hz",
+        type=float,
+        metavar="HZ",
         help="moves a second while a key is held (default 5, never above the robot's move rate)",
     )
     parser.add_argument("--backoff", type=float, metavar="S", help="first reconnect delay")

@@ -232,4 +232,3 @@ def to_toml(config: TeleguideConfig) -> str:
     lines += ["", "[fusion]"]
     table(FusionOptions.model_fields, config.fusion)
     return "\n".join(lines) + "\n"
-

@@ -184,8 +184,9 @@ async def frame_jpg(request: web.Request) -> web.Response:
     latest = request.app[CONSOLE].session.latest
     if latest is None:
         return _text(503, "no fused frame yet", **{"Retry-After": "1"})
-    return web.Response(body=latest.jpeg, content_type="image/jpeg",
-                        headers={"Cache-Control": "no-store"})
+    return web.Response(
+        body=latest.jpeg, content_type="image/jpeg", headers={"Cache-Control": "no-store"}
+    )
 
 
 async def no_icon(request: web.Request) -> web.Response:
@@ -214,13 +215,15 @@ async def state(request: web.Request) -> web.Response:
 async def _body(request: web.Request) -> dict[str, Any]:
     if request.content_length is not None and request.content_length > MAX_BODY_BYTES:
         raise web.HTTPRequestEntityTooLarge(
-            max_size=MAX_BODY_BYTES, actual_size=request.content_length,
+            max_size=MAX_BODY_BYTES,
+            actual_size=request.content_length,
             text=f"a request body of the console is at most {MAX_BODY_BYTES} bytes",
         )
     raw = await request.content.read(MAX_BODY_BYTES + 1)
     if len(raw) > MAX_BODY_BYTES:
         raise web.HTTPRequestEntityTooLarge(
-            max_size=MAX_BODY_BYTES, actual_size=len(raw),
+            max_size=MAX_BODY_BYTES,
+            actual_size=len(raw),
             text=f"a request body of the console is at most {MAX_BODY_BYTES} bytes",
         )
     try:
@@ -302,8 +305,10 @@ async def config_toml(request: web.Request) -> web.Response:
     return web.Response(
         text=to_toml(request.app[CONSOLE].session.config),
         content_type="application/toml",
-        headers={"Content-Disposition": 'attachment; filename="teleguide.toml"',
-                 "Cache-Control": "no-store"},
+        headers={
+            "Content-Disposition": 'attachment; filename="teleguide.toml"',
+            "Cache-Control": "no-store",
+        },
     )
 
 
@@ -341,8 +346,12 @@ async def _send_frames(console: Console, ws: web.WebSocketResponse) -> None:
             status = session.status()
             if latest is not None and latest.seq != sent_seq:
                 sent_seq = latest.seq
-                message = {"type": "frame", "seq": latest.seq, "telemetry": latest.telemetry,
-                           "status": status}
+                message = {
+                    "type": "frame",
+                    "seq": latest.seq,
+                    "telemetry": latest.telemetry,
+                    "status": status,
+                }
                 await ws.send_str(json.dumps(message, allow_nan=False))
                 await ws.send_bytes(latest.jpeg)
             else:
@@ -390,8 +399,6 @@ async def serve(app: web.Application, host: str, port: int) -> tuple[web.AppRunn
     except OSError as err:
         listener.close()
         await runner.cleanup()
-        raise OSError(
-            err.errno, f"cannot listen on {host}:{port}: {err.strerror or err}"
-        ) from err
+        raise OSError(err.errno, f"cannot listen on {host}:{port}: {err.strerror or err}") from err
     await web.SockSite(runner, listener).start()
     return runner, int(listener.getsockname()[1])

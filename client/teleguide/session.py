@@ -179,8 +179,10 @@ class RobotSession:
         self._fetcher = await RobotFetcher(self.config).__aenter__()
         self._tasks = [
             asyncio.create_task(self._still_loop(), name="teleguide-stills"),
-            *(asyncio.create_task(self._fuse_loop(), name=f"teleguide-fusion-{index}")
-              for index in range(FUSION_WORKERS)),
+            *(
+                asyncio.create_task(self._fuse_loop(), name=f"teleguide-fusion-{index}")
+                for index in range(FUSION_WORKERS)
+            ),
         ]
 
     async def stop(self) -> None:
@@ -257,8 +259,9 @@ class RobotSession:
                 return MoveResult(429, f"the robot asked to wait {wait:.1f} s", None, wait)
             wait = self._next_move_at - now
             if wait > MAX_MOVE_WAIT_S:
-                return MoveResult(429, "moves are coming faster than the robot takes them",
-                                  None, wait)
+                return MoveResult(
+                    429, "moves are coming faster than the robot takes them", None, wait
+                )
             if wait > 0:
                 await asyncio.sleep(wait)
             self._next_move_at = time.monotonic() + MOVE_RATE_MARGIN / self.state.move_rate_hz
@@ -340,8 +343,9 @@ class RobotSession:
             await self._reachable()
             reply = fetched.reply
             if reply.status != 200:
-                await self._robot_says(f"the robot answered {reply.status}: "
-                                       + _body_text(reply.body, reply.reason))
+                await self._robot_says(
+                    f"the robot answered {reply.status}: " + _body_text(reply.body, reply.reason)
+                )
                 await asyncio.sleep(retry_after_s(reply) or period)
                 continue
             if self.state.problem is not None:
@@ -355,8 +359,10 @@ class RobotSession:
                 continue
             repeats.use(STILL, reply)
             tick = tick_count(reply)
-            if tick is not None and self._newest_tick is not None and not _newer(
-                tick, self._newest_tick
+            if (
+                tick is not None
+                and self._newest_tick is not None
+                and not _newer(tick, self._newest_tick)
             ):
                 continue  # older than a move's frame already on its way
             self._newest_tick = tick
@@ -415,7 +421,11 @@ class RobotSession:
                     functools.partial(
                         process_reply, max_pixels=config.max_pixels, camera=self.camera
                     ),
-                    reply, fetched.resource, config.fusion, config.jpeg_quality, fetched.elapsed_s,
+                    reply,
+                    fetched.resource,
+                    config.fusion,
+                    config.jpeg_quality,
+                    fetched.elapsed_s,
                 )
                 jpeg, record = frame.jpeg, frame.record
                 telemetry = frame_telemetry(reply, frame, config.fusion)
@@ -434,8 +444,11 @@ class RobotSession:
                 return
             if tick is not None and newer:  # a move's frame is always published and written
                 self._last_tick = tick
-            cause = {"cause": pending.cause, "move": pending.move.value if pending.move else None,
-                     "motion": reply.header(MOTION_HEADER)}
+            cause = {
+                "cause": pending.cause,
+                "move": pending.move.value if pending.move else None,
+                "motion": reply.header(MOTION_HEADER),
+            }
             if self.writer is not None:
                 await asyncio.to_thread(self.writer.write, jpeg, {**record, **cause})
             if self.bag is not None:

@@ -138,7 +138,10 @@ def _parser() -> argparse.ArgumentParser:
     emulate.add_argument("--drop-rate", type=fraction, default=0.0, help="lost bytes per telegram")
     emulate.add_argument("--disconnect-every", type=seconds, metavar="S", help="vanish every S s")
     emulate.add_argument(
-        "--disconnect-for", type=seconds, default=1.0, metavar="S",
+        "--disconnect-for",
+        type=seconds,
+        default=1.0,
+        metavar="S",
         help="how long each vanishing lasts, in s",
     )
     emulate.add_argument(
@@ -147,7 +150,9 @@ def _parser() -> argparse.ArgumentParser:
         help="come back from a vanishing at 9600 baud and values on request, as after power-up",
     )
     emulate.add_argument(
-        "--seed", type=int, default=0,
+        "--seed",
+        type=int,
+        default=0,
         help="seeds the injected faults and the scans' noise, so a run can be repeated",
     )
     emulate.add_argument(

@@ -40,8 +40,10 @@ class Complaints:
             self.logger.warning("%s unavailable: %s (retrying)", self.device, cause)
         elif now - self._warned_at >= self.repeat_s:
             self.logger.warning(
-                "%s still unavailable after %d more attempts: %s", self.device,
-                self._quiet + 1, cause,
+                "%s still unavailable after %d more attempts: %s",
+                self.device,
+                self._quiet + 1,
+                cause,
             )
         else:
             self._quiet += 1

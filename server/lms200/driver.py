@@ -64,8 +64,10 @@ _SERIAL_ERRORS = (serial.SerialException, OSError, TypeError, AttributeError)
 def _reason(err: BaseException) -> str:
     """The operating system's reason where pyserial wraps it (its message repeats the path)."""
     for cause in (err, err.__cause__, err.__context__):
-        if isinstance(cause, OSError) and cause.strerror and not isinstance(
-            cause, serial.SerialException
+        if (
+            isinstance(cause, OSError)
+            and cause.strerror
+            and not isinstance(cause, serial.SerialException)
         ):
             return cause.strerror
     return str(err)

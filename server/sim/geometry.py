@@ -258,4 +258,3 @@ def disc_sweep(
 def unit_directions(angles_rad: Array) -> Array:
     """Unit vectors (R, 2) for headings in radians."""
     return np.stack((np.cos(angles_rad), np.sin(angles_rad)), axis=-1)
-

@@ -322,8 +322,13 @@ class StereoRenderer:
                 band(foot[:, k], floor_coeffs, floor_depth)
                 band(
                     side_top[:, k],
-                    (near.side_a[:, k], zeros, near.side_c[:, k], zeros,
-                     t_in[:, k] * near.side_scale[:, k]),
+                    (
+                        near.side_a[:, k],
+                        zeros,
+                        near.side_c[:, k],
+                        zeros,
+                        t_in[:, k] * near.side_scale[:, k],
+                    ),
                     (t_in[:, k], zeros),
                 )
                 band(
@@ -360,9 +365,7 @@ class StereoRenderer:
                 np.full(int(right.sum()), float(columns)),
             )
         )
-        diff = np.bincount(markers, weights=weights, minlength=rows * columns).astype(
-            np.float32
-        )
+        diff = np.bincount(markers, weights=weights, minlength=rows * columns).astype(np.float32)
         diff[0] += bands * columns
         diff[1:columns] += 1.0
         summed = cv2.integral(diff.reshape(rows, columns), sdepth=cv2.CV_32F)
@@ -382,9 +385,7 @@ class StereoRenderer:
         """The per-row factors y and 1/y, each (H, 1) float32."""
         return self._y_row, self._w_row
 
-    def sampling_maps(
-        self, pose: Pose
-    ) -> tuple[npt.NDArray[np.float32], npt.NDArray[np.float32]]:
+    def sampling_maps(self, pose: Pose) -> tuple[npt.NDArray[np.float32], npt.NDArray[np.float32]]:
         """The atlas coordinates of every pixel of the frame, two (H, 2W) float32 maps."""
         tops, table, _ = self._bands(pose, with_depth=False)
         index = self._band_index(tops)
@@ -423,6 +424,7 @@ class StereoRenderer:
             Left eye in columns ``0..W-1``, right eye in ``W..2W-1``, BGR.
         """
         return self.sample(*self.sampling_maps(pose))
+
     def depth_left(self, pose: Pose) -> npt.NDArray[np.float32]:
         """Truth: depth along the left eye's optical axis in mm, shape (H, W), ``inf`` at
         the backdrop."""

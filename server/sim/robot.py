@@ -155,7 +155,10 @@ class SimRobot:
         self._check_free(self._pose)
         logger.info(
             "simulated robot in scene %s at (%.0f, %.0f, %.1f deg)",
-            self.scene.name, self._pose.x_mm, self._pose.y_mm, self._pose.theta_deg,
+            self.scene.name,
+            self._pose.x_mm,
+            self._pose.y_mm,
+            self._pose.theta_deg,
         )
 
     @classmethod

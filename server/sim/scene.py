@@ -140,8 +140,10 @@ class Floor(_Frozen):
     def _both_or_neither(self) -> Floor:
         if (self.min_mm is None) != (self.max_mm is None):
             raise ValueError("floor needs both min_mm and max_mm, or neither")
-        if self.min_mm is not None and self.max_mm is not None and not (
-            self.min_mm[0] < self.max_mm[0] and self.min_mm[1] < self.max_mm[1]
+        if (
+            self.min_mm is not None
+            and self.max_mm is not None
+            and not (self.min_mm[0] < self.max_mm[0] and self.min_mm[1] < self.max_mm[1])
         ):
             raise ValueError(f"floor min_mm {self.min_mm} is not below max_mm {self.max_mm}")
         return self

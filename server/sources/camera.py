@@ -73,9 +73,10 @@ class V4L2Camera(CameraSource):
             if len(self._captures) == 2:
                 # grab both, then retrieve: the two exposures are as close as V4L2 allows
                 grabbed = [c.grab() for c in self._captures]
-                frames = [c.retrieve()[1] if g else None for c, g in zip(
-                    self._captures, grabbed, strict=True
-                )]
+                frames = [
+                    c.retrieve()[1] if g else None
+                    for c, g in zip(self._captures, grabbed, strict=True)
+                ]
             else:
                 ok, frame = self._captures[0].read()
                 frames = [frame if ok else None]

@@ -124,15 +124,23 @@ class Backends(Generic[S]):
         return scheme.factory(spec, settings, world)
 
 
-CAMERAS: Backends[CameraSource] = Backends("camera", CAMERA_FORMS, {
-    "sim": Scheme(_sim_camera),
-    "v4l2": Scheme(_v4l2_camera, argument=True),
-    "file": Scheme(_file_camera, argument=True),
-})
-LASERS: Backends[LaserSource] = Backends("laser", LASER_FORMS, {
-    "sim": Scheme(_sim_laser),
-    "lms200": Scheme(_lms200_laser, argument=True),
-})
+CAMERAS: Backends[CameraSource] = Backends(
+    "camera",
+    CAMERA_FORMS,
+    {
+        "sim": Scheme(_sim_camera),
+        "v4l2": Scheme(_v4l2_camera, argument=True),
+        "file": Scheme(_file_camera, argument=True),
+    },
+)
+LASERS: Backends[LaserSource] = Backends(
+    "laser",
+    LASER_FORMS,
+    {
+        "sim": Scheme(_sim_laser),
+        "lms200": Scheme(_lms200_laser, argument=True),
+    },
+)
 """The lasers that measure by themselves; the stereo scan and the modes pairing it with
 one of these are put together in :mod:`server.wiring`."""
 DRIVES: Backends[DriveSource] = Backends("drive", DRIVE_FORMS, {"sim": Scheme(_sim_drive)})

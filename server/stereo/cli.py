@@ -140,9 +140,7 @@ def build_parser() -> argparse.ArgumentParser:
     evaluate.add_argument(
         "--truth-scale", type=positive, default=1.0, help="stored value per px of disparity"
     )
-    evaluate.add_argument(
-        "--tolerance-px", type=positive, default=1.0, help="what counts as right"
-    )
+    evaluate.add_argument("--tolerance-px", type=positive, default=1.0, help="what counts as right")
     evaluate.add_argument("--json", action="store_true", help="print the summary as JSON")
 
     export = command(

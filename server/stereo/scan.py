@@ -481,8 +481,12 @@ class StereoScanner:
         # at half width only disparities from about half the search range up can be too near
         self._near_min = 16 * max(0, (cfg.num_disparities // 2 - 16) // 16)
         if cfg.near_check and cfg.matcher == "bm":
-            half_roi = (rect.valid_roi[0] // 2, rect.valid_roi[1], rect.valid_roi[2] // 2,
-                        rect.valid_roi[3])
+            half_roi = (
+                rect.valid_roi[0] // 2,
+                rect.valid_roi[1],
+                rect.valid_roi[2] // 2,
+                rect.valid_roi[3],
+            )
             count = cfg.num_disparities - self._near_min
             near_x, _, near_w, _ = cv2.getValidDisparityROI(
                 half_roi, half_roi, self._near_min, count, cfg.block_size

@@ -65,20 +65,46 @@ def test_a_server_without_a_model_gives_the_thesis_and_asking_camera_is_a_usage_
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
     with fakes.ScriptedServer([]) as server:
-        assert main(["run", "--url", server.url, "--frames", "1", "--out", str(tmp_path),
-                     *FAST]) == 0
+        assert (
+            main(["run", "--url", server.url, "--frames", "1", "--out", str(tmp_path), *FAST]) == 0
+        )
         lines = said(capsys.readouterr().err, "run")
-        assert lines == ["morduc-client run: registration thesis (the server has no "
-                         "/camera.json (status 404))"]
-        code = main(["run", "--url", server.url, "--frames", "1", "--registration", "camera",
-                     "--out", str(tmp_path / "asked"), *FAST])
+        assert lines == [
+            "morduc-client run: registration thesis (the server has no /camera.json (status 404))"
+        ]
+        code = main(
+            [
+                "run",
+                "--url",
+                server.url,
+                "--frames",
+                "1",
+                "--registration",
+                "camera",
+                "--out",
+                str(tmp_path / "asked"),
+                *FAST,
+            ]
+        )
     err = capsys.readouterr().err.strip()
     assert code == 2
     assert len(err.splitlines()) == 1
     assert "--registration camera needs a camera model" in err and "--camera-model" in err
     with fakes.ScriptedServer([], camera_json=MODEL_JSON) as server:
-        code = main(["run", "--url", server.url, "--frames", "1", "--registration", "thesis",
-                     "--out", str(tmp_path / "thesis"), *FAST])
+        code = main(
+            [
+                "run",
+                "--url",
+                server.url,
+                "--frames",
+                "1",
+                "--registration",
+                "thesis",
+                "--out",
+                str(tmp_path / "thesis"),
+                *FAST,
+            ]
+        )
         assert server.camera_requests == 0  # nothing to fetch for the thesis's method
     assert code == 0
     assert said(capsys.readouterr().err, "run") == [
@@ -91,8 +117,10 @@ def test_record_saves_the_model_and_replay_fuses_with_it_like_run(
 ) -> None:
     recorded, live, replayed = tmp_path / "rec", tmp_path / "live", tmp_path / "replayed"
     with fakes.ScriptedServer([], camera_json=MODEL_JSON) as server:
-        assert main(["record", "--url", server.url, "--frames", "3", "--out", str(recorded),
-                     *FAST]) == 0
+        assert (
+            main(["record", "--url", server.url, "--frames", "3", "--out", str(recorded), *FAST])
+            == 0
+        )
     with fakes.ScriptedServer([], camera_json=MODEL_JSON) as server:
         assert main(["run", "--url", server.url, "--frames", "3", "--out", str(live), *FAST]) == 0
     assert parse_camera_model((recorded / "camera.json").read_text()) == MODEL
@@ -111,8 +139,9 @@ def test_record_saves_the_model_and_replay_fuses_with_it_like_run(
     model_file = tmp_path / "head.json"
     model_file.write_text(MODEL_JSON)
     again = tmp_path / "again"
-    assert main(["replay", str(recorded), "--camera-model", str(model_file),
-                 "--out", str(again)]) == 0
+    assert (
+        main(["replay", str(recorded), "--camera-model", str(model_file), "--out", str(again)]) == 0
+    )
     assert (again / "frame_000001.jpg").read_bytes() == (live / "frame_000001.jpg").read_bytes()
 
 
@@ -124,8 +153,16 @@ def test_a_bad_camera_model_file_is_one_line_naming_it(
     bad = tmp_path / "bad.json"
     bad.write_text(json.dumps({**json.loads(MODEL_JSON), "baseline_mm": -5}))
     for model_file, named in ((bad, "baseline_mm"), (tmp_path / "missing.json", "cannot read")):
-        code = main(["replay", str(reply), "--camera-model", str(model_file),
-                     "--out", str(tmp_path / "out")])
+        code = main(
+            [
+                "replay",
+                str(reply),
+                "--camera-model",
+                str(model_file),
+                "--out",
+                str(tmp_path / "out"),
+            ]
+        )
         err = capsys.readouterr().err.strip()
         assert code == 2 and len(err.splitlines()) == 1, err
         assert str(model_file) in err and named in err

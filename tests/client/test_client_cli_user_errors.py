@@ -45,8 +45,19 @@ def test_an_out_that_is_a_file_is_one_line_and_exit_2(
     recorded.write_bytes(fakes.morduc_reply("/datilaserandimg.jpg"))
     source = [str(recorded)] if command == "replay" else ["--url", "http://127.0.0.1:9"]
     for out in (not_a_dir, not_a_dir / "sub"):
-        assert main([command, *source, "--frames" if command != "replay" else "--max-errors",
-                     "1", "--out", str(out)]) == 2
+        assert (
+            main(
+                [
+                    command,
+                    *source,
+                    "--frames" if command != "replay" else "--max-errors",
+                    "1",
+                    "--out",
+                    str(out),
+                ]
+            )
+            == 2
+        )
         err = capsys.readouterr().err.strip()
         assert len(err.splitlines()) == 1, err
         assert err.startswith(f"morduc-client {command}: cannot write to --out {out}: "), err
@@ -68,8 +79,19 @@ def test_a_web_server_that_answers_html_fails_the_run(
 ) -> None:
     with fakes.ScriptedServer([], default=HTML) as server:
         code = main(
-            [command, "--url", server.url, "--frames", "2", "--out", str(tmp_path),
-             "--retries", "0", "--timeout", "5"]
+            [
+                command,
+                "--url",
+                server.url,
+                "--frames",
+                "2",
+                "--out",
+                str(tmp_path),
+                "--retries",
+                "0",
+                "--timeout",
+                "5",
+            ]
         )
     captured = capsys.readouterr()
     assert code == 1
@@ -91,7 +113,9 @@ def test_decode_into_a_closed_pipe_has_no_traceback() -> None:
     replies = sorted(str(p) for p in (REPO / "fixtures" / "replies" / "lab").glob("*.http"))
     proc = subprocess.Popen(
         [sys.executable, "-m", "client.cli", "decode", "--json", *replies],
-        cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+        cwd=REPO,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
     )
     assert proc.stdout is not None and proc.stderr is not None
     proc.stdout.close()  # like `| head -0`: the reader is gone before the first line

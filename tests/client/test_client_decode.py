@@ -106,12 +106,24 @@ def test_numbers_too_long_to_convert_are_one_line_each(
     huge = "9" * 5000
     samples = "/".join([huge] + ["100"] * (LASER_SAMPLES - 1))
     files = [
-        write_reply(tmp_path, "1_laser.txt.http", build_reply(f"Laser/{samples}/".encode(), [
-            ("Content-Type", "text/plain")])),
-        write_reply(tmp_path, "2_stereo.jpg.http", build_reply(JPEG, [
-            ("Server", f"Morduc/{huge}\\0\\0\\0\\0\\300"), ("Content-Type", "image/jpeg")])),
-        write_reply(tmp_path, "3_stereo.jpg.http",
-                    f"HTTP/1.1 200 OK\r\nContent-Length: {huge}\r\n\r\n".encode()),
+        write_reply(
+            tmp_path,
+            "1_laser.txt.http",
+            build_reply(f"Laser/{samples}/".encode(), [("Content-Type", "text/plain")]),
+        ),
+        write_reply(
+            tmp_path,
+            "2_stereo.jpg.http",
+            build_reply(
+                JPEG,
+                [("Server", f"Morduc/{huge}\\0\\0\\0\\0\\300"), ("Content-Type", "image/jpeg")],
+            ),
+        ),
+        write_reply(
+            tmp_path,
+            "3_stereo.jpg.http",
+            f"HTTP/1.1 200 OK\r\nContent-Length: {huge}\r\n\r\n".encode(),
+        ),
     ]
     assert main(["decode", *map(str, files)]) == 1
     err = capsys.readouterr().err.strip().splitlines()

@@ -51,8 +51,10 @@ def mcap_topics(path: Path) -> tuple[Counter[str], dict[str, str]]:
     counts: Counter[str] = Counter()
     with file.open("rb") as stream:
         reader = mcap_reader.make_reader(stream)
-        schemas = {c.topic: reader.get_summary().schemas[c.schema_id].name
-                   for c in reader.get_summary().channels.values()}
+        schemas = {
+            c.topic: reader.get_summary().schemas[c.schema_id].name
+            for c in reader.get_summary().channels.values()
+        }
         for _schema, channel, _message in reader.iter_messages():
             counts[channel.topic] += 1
     return counts, schemas
@@ -74,8 +76,12 @@ def test_the_recording_s_topics_types_and_counts(lab_bag: Path) -> None:
     counts, schemas = mcap_topics(lab_bag)
     with_odometry = sum(r.odometry is not None for r in recorded)
     with_laser = sum(r.laser is not None for r in recorded)
-    camera = [r for r in recorded if r.image is not None
-              and not (r.header("x-morduc-resource") or "").startswith(("laser.", "laserimg."))]
+    camera = [
+        r
+        for r in recorded
+        if r.image is not None
+        and not (r.header("x-morduc-resource") or "").startswith(("laser.", "laserimg."))
+    ]
     assert counts["/odom"] == counts["/bumpers"] == with_odometry > 0
     assert counts["/scan"] == with_laser > 0
     assert counts["/camera/stereo/image_raw/compressed"] == len(camera) > 0
@@ -127,8 +133,12 @@ def test_odometry_equals_the_server_header_and_stamps_follow_tickcount(lab_bag: 
 
 
 def test_images_are_the_served_jpeg_and_its_eyes(lab_bag: Path) -> None:
-    served = [r.image for r in replies(FIXTURES / "lab") if r.image is not None
-              and (r.header("x-morduc-resource") or "").startswith(("stereo", "datilaserandimg"))]
+    served = [
+        r.image
+        for r in replies(FIXTURES / "lab")
+        if r.image is not None
+        and (r.header("x-morduc-resource") or "").startswith(("stereo", "datilaserandimg"))
+    ]
     bag = read_bag(lab_bag)
     stereo = [bytes(m.data) for _, m in bag["/camera/stereo/image_raw/compressed"]]
     assert stereo == served  # the bytes as served, unchanged
@@ -153,9 +163,12 @@ def test_legacy_replies_convert_and_the_5_field_server_has_no_x(tmp_path: Path) 
         (FIXTURES / "legacy" / "server_5field_datilaserandimg.jpg.http").read_bytes()
     ).odometry
     assert five_field is not None and five_field.x_mm is None
-    matching = [m for _, m in odometry
-                if m.pose.pose.position.y == pytest.approx(five_field.y_mm / 1000.0)
-                and math.isnan(m.pose.pose.position.x)]
+    matching = [
+        m
+        for _, m in odometry
+        if m.pose.pose.position.y == pytest.approx(five_field.y_mm / 1000.0)
+        and math.isnan(m.pose.pose.position.x)
+    ]
     assert matching, "the 5-field form gives an /odom message with x unknown (NaN)"
     assert matching[0].pose.covariance[0] == math.inf
 
@@ -233,9 +246,7 @@ def test_tf_static_places_the_laser_and_the_eyes_from_camera_json(lab_bag: Path)
     places = {t.child_frame_id: t for t in message.transforms}
     assert set(places) == {"laser", "camera_left", "camera_right"}
     assert all(t.header.frame_id == "base_link" for t in places.values())
-    assert places["laser"].transform.translation.z == pytest.approx(
-        camera.laser_height_mm / 1000.0
-    )
+    assert places["laser"].transform.translation.z == pytest.approx(camera.laser_height_mm / 1000.0)
     for side, sign in (("camera_left", 1.0), ("camera_right", -1.0)):
         where = places[side].transform.translation
         assert where.x == pytest.approx(camera.head_forward_mm / 1000.0)
@@ -249,9 +260,7 @@ async def test_the_teleguide_console_drives_with_the_camera_model_into_a_bag(
 ) -> None:
     said: list[str] = []
     bag = DriveBag(tmp_path / "console")
-    session = RobotSession(
-        TeleguideConfig(url=simulated_server.url), notice=said.append, bag=bag
-    )
+    session = RobotSession(TeleguideConfig(url=simulated_server.url), notice=said.append, bag=bag)
     await session.start()
     try:
         async with asyncio.timeout(20):

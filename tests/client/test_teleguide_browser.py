@@ -77,11 +77,21 @@ class ConsoleProcess:
         self.port = _free_port()
         self.url = f"http://127.0.0.1:{self.port}/"
         self.log = log
-        command = [sys.executable, "-m", "client.cli", "teleguide", "--url", robot_url,
-                   "--port", str(self.port)]
+        command = [
+            sys.executable,
+            "-m",
+            "client.cli",
+            "teleguide",
+            "--url",
+            robot_url,
+            "--port",
+            str(self.port),
+        ]
         with log.open("wb") as out:
             self.process = subprocess.Popen(
-                command, stdout=out, stderr=subprocess.STDOUT,
+                command,
+                stdout=out,
+                stderr=subprocess.STDOUT,
                 env={**os.environ, "PYTHONUNBUFFERED": "1"},
             )
         _wait("the console to answer", self._answers, timeout=60)
@@ -160,8 +170,9 @@ def simulated(tmp_path_factory: pytest.TempPathFactory) -> Iterator[dict[str, An
             raise errors[0]
         yield started
     finally:
-        stoppers = [threading.Thread(target=_stop, args=(*pair, outputs))
-                    for pair in started.values()]
+        stoppers = [
+            threading.Thread(target=_stop, args=(*pair, outputs)) for pair in started.values()
+        ]
         for thread in stoppers:
             thread.start()
         for thread in stoppers:

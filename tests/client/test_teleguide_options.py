@@ -98,7 +98,7 @@ def test_saved_toml_is_read_back_by_config_for_teleguide_and_run(tmp_path: Path)
 
 def test_teleguide_flags_win_over_its_config_table(tmp_path: Path) -> None:
     saved = tmp_path / "t.toml"
-    saved.write_text('[teleguide]\nport = 9001\nrepeat_hz = 2.0\n', encoding="utf-8")
+    saved.write_text("[teleguide]\nport = 9001\nrepeat_hz = 2.0\n", encoding="utf-8")
     config = load_config(
         _args("--config", str(saved), "--repeat-hz", "4", "--mode", "lines"),
         TeleguideConfig,

@@ -34,7 +34,7 @@ def option_helps(text: str) -> dict[str, str]:
         match = re.match(r"^  (-\w, )?(--[\w-]+)", line)
         if match:
             current = match[2]
-            helps[current] = line[match.end():]
+            helps[current] = line[match.end() :]
         elif current is not None and line.startswith("    "):
             helps[current] += " " + line.strip()
         else:
@@ -113,7 +113,10 @@ def test_quiet_opencv_silences_its_log() -> None:
 def test_a_missing_v4l2_camera_is_our_line_alone() -> None:
     done = subprocess.run(
         [sys.executable, "-m", "server.cli", "--camera", "v4l2:0,1", "--port", "0"],
-        capture_output=True, text=True, timeout=60, check=False,
+        capture_output=True,
+        text=True,
+        timeout=60,
+        check=False,
     )
     assert done.returncode == 2
     lines = done.stderr.strip().splitlines()

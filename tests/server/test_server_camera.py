@@ -56,8 +56,9 @@ async def test_the_mounting_flags_move_the_simulated_head(make_client: MakeClien
 
 def _calibration(tmp_path: Path) -> Path:
     path = tmp_path / "head.yaml"
-    model = CameraModel(width=320, height=240, fx=300.0, fy=300.0, cx=160.0, cy=120.0,
-                        baseline_mm=90.0)
+    model = CameraModel(
+        width=320, height=240, fx=300.0, fy=300.0, cx=160.0, cy=120.0, baseline_mm=90.0
+    )
     save_calibration(StereoCalibration.from_camera_model(model), path)
     return path
 

@@ -9,8 +9,15 @@ from server.cli import main
 from server.clock import StepClock, WallClock
 from tests.server.conftest import MakeClient
 
-DRIVE = ("laser.txt", "laser.fow.txt", "datilaserandimg.lft.jpg", "laser.jpg", "laser.txt",
-         "stereo.rgh.jpg", "datilaserandimg.jpg")
+DRIVE = (
+    "laser.txt",
+    "laser.fow.txt",
+    "datilaserandimg.lft.jpg",
+    "laser.jpg",
+    "laser.txt",
+    "stereo.rgh.jpg",
+    "datilaserandimg.jpg",
+)
 
 
 def test_the_step_clock_moves_one_period_per_step_and_stands_otherwise() -> None:
@@ -53,8 +60,11 @@ async def test_the_same_drive_on_the_step_clock_gives_the_same_bytes(
     first, second = await drive_once(make_client), await drive_once(make_client)
     assert first == second
     headers = [dict(head) for head, _ in first]
-    ticks = [parse_server_header(h["Server"]).tick_count_ms for h in headers if "Morduc" in
-             h.get("Server", "")]
+    ticks = [
+        parse_server_header(h["Server"]).tick_count_ms
+        for h in headers
+        if "Morduc" in h.get("Server", "")
+    ]
     assert ticks == [67, 67, 100, 100]  # one frame period (30 fps) per step made
     assert {h["X-Laser-Age-Ms"] for h in headers if "X-Laser-Age-Ms" in h} == {"0"}
     assert {h["Date"] for h in headers} == {"Fri, 01 Jan 2027 00:00:00 GMT"}

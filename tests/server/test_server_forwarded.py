@@ -16,8 +16,12 @@ from .conftest import MakeClient
 PROXY = [ipaddress.ip_network("127.0.0.1/32"), ipaddress.ip_network("10.9.0.0/16")]
 
 
-def client_of(peer: str, xff: list[str] | None = None, fwd: list[str] | None = None,
-              trusted: list[Network] = PROXY) -> str:
+def client_of(
+    peer: str,
+    xff: list[str] | None = None,
+    fwd: list[str] | None = None,
+    trusted: list[Network] = PROXY,
+) -> str:
     return str(resolve_client(peer, xff or [], fwd or [], trusted).address)
 
 
@@ -44,10 +48,16 @@ def test_parse_address(text: str, address: str | None) -> None:
 
 def test_forwarded_elements_and_pairs() -> None:
     assert forwarded_for(['for=192.0.2.60;proto=http;by=203.0.113.43, for="[2001:db8::7]"']) == [
-        "192.0.2.60", "[2001:db8::7]"
+        "192.0.2.60",
+        "[2001:db8::7]",
     ]
     assert forwarded_for(["For=1.2.3.4", "proto=https"]) == ["1.2.3.4", ""]
-    assert forwarded_for(['for="1.2.3.4'], ) is None
+    assert (
+        forwarded_for(
+            ['for="1.2.3.4'],
+        )
+        is None
+    )
     assert forwarded_for(["for=1.2.3.4:80"]) is None  # a port needs quotes (RFC 7239 6)
     assert forwarded_for(["@@@"]) is None
 
@@ -85,9 +95,14 @@ def test_a_chain_that_cannot_be_read_leaves_the_client_unknown() -> None:
 addresses = st.ip_addresses(v=4).map(str)
 
 
-@given(spoofed=st.lists(st.one_of(addresses, st.text(max_size=12)), max_size=4),
-       real=addresses.filter(lambda a: ipaddress.ip_address(a) not in PROXY[0]
-                             and ipaddress.ip_address(a) not in PROXY[1]))
+@given(
+    spoofed=st.lists(st.one_of(addresses, st.text(max_size=12)), max_size=4),
+    real=addresses.filter(
+        lambda a: (
+            ipaddress.ip_address(a) not in PROXY[0] and ipaddress.ip_address(a) not in PROXY[1]
+        )
+    ),
+)
 def test_whatever_a_client_prepends_the_proxy_named_client_wins(
     spoofed: list[str], real: str
 ) -> None:
@@ -117,7 +132,10 @@ async def test_a_trusted_proxy_names_the_client_for_moves_rate_and_token(
     make_client: MakeClient,
 ) -> None:
     client = await make_client(
-        allow_move="10.0.0.0/8", trusted_proxy="127.0.0.1/32", move_rate=1.0, scene="empty",
+        allow_move="10.0.0.0/8",
+        trusted_proxy="127.0.0.1/32",
+        move_rate=1.0,
+        scene="empty",
         move_token="s3cret",
     )
     token = {"X-Morduc-Token": "s3cret"}

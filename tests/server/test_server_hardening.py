@@ -161,9 +161,9 @@ async def test_a_stream_viewer_that_leaves_is_no_error(
     assert not [r for r in caplog.records if r.levelno >= logging.ERROR]
 
 
-async def connect(port: int, host: str = "127.0.0.1") -> tuple[
-    asyncio.StreamReader, asyncio.StreamWriter
-]:
+async def connect(
+    port: int, host: str = "127.0.0.1"
+) -> tuple[asyncio.StreamReader, asyncio.StreamWriter]:
     return await asyncio.open_connection(host, port)
 
 
@@ -323,8 +323,13 @@ def test_a_parser_rejection_line_names_the_reason_and_counts_the_rest() -> None:
             raise BadHttpMessage("Invalid header value char:\n\n  b'x'\n   ^")
         except BadHttpMessage as err:
             record = logging.LogRecord(
-                "aiohttp.server", logging.ERROR, __file__, 1, "Error handling request from %s",
-                ("10.1.2.3",), (type(err), err, err.__traceback__),
+                "aiohttp.server",
+                logging.ERROR,
+                __file__,
+                1,
+                "Error handling request from %s",
+                ("10.1.2.3",),
+                (type(err), err, err.__traceback__),
             )
         if quiet.filter(record):
             lines.append(record)
@@ -346,8 +351,13 @@ def test_accept_at_the_fd_limit_is_one_line_a_while(caplog: pytest.LogCaptureFix
     caplog.set_level(logging.WARNING, logger="server.listen")
     try:
         for _ in range(1000):
-            quiet(loop, {"message": "socket.accept() out of system resource",
-                         "exception": OSError(errno.EMFILE, "Too many open files")})
+            quiet(
+                loop,
+                {
+                    "message": "socket.accept() out of system resource",
+                    "exception": OSError(errno.EMFILE, "Too many open files"),
+                },
+            )
         quiet(loop, {"message": "something else", "exception": ValueError("x")})
     finally:
         loop.close()

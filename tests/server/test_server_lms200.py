@@ -70,14 +70,19 @@ async def test_no_scan_yet_is_503_then_stale_laser_refuses_forward(
         lms.disconnect(1.5)
         back = time.monotonic() + 1.5
         refused = await until(
-            client, "/laser.fow.txt",
+            client,
+            "/laser.fow.txt",
             lambda r, _: r.headers.get("X-Morduc-Motion", "").startswith("refused laser"),
         )
         assert refused.status == 200
         await until(
-            client, "/laser.txt",
-            lambda r, _: r.status == 200 and int(r.headers["X-Laser-Age-Ms"]) < 200
-            and time.monotonic() > back,
+            client,
+            "/laser.txt",
+            lambda r, _: (
+                r.status == 200
+                and int(r.headers["X-Laser-Age-Ms"]) < 200
+                and time.monotonic() > back
+            ),
             timeout=15.0,
         )
         # back within the reconnect back-off and the start-up sequence at 9600 baud

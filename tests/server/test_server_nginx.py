@@ -50,8 +50,18 @@ READ_ONLY = ["/datilaserandImg.jpg", "/stereo.jpg", "/laser.txt", "/scan.json?so
 
 @pytest.fixture(scope="module")
 def robot() -> Iterator[SimulatedServer]:
-    args = ["--allow-move", f"{INSIDE}/32,{OTHER}/32", "--trusted-proxy", f"{INSIDE}/32",
-            "--move-rate", "2", "--width", "160", "--height", "120"]
+    args = [
+        "--allow-move",
+        f"{INSIDE}/32,{OTHER}/32",
+        "--trusted-proxy",
+        f"{INSIDE}/32",
+        "--move-rate",
+        "2",
+        "--width",
+        "160",
+        "--height",
+        "120",
+    ]
     with SimulatedServer(scene="empty", extra_args=args) as server:
         yield server
 
@@ -70,8 +80,9 @@ class Reply:
 
 
 def get(port: int, path: str, source: str = INSIDE, **headers: str) -> Reply:
-    connection = http.client.HTTPConnection("127.0.0.1", port, timeout=10,
-                                            source_address=(source, 0))
+    connection = http.client.HTTPConnection(
+        "127.0.0.1", port, timeout=10, source_address=(source, 0)
+    )
     try:
         connection.request("GET", path, headers=headers)
         return Reply(connection.getresponse())
@@ -114,8 +125,12 @@ def test_moves_through_the_proxy_by_the_real_client(robot: SimulatedServer, prox
     assert b"moves are not allowed from 127.0.0.2 (via proxy 127.0.0.1)" in refused.body
     # what the outside client claims about itself goes nowhere: nginx appends its peer,
     # and drops Forwarded
-    claimed = get(proxy.port, "/laser.lft.txt", source=OUTSIDE,
-                  **{"X-Forwarded-For": INSIDE, "Forwarded": f"for={INSIDE}"})
+    claimed = get(
+        proxy.port,
+        "/laser.lft.txt",
+        source=OUTSIDE,
+        **{"X-Forwarded-For": INSIDE, "Forwarded": f"for={INSIDE}"},
+    )
     assert claimed.status == 403
     first = get(proxy.port, "/stereo.lft.jpg")
     second = get(proxy.port, "/stereo.lft.jpg")
@@ -145,8 +160,9 @@ def test_the_rate_limit_counts_each_real_client_apart(robot: SimulatedServer, pr
 
 
 def test_status_is_never_cached(robot: SimulatedServer, proxy: Any) -> None:
-    counts = [json.loads(get(proxy.port, "/status.json").body)["http"]["requests"]
-              for _ in range(3)]
+    counts = [
+        json.loads(get(proxy.port, "/status.json").body)["http"]["requests"] for _ in range(3)
+    ]
     assert counts[0] < counts[1] < counts[2]
 
 
@@ -156,7 +172,7 @@ def stream_parts(response: http.client.HTTPResponse) -> Iterator[bytes]:
     while True:
         marker = buffer.find(b"Content-Length: ")
         if marker >= 0 and b"\r\n\r\n" in buffer[marker:]:
-            length_text, rest = buffer[marker + 16:].split(b"\r\n\r\n", 1)
+            length_text, rest = buffer[marker + 16 :].split(b"\r\n\r\n", 1)
             length = int(length_text.split(b"\r\n", 1)[0])
             if len(rest) >= length:
                 yield rest[:length]
@@ -202,8 +218,10 @@ def test_a_thousand_viewers_cost_the_robot_one_request_per_resource_per_frame(
     frames = after["robot"]["counters"]["frames"] - before["robot"]["counters"]["frames"]
     answered = after["http"]["requests"] - before["http"]["requests"] - 1  # less this status
     per_frame = answered / (len(READ_ONLY) * frames)
-    print(f"{requests} requests through nginx, the robot answered {answered} in {frames} "
-          f"frames: {per_frame:.2f} per resource per frame")
+    print(
+        f"{requests} requests through nginx, the robot answered {answered} in {frames} "
+        f"frames: {per_frame:.2f} per resource per frame"
+    )
     assert errors == 0
     assert requests > 10 * answered  # the cache answered nearly all
     assert per_frame <= 2.0

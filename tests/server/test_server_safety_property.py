@@ -45,8 +45,13 @@ TOLERANCE_MM = 40.0
 STEREO_TOLERANCE_MM = 60.0
 """The stereo scan's: block matching a slanted face at 0.5..1 m, a 1/16 pixel disparity."""
 REASONS = {
-    "ok", "blocked", "refused bumper", "refused laser unknown", "refused laser too near",
-    "refused laser missing", "refused laser stale",
+    "ok",
+    "blocked",
+    "refused bumper",
+    "refused laser unknown",
+    "refused laser too near",
+    "refused laser missing",
+    "refused laser stale",
 }
 UNKNOWN_CODES = [code for code in NO_RETURN_CODES if code not in FREE_CODES]
 FORWARD_HEAVY = st.sampled_from([Move.FORWARD] * 5 + [Move.BACKWARD, Move.LEFT, Move.RIGHT])
@@ -182,9 +187,7 @@ class World:
 
     def sees_everything(self) -> bool:
         """Whether every face crosses the laser plane (the 16 bumpers then stay free)."""
-        return self.sensors.laser and bool(
-            np.all(self.faces.heights > self.robot.laser_height_mm)
-        )
+        return self.sensors.laser and bool(np.all(self.faces.heights > self.robot.laser_height_mm))
 
     def visible(self, pose: Pose) -> npt.NDArray[np.float64]:
         """Truth: the face points the sensors can see from ``pose`` (world mm, (K, 2))."""
@@ -194,12 +197,16 @@ class World:
         if self.stereo is not None:
             camera = self.robot.renderer.spec
             theta = pose.theta_rad
-            eye = np.array([
-                pose.x_mm + camera.forward_mm * math.cos(theta)
-                - camera.baseline_mm / 2.0 * math.sin(theta),
-                pose.y_mm + camera.forward_mm * math.sin(theta)
-                + camera.baseline_mm / 2.0 * math.cos(theta),
-            ])
+            eye = np.array(
+                [
+                    pose.x_mm
+                    + camera.forward_mm * math.cos(theta)
+                    - camera.baseline_mm / 2.0 * math.sin(theta),
+                    pose.y_mm
+                    + camera.forward_mm * math.sin(theta)
+                    + camera.baseline_mm / 2.0 * math.cos(theta),
+                ]
+            )
             rel = self.faces.points - eye
             bearing = np.arctan2(rel[:, 1], rel[:, 0]) - theta
             bearing = (bearing + math.pi) % (2 * math.pi) - math.pi

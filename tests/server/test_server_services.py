@@ -265,8 +265,15 @@ async def test_status_and_index(client: Client) -> None:
     assert status["robot"]["frame_rate_hz"] >= 0
     assert "move_token" not in status["settings"]
     page = await (await client.get("/")).text()
-    for resource in ("stereo.jpg", "laser.jpg", "laserimg.jpg", "laser.txt",
-                     "datilaserandimg.jpg", "/stream.mjpg?view=laser", "/status.json"):
+    for resource in (
+        "stereo.jpg",
+        "laser.jpg",
+        "laserimg.jpg",
+        "laser.txt",
+        "datilaserandimg.jpg",
+        "/stream.mjpg?view=laser",
+        "/status.json",
+    ):
         assert resource in page
 
 
@@ -278,8 +285,10 @@ async def test_laser_map_and_laserimg_shapes(client: Client) -> None:
     laser_map = (await fetch(client, "/laser.jpg")).image
     combined = (await fetch(client, "/laserimg.jpg")).image
     assert stereo is not None and laser_map is not None and combined is not None
-    decode = [cv2.imdecode(np.frombuffer(b, np.uint8), cv2.IMREAD_COLOR) for b in
-              (stereo, laser_map, combined)]
+    decode = [
+        cv2.imdecode(np.frombuffer(b, np.uint8), cv2.IMREAD_COLOR)
+        for b in (stereo, laser_map, combined)
+    ]
     h, w2 = decode[0].shape[:2]
     assert decode[1].shape[:2] == (h, w2)
     assert decode[2].shape[:2] == (2 * h, w2)

@@ -71,7 +71,9 @@ def test_a_flood_during_restarts_leaves_a_driver_that_recovers(tmp_path: Path) -
     link = tmp_path / "lms200"
     flood = _Flood(link)
     driver = LMS200Driver(
-        f"{link}?baud=38400&mode=continuous", ack_timeout_s=0.05, silence_s=0.3,
+        f"{link}?baud=38400&mode=continuous",
+        ack_timeout_s=0.05,
+        silence_s=0.3,
         reconnect_max_s=0.2,
     ).start(wait=False)
     try:
@@ -144,12 +146,21 @@ def test_a_missing_device_is_warned_about_once_then_once_a_minute(
         complaints.recovered("running")
     messages = [(r.levelno, r.getMessage()) for r in caplog.records]
     assert messages == [
-        (logging.WARNING, "LMS200 on /dev/ttyUSB9 unavailable: cannot open LMS200 port "
-         "/dev/ttyUSB9: No such file or directory (retrying)"),
-        (logging.WARNING, "LMS200 on /dev/ttyUSB9 still unavailable after 30 more attempts: "
-         "cannot open LMS200 port /dev/ttyUSB9: No such file or directory"),
-        (logging.WARNING, "LMS200 on /dev/ttyUSB9 unavailable: cannot open LMS200 port "
-         "/dev/ttyUSB9: Permission denied (retrying)"),
+        (
+            logging.WARNING,
+            "LMS200 on /dev/ttyUSB9 unavailable: cannot open LMS200 port "
+            "/dev/ttyUSB9: No such file or directory (retrying)",
+        ),
+        (
+            logging.WARNING,
+            "LMS200 on /dev/ttyUSB9 still unavailable after 30 more attempts: "
+            "cannot open LMS200 port /dev/ttyUSB9: No such file or directory",
+        ),
+        (
+            logging.WARNING,
+            "LMS200 on /dev/ttyUSB9 unavailable: cannot open LMS200 port "
+            "/dev/ttyUSB9: Permission denied (retrying)",
+        ),
         (logging.INFO, "LMS200 on /dev/ttyUSB9 running"),
     ]
 

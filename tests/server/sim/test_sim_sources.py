@@ -33,8 +33,14 @@ def test_open_sim_shares_one_robot_between_the_sources() -> None:
 
 def test_open_sim_overrides_size_baseline_and_steps() -> None:
     with open_sim(
-        "corridor", seed=3, fps=None, width=320, height=240, baseline_mm=80.0,
-        step_mm=200.0, step_deg=45.0,
+        "corridor",
+        seed=3,
+        fps=None,
+        width=320,
+        height=240,
+        baseline_mm=80.0,
+        step_mm=200.0,
+        step_deg=45.0,
     ) as rig:
         model = rig.camera.model
         assert (model.width, model.height, model.baseline_mm) == (320, 240, 80.0)

@@ -12,8 +12,19 @@ import pytest
 from server.stereo.cli import main
 
 CAMERA = ["--focal-px", "500", "--baseline-mm", "120"]
-EXPORT = ["export-camera", "--width", "640", "--height", "480", "--fx", "500", "--fy", "500",
-          "--baseline-mm", "120"]
+EXPORT = [
+    "export-camera",
+    "--width",
+    "640",
+    "--height",
+    "480",
+    "--fx",
+    "500",
+    "--fy",
+    "500",
+    "--baseline-mm",
+    "120",
+]
 
 
 def status_of(argv: list[str]) -> int:
@@ -26,18 +37,41 @@ def status_of(argv: list[str]) -> int:
 @pytest.mark.parametrize(
     ("argv", "message"),
     [
-        (["scan", "--left", "L", "--right", "R", *CAMERA, "--cx", "nan", "--cy", "1"],
-         "argument --cx: must be a finite number, got 'nan'"),
-        (["scan", "--left", "L", "--right", "R", *CAMERA, "--cx", "1", "--cy", "1",
-          "--doffs", "inf"], "argument --doffs: must be a finite number, got 'inf'"),
+        (
+            ["scan", "--left", "L", "--right", "R", *CAMERA, "--cx", "nan", "--cy", "1"],
+            "argument --cx: must be a finite number, got 'nan'",
+        ),
+        (
+            [
+                "scan",
+                "--left",
+                "L",
+                "--right",
+                "R",
+                *CAMERA,
+                "--cx",
+                "1",
+                "--cy",
+                "1",
+                "--doffs",
+                "inf",
+            ],
+            "argument --doffs: must be a finite number, got 'inf'",
+        ),
         ([*EXPORT, "--cx", "1", "--cy", "nan", "--out", "c.yaml"], "argument --cy: must be"),
-        ([*EXPORT, "--cx", "1", "--cy", "1", "--out", "{tmp}/taken/c.yaml"],
-         "cannot write calibration file {tmp}/taken/c.yaml"),
+        (
+            [*EXPORT, "--cx", "1", "--cy", "1", "--out", "{tmp}/taken/c.yaml"],
+            "cannot write calibration file {tmp}/taken/c.yaml",
+        ),
         ([*EXPORT, "--cx", "1", "--cy", "1", "--out", "{tmp}"], "cannot write calibration file"),
-        (["scan", "--left", "{tmp}", "--right", "{tmp}", *CAMERA, "--cx", "1", "--cy", "1"],
-         "image {tmp} is not a file"),
-        (["scan", "--left", "L", "--right", "R", "--calib", "{tmp}"],
-         "calibration file {tmp} is not a file"),
+        (
+            ["scan", "--left", "{tmp}", "--right", "{tmp}", *CAMERA, "--cx", "1", "--cy", "1"],
+            "image {tmp} is not a file",
+        ),
+        (
+            ["scan", "--left", "L", "--right", "R", "--calib", "{tmp}"],
+            "calibration file {tmp} is not a file",
+        ),
     ],
 )
 def test_bad_input_is_one_line_on_the_real_stderr(
