@@ -10,16 +10,15 @@ from __future__ import annotations
 
 import json
 import logging
-import sys
 from collections.abc import Sequence
 from pathlib import Path
 
 from client.camera import recorded_camera_models
-from client.config import EXIT_FAILED, EXIT_OK, ClientConfig, GiveUpError
+from client.config import EXIT_FAILED, EXIT_OK, ClientConfig
 from client.decode import resource_of
 from client.output import RunStats
 from client.replay import replay_files
-from client.session import count_malformed, open_bag
+from client.session import gives_up_on, open_bag
 from protocol.errors import ProtocolError
 from protocol.reply import parse_reply
 
@@ -70,11 +69,7 @@ def run_convert(config: ClientConfig, inputs: Sequence[str], rosbag: Path) -> in
                     received_wall_s=wall if wall is not None else path.stat().st_mtime,
                 )
             except (OSError, ProtocolError) as err:
-                reason = err.strerror if isinstance(err, OSError) and err.strerror else err
-                try:
-                    count_malformed(stats, config, str(path), reason)
-                except GiveUpError as gave_up:
-                    print(f"morduc-client convert: {gave_up}", file=sys.stderr)
+                if gives_up_on(stats, config, "convert", path, err):
                     code = EXIT_FAILED
                     break
                 continue

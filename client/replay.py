@@ -13,13 +13,12 @@ from client.config import (
     EXIT_INTERRUPTED,
     EXIT_OK,
     ClientConfig,
-    GiveUpError,
     UsageError,
 )
 from client.decode import resource_of
 from client.output import Progress, RunStats
 from client.pipeline import process_reply
-from client.session import count_malformed, frame_writer, require_out
+from client.session import frame_writer, gives_up_on, require_out
 from protocol.errors import ProtocolError
 from protocol.names import DATA_HEADER
 from protocol.reply import MorducReply, parse_reply
@@ -94,11 +93,7 @@ def run_replay(config: ClientConfig, inputs: Sequence[str], override: Resource |
                         camera=cameras[path.parent].model,
                     )
                 except (OSError, ProtocolError) as err:
-                    reason = err.strerror if isinstance(err, OSError) and err.strerror else err
-                    try:
-                        count_malformed(stats, config, str(path), reason)
-                    except GiveUpError as gave_up:
-                        print(f"morduc-client replay: {gave_up}", file=sys.stderr)
+                    if gives_up_on(stats, config, "replay", path, err):
                         code = EXIT_FAILED
                         break
                     continue

@@ -152,3 +152,16 @@ def exit_code(stats: RunStats, code: int) -> int:
     if code == EXIT_OK and stats.bad and not stats.frames:
         return EXIT_FAILED
     return code
+
+
+def gives_up_on(
+    stats: RunStats, config: ClientConfig, command: str, path: Path, err: OSError | ProtocolError
+) -> bool:
+    """Count one unreadable recorded reply; ``True``, said on stderr, past ``--max-errors``."""
+    reason = err.strerror if isinstance(err, OSError) and err.strerror else err
+    try:
+        count_malformed(stats, config, str(path), reason)
+    except GiveUpError as gave_up:
+        print(f"morduc-client {command}: {gave_up}", file=sys.stderr)
+        return True
+    return False
