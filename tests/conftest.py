@@ -2,9 +2,12 @@
 
 from __future__ import annotations
 
+import importlib.util
 import os
 import socket
+import sys
 from pathlib import Path
+from types import ModuleType
 
 import pytest
 from hypothesis import HealthCheck, settings
@@ -18,6 +21,24 @@ settings.load_profile("morduc")
 
 REPO = Path(__file__).resolve().parent.parent
 FIXTURES = REPO / "fixtures"
+
+
+def load_module(path: Path) -> ModuleType:
+    """A helper module of the tests or tools by its path, loaded once under its file's stem.
+
+    With ``--import-mode=importlib`` test folders are not packages; helpers that other code
+    imports by that name (``bench/_wrk.py`` imports ``_load``), or whose dataclasses look their
+    module up, need it registered.
+    """
+    loaded = sys.modules.get(path.stem)
+    if loaded is not None and getattr(loaded, "__file__", None) == str(path):
+        return loaded
+    spec = importlib.util.spec_from_file_location(path.stem, path)
+    assert spec is not None and spec.loader is not None
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[path.stem] = module
+    spec.loader.exec_module(module)
+    return module
 
 
 def data_root() -> Path:

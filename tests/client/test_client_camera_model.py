@@ -3,29 +3,17 @@ the registration each one chooses (said once)."""
 
 from __future__ import annotations
 
-import importlib.util
 import json
-import sys
 from pathlib import Path
-from types import ModuleType
 
 import pytest
 
 from client.cli import main
 from client.output import INDEX_NAME
 from protocol.camera import EyeIntrinsics, StereoHeadModel, build_camera_model, parse_camera_model
+from tests.conftest import load_module
 
-
-def _load(name: str) -> ModuleType:
-    spec = importlib.util.spec_from_file_location(name, Path(__file__).with_name(f"{name}.py"))
-    assert spec is not None and spec.loader is not None
-    module = importlib.util.module_from_spec(spec)
-    sys.modules.setdefault(name, module)
-    spec.loader.exec_module(module)
-    return module
-
-
-fakes = _load("client_fakes")
+fakes = load_module(Path(__file__).with_name("client_fakes.py"))
 FAST = ["--retries", "2", "--backoff", "0.01", "--timeout", "5"]
 EYE = EyeIntrinsics(width=fakes.EYE_W, height=fakes.EYE_H, fx=96.0, fy=96.0, cx=79.5, cy=59.5)
 MODEL = StereoHeadModel(

@@ -2,14 +2,12 @@
 
 from __future__ import annotations
 
-import importlib.util
 import json
 import subprocess
 import sys
 import tomllib
 from collections.abc import Iterator
 from pathlib import Path
-from types import ModuleType
 from typing import Any
 
 import cv2
@@ -19,19 +17,12 @@ from client.cli import main
 from client.fusion import FusionOptions
 from client.output import INDEX_NAME
 from server.process import SimulatedServer
+from tests.conftest import load_module
 
 REPO = Path(__file__).resolve().parents[2]
 
 
-def _load(path: Path) -> ModuleType:
-    spec = importlib.util.spec_from_file_location(f"tools_{path.stem}", path)
-    assert spec is not None and spec.loader is not None
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
-
-
-demo: Any = _load(REPO / "tools" / "demo.py")
+demo: Any = load_module(REPO / "tools" / "demo.py")
 
 pytestmark = pytest.mark.slow
 

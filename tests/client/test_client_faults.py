@@ -7,7 +7,6 @@ and go on with the run.
 from __future__ import annotations
 
 import asyncio
-import importlib.util
 import itertools
 import json
 import logging
@@ -17,7 +16,6 @@ import time
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
-from types import ModuleType
 from typing import Any
 
 import pytest
@@ -25,6 +23,7 @@ import pytest
 from client.cli import main
 from client.output import INDEX_NAME
 from server.process import SimulatedServer
+from tests.conftest import load_module
 
 REPO = Path(__file__).resolve().parents[2]
 GOOD = (REPO / "fixtures/replies/lab/000019_datilaserandimg.jpg.http").read_bytes()
@@ -32,15 +31,7 @@ GOOD = (REPO / "fixtures/replies/lab/000019_datilaserandimg.jpg.http").read_byte
 FAST = ["--retries", "2", "--backoff", "0.01", "--timeout", "5"]
 
 
-def _load(path: Path) -> ModuleType:
-    spec = importlib.util.spec_from_file_location(path.stem, path)
-    assert spec is not None and spec.loader is not None
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
-
-
-servers: Any = _load(REPO / "tests" / "threaded_servers.py")
+servers: Any = load_module(REPO / "tests" / "threaded_servers.py")
 
 
 def frames_of(out: Path) -> list[dict[str, object]]:

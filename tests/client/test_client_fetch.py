@@ -2,10 +2,7 @@
 
 from __future__ import annotations
 
-import importlib.util
-import sys
 from pathlib import Path
-from types import ModuleType
 
 import pytest
 from aiohttp import web
@@ -25,18 +22,9 @@ from client.fetch import (
 from protocol.errors import ReplyError
 from protocol.reply import parse_reply
 from protocol.resources import Extension, Move, Resource, Service
+from tests.conftest import load_module
 
-
-def _load(name: str) -> ModuleType:
-    spec = importlib.util.spec_from_file_location(name, Path(__file__).with_name(f"{name}.py"))
-    assert spec is not None and spec.loader is not None
-    module = importlib.util.module_from_spec(spec)
-    sys.modules.setdefault(name, module)
-    spec.loader.exec_module(module)
-    return module
-
-
-fakes = _load("client_fakes")
+fakes = load_module(Path(__file__).with_name("client_fakes.py"))
 
 FOW = Resource(Service.DATILASERANDIMG, Move.FORWARD, Extension.JPG)
 FAST = RetryPolicy(retries=3, backoff_s=0.01, backoff_max_s=0.05, timeout_s=5.0)

@@ -4,10 +4,7 @@ JPEGs declaring more pixels than the limit, numbers too long to convert."""
 from __future__ import annotations
 
 import asyncio
-import importlib.util
-import sys
 from pathlib import Path
-from types import ModuleType
 from typing import Any
 
 import cv2
@@ -21,21 +18,13 @@ from protocol.errors import ReplyError
 from protocol.headers import Odometry
 from protocol.reply import build_morduc_reply, parse_reply
 from protocol.resources import parse_resource
+from tests.conftest import load_module
 
 REPO = Path(__file__).resolve().parents[2]
 
 
-def _load(path: Path) -> ModuleType:
-    spec = importlib.util.spec_from_file_location(path.stem, path)
-    assert spec is not None and spec.loader is not None
-    module = importlib.util.module_from_spec(spec)
-    sys.modules.setdefault(path.stem, module)
-    spec.loader.exec_module(module)
-    return module
-
-
-fakes: Any = _load(Path(__file__).with_name("client_fakes.py"))
-servers: Any = _load(REPO / "tests" / "threaded_servers.py")
+fakes: Any = load_module(Path(__file__).with_name("client_fakes.py"))
+servers: Any = load_module(REPO / "tests" / "threaded_servers.py")
 
 STILL = parse_resource("datilaserandimg.jpg")
 FAST = ["--retries", "0", "--backoff", "0.01", "--timeout", "10"]

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import asyncio
-import importlib.util
 import json
 import os
 import signal
@@ -11,27 +10,18 @@ import subprocess
 import sys
 import time
 from pathlib import Path
-from types import ModuleType
 
 import aiohttp
 import pytest
 
 from client.output import INDEX_NAME, FrameWriter, MjpegServer, RunStats
 from protocol.mjpeg import BOUNDARY as MJPEG_BOUNDARY
+from tests.conftest import load_module
 
 REPO = Path(__file__).resolve().parents[2]
 
 
-def _load(name: str) -> ModuleType:
-    spec = importlib.util.spec_from_file_location(name, Path(__file__).with_name(f"{name}.py"))
-    assert spec is not None and spec.loader is not None
-    module = importlib.util.module_from_spec(spec)
-    sys.modules.setdefault(name, module)
-    spec.loader.exec_module(module)
-    return module
-
-
-fakes = _load("client_fakes")
+fakes = load_module(Path(__file__).with_name("client_fakes.py"))
 
 
 def test_frame_writer_numbers_frames_and_flushes_each_line(tmp_path: Path) -> None:

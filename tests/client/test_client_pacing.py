@@ -4,13 +4,10 @@ and each camera frame fused or saved once."""
 from __future__ import annotations
 
 import asyncio
-import importlib.util
 import itertools
-import sys
 import time
 from datetime import UTC, datetime
 from pathlib import Path
-from types import ModuleType
 
 import pytest
 
@@ -27,18 +24,9 @@ from client.pacing import (
 from protocol.headers import Odometry
 from protocol.reply import MorducReply, build_morduc_reply, parse_reply
 from protocol.resources import Resource, parse_resource
+from tests.conftest import load_module
 
-
-def _load(name: str) -> ModuleType:
-    spec = importlib.util.spec_from_file_location(name, Path(__file__).with_name(f"{name}.py"))
-    assert spec is not None and spec.loader is not None
-    module = importlib.util.module_from_spec(spec)
-    sys.modules.setdefault(name, module)
-    spec.loader.exec_module(module)
-    return module
-
-
-fakes = _load("client_fakes")
+fakes = load_module(Path(__file__).with_name("client_fakes.py"))
 
 STILL = parse_resource("datilaserandimg.jpg")
 FOW = parse_resource("datilaserandimg.fow.jpg")

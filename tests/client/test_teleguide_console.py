@@ -3,11 +3,8 @@
 from __future__ import annotations
 
 import asyncio
-import importlib.util
 import json
-import sys
 from pathlib import Path
-from types import ModuleType
 from typing import Any
 
 import pytest
@@ -18,18 +15,9 @@ from client.output import INDEX_NAME, FrameWriter
 from client.teleguide.options import TeleguideConfig
 from client.teleguide.session import RobotSession
 from protocol.resources import Move
+from tests.conftest import load_module
 
-
-def _load(name: str) -> ModuleType:
-    spec = importlib.util.spec_from_file_location(name, Path(__file__).with_name(f"{name}.py"))
-    assert spec is not None and spec.loader is not None
-    module = importlib.util.module_from_spec(spec)
-    sys.modules.setdefault(name, module)
-    spec.loader.exec_module(module)
-    return module
-
-
-fakes: Any = _load("teleguide_fakes")
+fakes: Any = load_module(Path(__file__).with_name("teleguide_fakes.py"))
 FakeRobot = fakes.FakeRobot
 console_on = fakes.console_on
 

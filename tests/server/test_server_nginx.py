@@ -9,10 +9,8 @@ from __future__ import annotations
 
 import asyncio
 import http.client
-import importlib.util
 import json
 import resource
-import sys
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
@@ -23,22 +21,14 @@ import pytest
 
 from protocol.headers import parse_data_header, parse_server_header
 from server.process import SimulatedServer
+from tests.conftest import load_module
 
 REPO = Path(__file__).resolve().parents[2]
 
 
-def _load(path: Path) -> Any:
-    spec = importlib.util.spec_from_file_location(path.stem, path)
-    assert spec is not None and spec.loader is not None
-    module = importlib.util.module_from_spec(spec)
-    sys.modules[path.stem] = module  # its dataclasses, and _wrk's import, look it up
-    spec.loader.exec_module(module)
-    return module
-
-
-nginx: Any = _load(REPO / "tests" / "nginx_proxy.py")
-load: Any = _load(REPO / "bench" / "_load.py")  # _wrk imports it by that name
-wrk: Any = _load(REPO / "bench" / "_wrk.py")
+nginx: Any = load_module(REPO / "tests" / "nginx_proxy.py")
+load: Any = load_module(REPO / "bench" / "_load.py")  # _wrk imports it by that name
+wrk: Any = load_module(REPO / "bench" / "_wrk.py")
 
 pytestmark = pytest.mark.skipif(
     nginx.nginx_binary() is None, reason="nginx not installed (Debian nginx-light)"
