@@ -1,5 +1,6 @@
-"""The client's side of the camera model: fetch ``/camera.json``, keep it beside a recording,
-read it back, and choose the registration the frames are fused with (said once).
+"""The client's side of the camera model: keep it beside a recording, read it back, and choose
+the registration the frames are fused with (said once). Fetching ``/camera.json`` from a live
+server is :func:`client.fetch.camera_for`.
 
 ``camera`` registration is the default wherever a model is known; without one the thesis's
 method is used, unless ``--registration camera`` was asked for explicitly (a usage error).
@@ -7,30 +8,21 @@ method is used, unless ``--registration camera`` was asked for explicitly (a usa
 
 from __future__ import annotations
 
-import asyncio
-import logging
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
-import aiohttp
-from yarl import URL
-
 from client.config import UsageError
-from client.fetch import USER_AGENT, RetryPolicy
 from client.fusion import FusionOptions
 from client.fusion.frame import effective_registration
 from client.fusion.options import Registration
 from protocol.camera import (
     CAMERA_MODEL_FILE,
-    CAMERA_MODEL_PATH,
     CameraModelError,
     StereoHeadModel,
     build_camera_model,
     parse_camera_model,
 )
-
-logger = logging.getLogger(__name__)
 
 
 @dataclass(frozen=True, slots=True)
@@ -39,28 +31,6 @@ class KnownCamera:
 
     model: StereoHeadModel | None
     source: str
-
-
-async def fetch_camera_model(base_url: URL, policy: RetryPolicy) -> KnownCamera:
-    """``GET /camera.json`` once; a server without one (or unreachable) gives no model."""
-    url = base_url.with_path(base_url.path.rstrip("/") + CAMERA_MODEL_PATH, encoded=False)
-    try:
-        async with (
-            aiohttp.ClientSession(headers={"User-agent": USER_AGENT}) as session,
-            asyncio.timeout(policy.timeout_s),
-            session.get(url, allow_redirects=False) as response,
-        ):
-            body = await response.read()
-            status = response.status
-    except (OSError, TimeoutError, aiohttp.ClientError) as err:
-        return KnownCamera(None, f"{url} did not answer: {str(err) or type(err).__name__}")
-    if status != 200:
-        return KnownCamera(None, f"the server has no {CAMERA_MODEL_PATH} (status {status})")
-    try:
-        return KnownCamera(parse_camera_model(body), f"camera model from {url}")
-    except CameraModelError as err:
-        logger.warning("%s: %s", url, err)
-        return KnownCamera(None, f"{url} is not a camera model")
 
 
 def read_camera_model(path: Path) -> StereoHeadModel:
@@ -97,20 +67,6 @@ def save_camera_model(known: KnownCamera, folder: Path) -> Path | None:
         return None
     path.write_text(build_camera_model(known.model), encoding="utf-8")
     return path
-
-
-async def camera_for(
-    options: FusionOptions, given: Path | None, base_url: URL, policy: RetryPolicy
-) -> KnownCamera:
-    """The model a live command uses: ``--camera-model FILE``, else the server's.
-
-    Nothing is fetched when the thesis's method was asked for.
-    """
-    if given is not None:
-        return KnownCamera(read_camera_model(given), f"camera model from {given}")
-    if options.registration is Registration.THESIS:
-        return KnownCamera(None, "asked for")
-    return await fetch_camera_model(base_url, policy)
 
 
 def choose_registration(

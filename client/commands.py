@@ -9,22 +9,36 @@ from __future__ import annotations
 
 import argparse
 import enum
+import importlib
 import sys
 from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
-from client.config import EXIT_USAGE, ClientConfig, ConfigT, UsageError, load_config
-from client.convert import run_convert
+from client.config import (
+    EXIT_USAGE,
+    IMAGE_SERVICES,
+    ClientConfig,
+    ConfigT,
+    UsageError,
+    load_config,
+)
 from client.decode import resource_arg
 from client.fusion import FusionOptions
 from client.pipeline import MAX_FRAME_PIXELS
-from client.record import run_record
-from client.replay import run_replay
-from client.run import IMAGE_SERVICES, run_live
-from client.teleguide import command as teleguide_command
-from client.teleguide.options import TELEGUIDE_TABLE, TeleguideConfig
+from client.teleguide.options import TELEGUIDE_TABLE, TeleguideConfig, add_flags
 from protocol.resources import Service
+
+
+def _runs(target: str) -> Callable[..., int]:
+    """The command function ``module:name``, imported only when that command runs: each
+    command loads what it uses (``replay`` never loads the HTTP client)."""
+    module, _, name = target.partition(":")
+
+    def call(*args: Any) -> int:
+        return int(getattr(importlib.import_module(module), name)(*args))
+
+    return call
 
 
 def _command(
@@ -210,7 +224,9 @@ def add_parsers(subparsers: argparse._SubParsersAction[argparse.ArgumentParser])
     )
     _add_rosbag(run)
     _add_fusion(run)
-    run.set_defaults(func=_command("run", lambda config, args: run_live(config)))
+    run.set_defaults(
+        func=_command("run", lambda config, args: _runs("client.run:run_live")(config))
+    )
 
     replay = subparsers.add_parser(
         "replay",
@@ -229,7 +245,12 @@ def add_parsers(subparsers: argparse._SubParsersAction[argparse.ArgumentParser])
     _add_common(replay)
     _add_fusion(replay)
     replay.set_defaults(
-        func=_command("replay", lambda config, args: run_replay(config, args.inputs, args.resource))
+        func=_command(
+            "replay",
+            lambda config, args: _runs("client.replay:run_replay")(
+                config, args.inputs, args.resource
+            ),
+        )
     )
 
     record = subparsers.add_parser(
@@ -248,7 +269,9 @@ def add_parsers(subparsers: argparse._SubParsersAction[argparse.ArgumentParser])
     )
     _add_common(record)
     _add_rosbag(record)
-    record.set_defaults(func=_command("record", lambda config, args: run_record(config)))
+    record.set_defaults(
+        func=_command("record", lambda config, args: _runs("client.record:run_record")(config))
+    )
 
     teleguide = subparsers.add_parser(
         "teleguide",
@@ -257,13 +280,13 @@ def add_parsers(subparsers: argparse._SubParsersAction[argparse.ArgumentParser])
         "view, keys and buttons that move the robot (arrows/WASD, 1/2/3 modes, E eye, Space "
         "stops), telemetry, a laser map and the options form. Ctrl-C stops.",
     )
-    teleguide_command.add_flags(teleguide)
+    add_flags(teleguide)
     _add_common(teleguide)
     _add_fusion(teleguide)
     teleguide.set_defaults(
         func=_command(
             "teleguide",
-            lambda config, args: teleguide_command.run_teleguide(config),
+            lambda config, args: _runs("client.teleguide.command:run_teleguide")(config),
             TeleguideConfig,
             TELEGUIDE_TABLE,
         )
@@ -288,7 +311,9 @@ def add_parsers(subparsers: argparse._SubParsersAction[argparse.ArgumentParser])
     convert.set_defaults(
         func=_command(
             "convert",
-            lambda config, args: run_convert(config, args.inputs, args.rosbag),
+            lambda config, args: _runs("client.convert:run_convert")(
+                config, args.inputs, args.rosbag
+            ),
         )
     )
 

@@ -15,11 +15,14 @@ from typing import Any, TypeVar
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
 
-from client.fetch import RetryPolicy, parse_moves, read_moves_file
 from client.fusion import FusionOptions
 from client.pipeline import DEFAULT_JPEG_QUALITY, MAX_FRAME_PIXELS
+from client.plan import RetryPolicy, parse_moves, read_moves_file
 from protocol.errors import ProtocolError
 from protocol.resources import Move, Resource, Service, parse_resource
+
+IMAGE_SERVICES = (Service.DATILASERANDIMG, Service.STEREO, Service.LASERIMG, Service.LASER)
+"""The services ``run`` can turn into frames (``datilaserandimg`` is the fused one)."""
 
 EXIT_OK = 0
 EXIT_FAILED = 1

@@ -13,7 +13,6 @@ import abc
 import asyncio
 import logging
 import time
-from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from types import TracebackType
@@ -22,86 +21,25 @@ from typing import Self
 import aiohttp
 from yarl import URL
 
+from client.camera import KnownCamera, read_camera_model
+from client.fusion import FusionOptions
+from client.fusion.options import Registration
 from client.pacing import retry_after_s
+from client.plan import FetchError, RetryPolicy, parse_server_url
+from protocol.camera import CAMERA_MODEL_PATH, CameraModelError, parse_camera_model
 from protocol.errors import ProtocolError, ReplyError
 from protocol.names import TOKEN_HEADER
 from protocol.reply import MAX_BODY_BYTES, MorducReply, ReplyReader
-from protocol.resources import Extension, Move, Resource, Service, build_resource
+from protocol.resources import Resource, build_resource
 
 logger = logging.getLogger(__name__)
 
 USER_AGENT = "MorducTeleGuide/0.1"
 """The thesis's client names itself so (section 4.2)."""
-NO_MOVE_WORDS = frozenset({"none", "-", "stop", "still"})
 _READ_CHUNK = 64 * 1024
 RETRY_STATUSES = frozenset({429, 503})
 """Statuses that mean "not now" (rate limit, no sensor data yet): asked again after their
 ``Retry-After``, else with back-off."""
-
-
-class FetchError(ConnectionError):
-    """The server could not be reached, even after every retry."""
-
-
-def parse_server_url(text: str) -> URL:
-    """The base URL of a Morduc server (``http://host:port``); ``ValueError`` if it is not."""
-    try:
-        url = URL(text.strip())
-        url.port  # noqa: B018 - yarl checks the port only when it is read
-    except ValueError as err:
-        raise ValueError(f"not an http://host[:port] server URL: {text!r} ({err})") from err
-    if url.scheme != "http" or not url.host:
-        raise ValueError(f"not an http://host[:port] server URL: {text!r}")
-    return url
-
-
-def parse_moves(text: str) -> list[Move | None]:
-    """Moves from ``fow,fow,lft`` (commas, spaces or new lines; ``#`` starts a comment).
-
-    ``none`` (or ``-``) is a frame without movement.
-    """
-    moves: list[Move | None] = []
-    for line in text.splitlines():
-        for word in line.split("#", 1)[0].replace(",", " ").split():
-            lowered = word.lower()
-            if lowered in NO_MOVE_WORDS:
-                moves.append(None)
-                continue
-            try:
-                moves.append(Move(lowered))
-            except ValueError:
-                valid = ", ".join(m.value for m in Move)
-                raise ValueError(f"unknown move {word!r}: expected {valid} or none") from None
-    return moves
-
-
-def read_moves_file(path: Path) -> list[Move | None]:
-    """The moves of a moves file; ``ValueError``/``OSError`` on a bad one."""
-    return parse_moves(path.read_text(encoding="utf-8"))
-
-
-def drive_plan(
-    service: Service, moves: Sequence[Move | None], frames: int | None
-) -> Iterator[Resource]:
-    """The resources to request: one per move, then still frames up to ``frames``.
-
-    The image (``.jpg``) form of ``service`` where it has one, else its ``.txt`` form.
-    Without ``frames`` the plan is the moves, or endless still frames when there are none.
-    """
-    try:
-        extension = Resource(service, None, Extension.JPG).extension
-    except ProtocolError:
-        extension = Extension.TXT
-    count = 0
-    while frames is None or count < frames:
-        if count < len(moves):
-            move = moves[count]
-        elif frames is None and moves:
-            return
-        else:
-            move = None
-        yield Resource(service, move, extension)
-        count += 1
 
 
 def thesis_request(resource: Resource, host: str, token: str | None = None) -> bytes:
@@ -116,20 +54,6 @@ def thesis_request(resource: Resource, host: str, token: str | None = None) -> b
 def move_token(resource: Resource, token: str | None) -> dict[str, str]:
     """The token header to send with ``resource``: only moves need it."""
     return {TOKEN_HEADER: token} if token is not None and resource.move is not None else {}
-
-
-@dataclass(frozen=True, slots=True)
-class RetryPolicy:
-    """How connection errors are retried: ``retries`` more tries, delays doubling."""
-
-    retries: int = 5
-    backoff_s: float = 0.2
-    backoff_max_s: float = 5.0
-    timeout_s: float = 10.0
-
-    def delay(self, attempt: int) -> float:
-        """The pause before retry number ``attempt`` (1-based)."""
-        return float(min(self.backoff_max_s, self.backoff_s * 2 ** (attempt - 1)))
 
 
 @dataclass(frozen=True, slots=True)
@@ -389,3 +313,39 @@ class RawFetcher(Fetcher):
 def _closes(reply: MorducReply) -> bool:
     connection = (reply.header("connection") or "").lower()
     return reply.http_version == "1.0" or "close" in connection
+
+
+async def fetch_camera_model(base_url: URL, policy: RetryPolicy) -> KnownCamera:
+    """``GET /camera.json`` once; a server without one (or unreachable) gives no model."""
+    url = base_url.with_path(base_url.path.rstrip("/") + CAMERA_MODEL_PATH, encoded=False)
+    try:
+        async with (
+            aiohttp.ClientSession(headers={"User-agent": USER_AGENT}) as session,
+            asyncio.timeout(policy.timeout_s),
+            session.get(url, allow_redirects=False) as response,
+        ):
+            body = await response.read()
+            status = response.status
+    except (OSError, TimeoutError, aiohttp.ClientError) as err:
+        return KnownCamera(None, f"{url} did not answer: {str(err) or type(err).__name__}")
+    if status != 200:
+        return KnownCamera(None, f"the server has no {CAMERA_MODEL_PATH} (status {status})")
+    try:
+        return KnownCamera(parse_camera_model(body), f"camera model from {url}")
+    except CameraModelError as err:
+        logger.warning("%s: %s", url, err)
+        return KnownCamera(None, f"{url} is not a camera model")
+
+
+async def camera_for(
+    options: FusionOptions, given: Path | None, base_url: URL, policy: RetryPolicy
+) -> KnownCamera:
+    """The model a live command uses: ``--camera-model FILE``, else the server's.
+
+    Nothing is fetched when the thesis's method was asked for.
+    """
+    if given is not None:
+        return KnownCamera(read_camera_model(given), f"camera model from {given}")
+    if options.registration is Registration.THESIS:
+        return KnownCamera(None, "asked for")
+    return await fetch_camera_model(base_url, policy)

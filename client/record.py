@@ -8,11 +8,12 @@ import sys
 import time
 from pathlib import Path
 
-from client.camera import fetch_camera_model, save_camera_model
+from client.camera import save_camera_model
 from client.config import ClientConfig, UsageError
-from client.fetch import Fetched, RawFetcher, parse_server_url
+from client.fetch import Fetched, RawFetcher, fetch_camera_model
 from client.output import Progress, RunStats
 from client.pacing import Pacer, RepeatFilter
+from client.plan import parse_server_url
 from client.rosbag import DriveBag
 from client.session import (
     count_malformed,

@@ -10,12 +10,14 @@ import sys
 import time
 from collections.abc import Iterator
 
-from client.camera import camera_for, choose_registration
+from client.camera import choose_registration
 from client.config import ClientConfig
-from client.fetch import Fetched, HttpFetcher, parse_server_url
-from client.output import FrameWriter, MjpegServer, Progress, RunStats
+from client.fetch import Fetched, HttpFetcher, camera_for
+from client.output import FrameWriter, Progress, RunStats
 from client.pacing import Pacer, RepeatFilter
 from client.pipeline import process_reply
+from client.plan import parse_server_url
+from client.restream import MjpegServer
 from client.rosbag import DriveBag
 from client.session import (
     count_malformed,
@@ -29,12 +31,9 @@ from client.session import (
 )
 from protocol.camera import StereoHeadModel
 from protocol.errors import ProtocolError
-from protocol.resources import Resource, Service
+from protocol.resources import Resource
 
 logger = logging.getLogger(__name__)
-
-IMAGE_SERVICES = (Service.DATILASERANDIMG, Service.STEREO, Service.LASERIMG, Service.LASER)
-"""The services ``run`` can turn into frames (``datilaserandimg`` is the fused one)."""
 
 
 class _Run:

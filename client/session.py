@@ -11,7 +11,7 @@ import sys
 import time
 from collections.abc import AsyncGenerator, Coroutine, Iterable, Iterator
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from client.config import (
     EXIT_FAILED,
@@ -21,13 +21,16 @@ from client.config import (
     GiveUpError,
     UsageError,
 )
-from client.fetch import Fetched, Fetcher, FetchError, drive_plan, parse_server_url
 from client.output import FrameWriter, RunStats
 from client.pacing import Pacer
-from client.rosbag import BagError, DriveBag
+from client.plan import FetchError, drive_plan, parse_server_url
 from protocol.camera import StereoHeadModel
 from protocol.errors import ProtocolError, StatusError
 from protocol.resources import Resource
+
+if TYPE_CHECKING:  # the HTTP client and the bag writer load only where a command uses them
+    from client.fetch import Fetched, Fetcher
+    from client.rosbag import DriveBag
 
 logger = logging.getLogger(__name__)
 
@@ -135,6 +138,8 @@ def open_bag(path: Path | None, camera: StereoHeadModel | None = None) -> DriveB
     """The ROS 2 bag of ``--rosbag`` (``None`` without it); a bad folder is a usage error."""
     if path is None:
         return None
+    from client.rosbag import BagError, DriveBag
+
     try:
         return DriveBag(path, camera)
     except BagError as err:

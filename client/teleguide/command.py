@@ -2,12 +2,10 @@
 
 from __future__ import annotations
 
-import argparse
 import asyncio
 import contextlib
 import signal
 import sys
-from pathlib import Path
 
 from client.config import UsageError
 from client.output import RunStats
@@ -17,27 +15,6 @@ from client.teleguide.server import make_app, serve
 from client.teleguide.session import RobotSession
 
 NAME = "morduc-client teleguide"
-
-
-def add_flags(parser: argparse.ArgumentParser) -> None:
-    """The console's own flags (the fusion flags and --out/--config are added beside them)."""
-    parser.add_argument(
-        "--url", metavar="URL", help="the Morduc server, e.g. http://127.0.0.1:8080"
-    )
-    parser.add_argument("--host", metavar="ADDR", help="address of the console (default 127.0.0.1)")
-    parser.add_argument("--port", type=int, metavar="P", help="port of the console (default 8090)")
-    parser.add_argument("--token", metavar="T", help="X-Morduc-Token sent with every move")
-    parser.add_argument(
-        "--repeat-hz",
-        type=float,
-        metavar="HZ",
-        help="moves a second while a key is held (default 5, never above the robot's move rate)",
-    )
-    parser.add_argument("--backoff", type=float, metavar="S", help="first reconnect delay")
-    parser.add_argument("--timeout", type=float, metavar="S", help="seconds to wait for a reply")
-    parser.add_argument(
-        "--rosbag", type=Path, metavar="DIR", help="write a ROS 2 bag (MCAP) of the drive as well"
-    )
 
 
 def _say(text: str) -> None:

@@ -8,9 +8,11 @@ from the same fields (:func:`form_fields`), a change is validated by the same mo
 
 from __future__ import annotations
 
+import argparse
 import enum
 import json
 import math
+from pathlib import Path
 from typing import Any, get_args
 
 import annotated_types
@@ -18,8 +20,8 @@ from pydantic import Field, ValidationError, field_validator
 from pydantic.fields import FieldInfo
 
 from client.config import ClientConfig, validation_message
-from client.fetch import parse_server_url
 from client.fusion import FusionOptions
+from client.plan import parse_server_url
 
 TELEGUIDE_TABLE = "teleguide"
 """The ``--config`` table of the console's own keys."""
@@ -232,3 +234,24 @@ def to_toml(config: TeleguideConfig) -> str:
     lines += ["", "[fusion]"]
     table(FusionOptions.model_fields, config.fusion)
     return "\n".join(lines) + "\n"
+
+
+def add_flags(parser: argparse.ArgumentParser) -> None:
+    """The console's own flags (the fusion flags and --out/--config are added beside them)."""
+    parser.add_argument(
+        "--url", metavar="URL", help="the Morduc server, e.g. http://127.0.0.1:8080"
+    )
+    parser.add_argument("--host", metavar="ADDR", help="address of the console (default 127.0.0.1)")
+    parser.add_argument("--port", type=int, metavar="P", help="port of the console (default 8090)")
+    parser.add_argument("--token", metavar="T", help="X-Morduc-Token sent with every move")
+    parser.add_argument(
+        "--repeat-hz",
+        type=float,
+        metavar="HZ",
+        help="moves a second while a key is held (default 5, never above the robot's move rate)",
+    )
+    parser.add_argument("--backoff", type=float, metavar="S", help="first reconnect delay")
+    parser.add_argument("--timeout", type=float, metavar="S", help="seconds to wait for a reply")
+    parser.add_argument(
+        "--rosbag", type=Path, metavar="DIR", help="write a ROS 2 bag (MCAP) of the drive as well"
+    )

@@ -19,12 +19,13 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
-from client.camera import camera_for, choose_registration
+from client.camera import choose_registration
 from client.config import UsageError
-from client.fetch import Fetched, FetchError, HttpFetcher, RetryPolicy
+from client.fetch import Fetched, HttpFetcher, camera_for
 from client.output import FrameWriter
 from client.pacing import DEFAULT_MOVE_RATE_HZ, Pacer, RepeatFilter, retry_after_s, tick_count
 from client.pipeline import process_reply
+from client.plan import FetchError, RetryPolicy
 from client.rosbag import DriveBag
 from client.teleguide.options import TeleguideConfig
 from client.teleguide.telemetry import RateMeter, frame_telemetry, motion_banner

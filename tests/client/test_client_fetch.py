@@ -8,17 +8,8 @@ import pytest
 from aiohttp import web
 from aiohttp.test_utils import TestServer
 
-from client.fetch import (
-    USER_AGENT,
-    FetchError,
-    HttpFetcher,
-    RawFetcher,
-    RetryPolicy,
-    drive_plan,
-    parse_moves,
-    parse_server_url,
-    thesis_request,
-)
+from client.fetch import USER_AGENT, HttpFetcher, RawFetcher, thesis_request
+from client.plan import FetchError, RetryPolicy, drive_plan, parse_moves, parse_server_url
 from protocol.errors import ReplyError
 from protocol.reply import parse_reply
 from protocol.resources import Extension, Move, Resource, Service

@@ -14,7 +14,8 @@ from pathlib import Path
 import aiohttp
 import pytest
 
-from client.output import INDEX_NAME, FrameWriter, MjpegServer, RunStats
+from client.output import INDEX_NAME, FrameWriter, RunStats
+from client.restream import MjpegServer
 from protocol.mjpeg import BOUNDARY as MJPEG_BOUNDARY
 from tests.conftest import load_module
 

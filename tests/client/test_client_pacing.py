@@ -12,7 +12,7 @@ from pathlib import Path
 import pytest
 
 from client.cli import main
-from client.fetch import RawFetcher, RetryPolicy
+from client.fetch import RawFetcher
 from client.output import INDEX_NAME
 from client.pacing import (
     DEFAULT_MOVE_RATE_HZ,
@@ -21,6 +21,7 @@ from client.pacing import (
     RepeatFilter,
     retry_after_s,
 )
+from client.plan import RetryPolicy
 from protocol.headers import Odometry
 from protocol.reply import MorducReply, build_morduc_reply, parse_reply
 from protocol.resources import Resource, parse_resource
