@@ -219,6 +219,10 @@ class LaserData:
             object.__setattr__(self, "samples", samples := tuple(samples))
         if len(samples) != LASER_SAMPLES:
             raise LaserDataError(f"expected {LASER_SAMPLES} laser samples, got {len(samples)}")
+        if all(type(value) is int for value in samples) and (
+            0 <= min(samples) and max(samples) <= MAX_SAMPLE
+        ):
+            return  # the common case, checked at once; the loop below names the bad sample
         for index, value in enumerate(samples):
             if (
                 isinstance(value, bool)
@@ -299,6 +303,8 @@ class LaserData:
 # Thesis 4.2: "Data: Laser/<laserdata_1>/<laserdata_2>/...<laserdata_181>/".
 _DATA_NAME = re.compile(r"Data:", re.IGNORECASE)
 _DATA = re.compile(r"Laser/(?P<samples>.*?)/?")
+_DATA_WELL_FORMED = re.compile(rf"Laser/(?:[0-9]{{1,5}}/){{{LASER_SAMPLES - 1}}}[0-9]{{1,5}}/?")
+"""A value that is certainly 181 short decimals: split at once (the live client's case)."""
 
 
 def build_data_header(laser: LaserData) -> str:
@@ -309,6 +315,8 @@ def build_data_header(laser: LaserData) -> str:
 def parse_data_header(text: str) -> LaserData:
     """Parse a ``Data`` header value, whole line or ``laser.txt`` body."""
     value = _header_value(_DATA_NAME, text)
+    if _DATA_WELL_FORMED.fullmatch(value):
+        return LaserData(tuple(map(int, value[6:].rstrip("/").split("/"))))
     match = _DATA.fullmatch(value)
     if match is None:
         head = value[:40]

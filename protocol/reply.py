@@ -49,12 +49,22 @@ class MorducReply:
     body: bytes
     http_version: str = "1.1"
     _lower: dict[str, str] = field(init=False, repr=False, compare=False)
+    _lasers: dict[str, LaserData | None] = field(init=False, repr=False, compare=False)
+    """The scans parsed so far, by header: a reply is read by several parts of the client."""
 
     def __post_init__(self) -> None:
         lower: dict[str, str] = {}
         for name, value in self.headers:
             lower.setdefault(name.lower(), value)
         object.__setattr__(self, "_lower", lower)
+        object.__setattr__(self, "_lasers", {})
+
+    def _scan(self, name: str) -> LaserData | None:
+        """The scan of header ``name`` (``None`` without one), parsed once."""
+        if name not in self._lasers:
+            value = self.header(name)
+            self._lasers[name] = parse_data_header(value) if value is not None else None
+        return self._lasers[name]
 
     def header(self, name: str) -> str | None:
         """The first header called ``name`` (case-insensitive), or ``None``."""
@@ -81,9 +91,8 @@ class MorducReply:
     @property
     def laser(self) -> LaserData | None:
         """The 181 samples of the ``Data`` header, else of a ``laser.txt`` body."""
-        value = self.header(DATA_HEADER)
-        if value is not None:
-            return parse_data_header(value)
+        if self.header(DATA_HEADER) is not None:
+            return self._scan(DATA_HEADER)
         if self.content_type == "text/plain" and self.body.lstrip().startswith(b"Laser/"):
             return parse_data_header(self.text or "")
         return None
@@ -91,8 +100,7 @@ class MorducReply:
     @property
     def stereo_laser(self) -> LaserData | None:
         """The stereo-derived scan of an ``X-Stereo-Laser`` header, when sent."""
-        value = self.header(STEREO_LASER_HEADER)
-        return parse_data_header(value) if value is not None else None
+        return self._scan(STEREO_LASER_HEADER)
 
     @property
     def image(self) -> bytes | None:
