@@ -5,6 +5,7 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
+from client.fusion.options import FusionOptions
 from protocol.image import Image, check_image
 
 _DILATION_KERNEL = np.ones((3, 3), dtype=np.uint8)
@@ -59,3 +60,38 @@ def detect_edges(
     if dilation:
         edges = cv2.dilate(edges, _DILATION_KERNEL, iterations=dilation)
     return np.asarray(edges, dtype=np.uint8)
+
+
+def edges_in_rows(eye: Image, rows: slice, options: FusionOptions) -> Image:
+    """:func:`detect_edges` with the fusion's options, of the rows ``rows`` only (zero
+    elsewhere): the fusion looks at no others, and the rest of the image is not worth its
+    Canny.
+
+    The rows are searched with the margin the smoothing, the gradients, the non-maximum
+    suppression and the dilation read around them, so each pixel in ``rows`` is classified
+    from the same neighbourhood as in the whole image; only an edge chain that would reach a
+    strong edge outside the margin is not followed there.
+
+    Returns
+    -------
+    edges : (H, W) uint8
+        255 on an edge inside ``rows``, 0 elsewhere.
+    """
+    height = eye.shape[0]
+    start, stop, _ = rows.indices(height)
+    edges = np.zeros(eye.shape[:2], dtype=np.uint8)
+    if stop <= start:
+        return edges
+    blur, dilation = options.canny_blur_px, options.edge_dilation
+    margin = max(blur, 1) // 2 + options.canny_aperture // 2 + 1 + max(dilation, 0)
+    first, last = max(0, start - margin), min(height, stop + margin)
+    found = detect_edges(
+        eye[first:last],
+        options.canny_low_threshold,
+        options.canny_high_threshold,
+        options.canny_aperture,
+        dilation,
+        blur=blur,
+    )
+    edges[start:stop] = found[start - first : stop - first]
+    return edges

@@ -105,6 +105,46 @@ def robot_centre(height: int, width: int) -> tuple[int, int]:
     return width // 2, height - 1
 
 
+def _row_type(height: int, *, signed: bool) -> type[np.integer[Any]]:
+    """The narrowest integer holding every row number (and -1) of an image ``height`` tall:
+    the per-pixel row arithmetic touches a quarter of the memory int64 would."""
+    if height < 2**15:
+        return np.int16 if signed else np.uint16
+    return np.int32 if signed else np.uint32
+
+
+def rows_between(
+    rows: slice, top: npt.NDArray[np.integer[Any]], bottom: npt.NDArray[np.integer[Any]]
+) -> npt.NDArray[np.bool_]:
+    """Which pixels of rows ``rows.start..rows.stop-1`` lie in their column's run
+    ``top..bottom`` (inclusive; empty where ``top > bottom``): (rows, W) bool.
+
+    One subtraction and one unsigned comparison per pixel, in the narrowest integers.
+    """
+    reach = 2 * max(rows.stop, int(np.max(np.abs(top), initial=0)), int(np.max(bottom, initial=0)))
+    signed, unsigned = _row_type(reach, signed=True), _row_type(reach, signed=False)
+    empty = top > bottom
+    start = np.where(empty, np.iinfo(signed).max, top).astype(signed)
+    span = np.where(empty, 0, bottom - top).astype(unsigned)
+    numbers = np.arange(rows.start, rows.stop, dtype=signed)[:, None]
+    inside: npt.NDArray[np.bool_] = (numbers - start).view(unsigned) <= span
+    return inside
+
+
+def lowest_rows(found: npt.NDArray[np.bool_], first_row: int = 0) -> npt.NDArray[np.int64]:
+    """The lowest row of each column where ``found`` (rows numbered from ``first_row``),
+    -1 where none: (W,) int64."""
+    height = found.shape[0]
+    numbered = np.empty(found.shape, dtype=_row_type(first_row + height + 1, signed=False))
+    np.multiply(
+        found,
+        np.arange(first_row + 1, first_row + height + 1, dtype=numbered.dtype)[:, None],
+        out=numbered,
+    )
+    lowest: npt.NDArray[np.int64] = numbered.max(axis=0, initial=0).astype(np.int64) - 1
+    return lowest
+
+
 def obstacle_bases(
     edges: Image, map_top_px: int = 0
 ) -> tuple[npt.NDArray[np.int64], npt.NDArray[np.bool_]]:
@@ -126,15 +166,28 @@ def obstacle_bases(
     """
     check_image(edges, "edges", channels=None)
     height = edges.shape[0]
-    region = edges[min(map_top_px, height) :][::-1] != 0
-    if region.shape[0] == 0:
-        empty = np.zeros(edges.shape[1], dtype=bool)
-        return np.full(edges.shape[1], -1, dtype=np.int64), empty
-    first = region.argmax(axis=0)
-    found = region[first, np.arange(region.shape[1])]
-    base_row = (height - 1) - first.astype(np.int64)
-    base_row[~found] = -1
-    return base_row, found
+    top = min(max(map_top_px, 0), height)
+    if top == height:
+        return np.full(edges.shape[1], -1, dtype=np.int64), np.zeros(edges.shape[1], dtype=bool)
+    base_row = lowest_rows(edges[top:] != 0, top)
+    return base_row, base_row >= 0
+
+
+def _coloured_rows(
+    edges: Image,
+    base_row: npt.NDArray[np.int64],
+    valid: npt.NDArray[np.bool_],
+    top: int,
+    surface_height_px: int,
+) -> npt.NDArray[np.uint8]:
+    """The colour mask of rows ``top`` and below, non-zero where coloured: (H - top, W) uint8."""
+    height = edges.shape[0]
+    surface = min(max(surface_height_px, 0), height)
+    band = rows_between(slice(top, height), base_row - surface + 1, base_row)
+    mask: npt.NDArray[np.uint8] = band.view(np.uint8)
+    np.bitwise_or(mask, edges[top:], out=mask)
+    mask &= np.where(valid, np.uint8(255), np.uint8(0))
+    return mask
 
 
 def colour_mask(
@@ -153,16 +206,10 @@ def colour_mask(
     mask : (H, W) bool
     """
     height, width = edges.shape
-    top = min(options.map_top_px, height)
+    top = min(max(options.map_top_px, 0), height)
     mask = np.zeros((height, width), dtype=bool)
-    region = mask[top:]
-    np.not_equal(edges[top:], 0, out=region)
-    rows = np.arange(top, height, dtype=np.int32)[:, None]
-    base = base_row.astype(np.int32)  # -1 (no base) is above every row: no surface
-    surface = rows <= base
-    surface &= rows > base - options.surface_height_px
-    region |= surface
-    region &= colour_map.valid
+    rows = _coloured_rows(edges, base_row, colour_map.valid, top, options.surface_height_px)
+    mask[top:] = rows != 0
     return mask
 
 
@@ -179,6 +226,17 @@ def added_colours(colour_map: LaserColourMap, alpha: float) -> npt.NDArray[np.ui
     return colours
 
 
+def _add_to_rows(
+    out: Image, top: int, mask: npt.NDArray[np.uint8], colours: npt.NDArray[np.uint8]
+) -> None:
+    """Add (saturating) ``colours`` of each column to the pixels of ``out`` from row ``top``
+    down where ``mask`` is non-zero, in place."""
+    region = out[top:]
+    layer = np.empty_like(region)
+    layer[:] = colours
+    cv2.add(region, layer, dst=region, mask=mask)
+
+
 def add_colours(
     eye: Image, mask: npt.NDArray[np.bool_], colour_map: LaserColourMap, alpha: float
 ) -> Image:
@@ -191,10 +249,8 @@ def add_colours(
         raise ValueError(
             f"mask must be bool of shape {eye.shape[:2]}, got {mask.dtype} {mask.shape}"
         )
-    layer = np.empty_like(eye)
-    layer[:] = added_colours(colour_map, alpha)
     out = np.array(eye, copy=True, order="C")
-    cv2.add(eye, layer, dst=out, mask=mask.view(np.uint8))
+    _add_to_rows(out, 0, mask.view(np.uint8), added_colours(colour_map, alpha))
     return out
 
 
@@ -366,6 +422,7 @@ def fuse_eye(
     check_image(eye, "eye")
     samples = laser_array(laser_scan)
     height, width = eye.shape[:2]
+    top = min(max(options.map_top_px, 0), height)
     if edges is None:
         edges = detect_edges(
             eye,
@@ -380,12 +437,11 @@ def fuse_eye(
         if edges.shape != (height, width):
             raise ValueError(f"edges has shape {edges.shape}, expected {(height, width)}")
     colour_map = laser_colour_map(samples, width, options)
-    base_row, found = obstacle_bases(edges, options.map_top_px)
+    base_row, found = obstacle_bases(edges, top)
+    image = np.array(eye, copy=True, order="C")
     if options.mode.colors:
-        mask = colour_mask(edges, base_row, colour_map, options)
-        image = add_colours(eye, mask, colour_map, options.alpha)
-    else:
-        image = np.array(eye, copy=True, order="C")
+        mask = _coloured_rows(edges, base_row, colour_map.valid, top, options.surface_height_px)
+        _add_to_rows(image, top, mask, added_colours(colour_map, options.alpha))
     lines = obstacle_lines(base_row, found, colour_map, options)
     groups = group_lines(lines, (height, width), options)
     if options.mode.lines:

@@ -27,14 +27,16 @@ from client.fusion.colormap import (
     red_to_distance,
     red_to_green,
 )
-from client.fusion.edges import detect_edges
+from client.fusion.edges import edges_in_rows
 from client.fusion.options import FusionOptions
 from client.fusion.overlay import (
     FusedEye,
     ObstacleGroup,
     ObstacleLine,
     group_lines,
+    lowest_rows,
     robot_centre,
+    rows_between,
 )
 from protocol.camera import EyeSide, StereoHeadModel
 from protocol.headers import AHEAD_BEARING, BEYOND_MAX, LASER_SAMPLES, NO_RETURN
@@ -178,11 +180,17 @@ class ObstacleBands:
     green: npt.NDArray[np.uint8]
     weight: npt.NDArray[np.float32]
 
+    def pixels(self) -> tuple[npt.NDArray[np.int64], npt.NDArray[np.int64]]:
+        """Row and column of every band pixel, column by column (each band top to bottom)."""
+        columns = np.flatnonzero(self.top <= self.bottom)
+        counts = self.bottom[columns] - self.top[columns] + 1
+        starts = np.cumsum(counts) - counts
+        offset = np.arange(int(counts.sum()), dtype=np.int64) - np.repeat(starts, counts)
+        return np.repeat(self.top[columns], counts) + offset, np.repeat(columns, counts)
+
     def mask(self, height: int) -> npt.NDArray[np.bool_]:
         """The band pixels, (height, W) bool."""
-        rows = np.arange(height, dtype=np.int64)[:, None]
-        inside: npt.NDArray[np.bool_] = (rows >= self.top) & (rows <= self.bottom)
-        return inside
+        return rows_between(slice(0, height), self.top, self.bottom)
 
     def colour_map(self) -> LaserColourMap:
         """The bands as the thesis's per-column colour map (strip = bearing order)."""
@@ -332,13 +340,13 @@ def stereo_trim(
         ((mismatch > STEREO_MISMATCH) & seen_by_both).astype(np.uint8),
         np.ones((max(1, STEREO_RUN_PX // 2), 1), np.uint8),
     )
-    elsewhere = np.zeros((last - first, width), dtype=bool)
-    elsewhere[:, : 2 * half_w] = np.repeat(np.repeat(half_elsewhere, 2, axis=0), 2, axis=1) != 0
-    rows = np.arange(first, last, dtype=np.int64)[:, None]
-    elsewhere &= (rows >= bands.top) & (rows <= bands.bottom)
-    found = elsewhere.any(axis=0)
-    lowest = (last - 1) - np.argmax(elsewhere[::-1], axis=0)
-    top = np.where(found, np.maximum(bands.top, lowest + 1), bands.top)
+    elsewhere = rows_between(slice(first, last), bands.top, bands.bottom)
+    elsewhere[:, : 2 * half_w] &= (
+        cv2.resize(half_elsewhere, (2 * half_w, 2 * half_h), interpolation=cv2.INTER_NEAREST) != 0
+    )
+    elsewhere[:, 2 * half_w :] = False
+    lowest = lowest_rows(elsewhere, first)
+    top = np.where(lowest >= 0, np.maximum(bands.top, lowest + 1), bands.top)
     return replace(bands, top=top.astype(np.int64))
 
 
@@ -364,30 +372,25 @@ def colour_bands(
     out = np.array(eye_image, copy=True, order="C")
     rows = band_rows(bands, height)
     if edges is None:
-        edges = np.zeros((height, width), dtype=np.uint8)
-        if rows.stop > rows.start:
-            start = max(0, rows.start - options.canny_blur_px)
-            found = detect_edges(
-                eye_image[start : rows.stop],
-                options.canny_low_threshold,
-                options.canny_high_threshold,
-                options.canny_aperture,
-                options.edge_dilation,
-                blur=options.canny_blur_px,
-            )
-            edges[rows] = found[rows.start - start :]
+        edges = edges_in_rows(eye_image, rows, options)
     if rows.stop <= rows.start:
         return out, edges
-    index = np.arange(rows.start, rows.stop, dtype=np.int64)[:, None]
-    inside = (index >= bands.top) & (index <= bands.bottom)
-    weight = bands.weight
-    alpha = np.where(edges[rows] != 0, weight, weight * np.float32(options.surface_alpha))
-    alpha *= inside
-    layer = np.empty((rows.stop - rows.start, width, 3), dtype=np.uint8)
-    layer[..., 0] = 0
-    layer[..., 1] = bands.green
-    layer[..., 2] = bands.red
-    out[rows] = cv2.blendLinear(out[rows], layer, 1.0 - alpha, alpha)
+    pixel_rows, pixel_columns = bands.pixels()
+    flat = pixel_rows * width + pixel_columns
+    weight = bands.weight[pixel_columns]
+    surface = weight * np.float32(options.surface_alpha)
+    alpha = np.where(np.take(edges.reshape(-1), flat) != 0, weight, surface)[None]
+    colour = np.zeros((width, 3), dtype=np.uint8)
+    colour[:, 1] = bands.green
+    colour[:, 2] = bands.red
+    # Only the band pixels, gathered into one row, blended and put back (a pixel as 3 bytes)
+    pixels = out.reshape(-1, 3)
+    seen = np.take(pixels, flat, axis=0)[None]
+    blended = cv2.blendLinear(
+        seen, np.take(colour, pixel_columns, axis=0)[None], 1.0 - alpha, alpha
+    )
+    as_pixels = np.dtype((np.void, 3))
+    np.put(pixels.reshape(-1).view(as_pixels), flat, blended.reshape(-1).view(as_pixels))
     return out, edges
 
 
