@@ -36,6 +36,15 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def one_opencv_thread() -> None:
+    """Fuse each frame on one thread: a frame's Canny and blends take a few milliseconds, less
+    than OpenCV's thread pool costs to wake and join on every call (about 20 % more CPU over a
+    replay here), and the robot server often shares the machine's cores."""
+    import cv2
+
+    cv2.setNumThreads(1)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point; returns the process exit code."""
     parser = build_parser()
@@ -45,6 +54,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         format="%(asctime)s %(levelname)s %(name)s: %(message)s",
     )
     quiet_opencv(args.verbose > 0)
+    one_opencv_thread()
     try:
         code: int = args.func(args)
     except KeyboardInterrupt:

@@ -12,6 +12,7 @@ return the eye cannot see becomes an arrow at the image's edge. The colours are 
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass, replace
 from typing import Any
@@ -437,6 +438,7 @@ def registered_lines(
     return lines, segments
 
 
+@functools.lru_cache(maxsize=1024)
 def _label_box(label: str) -> tuple[int, int, int]:
     (text_w, text_h), baseline = cv2.getTextSize(label, LABEL_FONT, LABEL_SCALE, 1)
     return text_w + 2 * LABEL_PAD_PX, text_h + baseline + 2 * LABEL_PAD_PX, baseline
