@@ -1,15 +1,18 @@
 """Benchmark: one 640x480 augmented frame, decode + Canny + fusion + encode, on one core.
 
 The input is stereo JPEGs of two 640x480 eyes fetched from the simulated server driving
-through the lab (``--synthetic``: drawn boxes instead); the left eye is augmented in
-colors+lines mode and encoded. Times are the thread's CPU time (steady on a busy machine),
-split per stage: decode, edges (grey, blur, Canny, dilation), fusion (colour map, colours,
-lines, labels), encode. Beside them, in the same run and alternated frame by frame, a bare
-decode + encode of the same frames (target: the whole frame <= 1.5x of it), and the slow
-per-pixel reference of the tests (which builds the thesis's full-size colour map and scans
-the edge image one pixel at a time) on a few frames (targets: median <= 10 ms, >= 50x
-faster). Last, whole processes as a user runs them, alternated: ``morduc-client replay`` of
-150 recorded frames against a bare decode + encode + write of the same files (CPU seconds).
+through the lab, with its camera model (``--synthetic``: drawn boxes instead, thesis only);
+the left eye is augmented in colors+lines mode and encoded, by each registration: ``thesis``
+(split per stage: decode, edges = grey, blur, Canny, dilation of the whole eye, fusion =
+colour map, colours, lines, labels, encode) and ``camera`` (decode, fusion = bands, edges of
+the band rows, blend, lines, labels, encode). Times are the thread's CPU time (steady on a
+busy machine). Beside them, in the same run and alternated frame by frame, a bare decode +
+encode of the same frames (target: the whole frame <= 1.5x of it), and the slow per-pixel
+reference of the tests (which builds the thesis's full-size colour map and scans the edge
+image one pixel at a time) on a few frames (targets: median <= 10 ms, >= 50x faster). Last,
+whole processes as a user runs them, alternated: ``morduc-client replay`` of 150 recorded
+frames with the recording's ``camera.json`` (camera registration, the default) and with
+``--registration thesis``, against a bare decode + encode + write of the same files (CPU s).
 
     .venv/bin/python bench/bench_fusion.py [--frames N] [--reference-frames N]
 """
@@ -36,6 +39,9 @@ import cv2
 import numpy as np
 
 from client.fusion import FusionOptions, detect_edges, fuse_eye, split_stereo
+from client.fusion.frame import fuse_frame
+from client.fusion.options import Registration
+from protocol.camera import CAMERA_MODEL_PATH, StereoHeadModel, parse_camera_model
 
 ROOT = Path(__file__).resolve().parent.parent
 EYE_W, EYE_H = 640, 480
@@ -119,6 +125,31 @@ def vectorised_frame(
     return bytes(out.tobytes())
 
 
+def camera_frame(
+    jpeg: bytes,
+    laser: list[int],
+    options: FusionOptions,
+    model: StereoHeadModel,
+    stages: dict[str, list[float]],
+) -> None:
+    """The same frame fused through the camera model (edges searched inside the fusion)."""
+    t0 = time.thread_time()
+    stereo = cv2.imdecode(np.frombuffer(jpeg, np.uint8), cv2.IMREAD_COLOR)
+    t1 = time.thread_time()
+    fused = fuse_frame(stereo, laser, options, model)
+    t2 = time.thread_time()
+    ok, _ = cv2.imencode(".jpg", fused.image, [cv2.IMWRITE_JPEG_QUALITY, 85])
+    t3 = time.thread_time()
+    assert ok
+    for name, seconds in (
+        ("decode", t1 - t0),
+        ("fusion", t2 - t1),
+        ("encode", t3 - t2),
+        ("frame", t3 - t0),
+    ):
+        stages.setdefault(name, []).append(seconds * 1000.0)
+
+
 def bare_frame(jpeg: bytes, times: list[float]) -> None:
     """The same frame's decode and the encode of one eye, nothing between."""
     t0 = time.thread_time()
@@ -139,17 +170,25 @@ def child_cpu_s(args: list[str]) -> float:
     return (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
 
 
-def whole_processes(rounds: int = 2) -> tuple[float, float]:
-    """Median CPU s of replaying 150 recorded frames, and of the bare process, alternated."""
+def replay_args(frames: Path, out: Path, *extra: str) -> list[str]:
+    config = str(ROOT / "tools" / "demo.toml")
+    replay = [sys.executable, "-m", "client.cli", "replay", str(frames), "--out", str(out)]
+    return [*replay, "--config", config, *extra]
+
+
+def whole_processes(rounds: int = 2) -> dict[str, float]:
+    """Median CPU s of replaying 150 recorded frames (camera, thesis) and of the bare process,
+    alternated."""
     sources = sorted(
         p
         for scene in ("lab", "desk_2m_a")
         for p in (ROOT / "fixtures" / "replies" / scene).glob("*_datilaserandimg*.http")
     )
-    replay_s, bare_s = [], []
+    runs: dict[str, list[float]] = {"camera": [], "thesis": [], "bare": []}
     with tempfile.TemporaryDirectory(prefix="morduc-bench-fusion-") as tmp:
         frames = Path(tmp) / "recorded"
         frames.mkdir()
+        shutil.copy(ROOT / "fixtures" / "replies" / "lab" / "camera.json", frames)
         for index in range(REPLAYED_FRAMES):
             shutil.copy(
                 sources[index % len(sources)], frames / f"{index + 1:06d}_datilaserandimg.jpg.http"
@@ -157,23 +196,13 @@ def whole_processes(rounds: int = 2) -> tuple[float, float]:
         for turn in range(rounds):
             out = Path(tmp) / f"out{turn}"
             out.mkdir()
-            replay_s.append(
-                child_cpu_s(
-                    [
-                        sys.executable,
-                        "-m",
-                        "client.cli",
-                        "replay",
-                        str(frames),
-                        "--out",
-                        str(out / "fused"),
-                        "--config",
-                        str(ROOT / "tools" / "demo.toml"),
-                    ]
-                )
+            runs["camera"].append(child_cpu_s(replay_args(frames, out / "camera")))
+            runs["thesis"].append(
+                child_cpu_s(replay_args(frames, out / "thesis", "--registration", "thesis"))
             )
-            bare_s.append(child_cpu_s([sys.executable, "-c", BARE_REPLAY, str(frames), str(out)]))
-    return statistics.median(replay_s), statistics.median(bare_s)
+            bare = [sys.executable, "-c", BARE_REPLAY, str(frames), str(out)]
+            runs["bare"].append(child_cpu_s(bare))
+    return {name: statistics.median(values) for name, values in runs.items()}
 
 
 def reference_frame(
@@ -203,13 +232,16 @@ def verdict(ok: bool) -> str:
     return "met" if ok else "NOT met"
 
 
-def simulated_inputs(count: int) -> list[tuple[bytes, list[int]]]:
-    """Frames of the simulated robot driving through the lab (server started and stopped)."""
+def simulated_inputs(count: int) -> tuple[list[tuple[bytes, list[int]]], StereoHeadModel]:
+    """Frames of the simulated robot driving through the lab and its camera model (server
+    started and stopped)."""
     from protocol.reply import parse_reply
     from server.process import SimulatedServer
 
     inputs = []
     with SimulatedServer("lab") as server:
+        with urllib.request.urlopen(server.url + CAMERA_MODEL_PATH, timeout=10) as response:
+            model = parse_camera_model(response.read())
         for index in range(count):
             path = "/datilaserandimg.fow.jpg" if index % 2 else "/datilaserandimg.lft.jpg"
             with urllib.request.urlopen(server.url + path, timeout=10) as response:
@@ -221,7 +253,7 @@ def simulated_inputs(count: int) -> list[tuple[bytes, list[int]]]:
                 raise SystemExit(f"bench_fusion: {path}: no image or laser in the reply")
             inputs.append((reply.image, list(laser.samples)))
             time.sleep(0.15)  # under the server's move rate limit
-    return inputs
+    return inputs, model
 
 
 def main() -> int:
@@ -244,21 +276,28 @@ def main() -> int:
         source = "synthetic boxes, default options"
         options = FusionOptions(max_line_dist_mm=4000)
         inputs = [synthetic_stereo_jpeg(seed) for seed in range(8)]
+        model = None
     else:
         source = "the simulated lab, the demo's options"
         demo = tomllib.loads((ROOT / "tools" / "demo.toml").read_text(encoding="utf-8"))
         options = FusionOptions(**demo["fusion"])
-        inputs = simulated_inputs(8)
+        inputs, model = simulated_inputs(8)
 
+    camera_options = options.model_copy(update={"registration": Registration.CAMERA})
     warm: dict[str, list[float]] = {}
     for jpeg, laser in inputs[:2]:
         vectorised_frame(jpeg, laser, options, warm)
+        if model is not None:
+            camera_frame(jpeg, laser, camera_options, model, warm)
     fast_stages: dict[str, list[float]] = {}
+    camera_stages: dict[str, list[float]] = {}
     bare: list[float] = []
     for i in range(args.frames):
         jpeg, laser = inputs[i % len(inputs)]
         vectorised_frame(jpeg, laser, options, fast_stages)
         bare_frame(jpeg, bare)
+        if model is not None:
+            camera_frame(jpeg, laser, camera_options, model, camera_stages)
     fast = fast_stages["frame"]
     slow_stages: dict[str, list[float]] = {}
     slow = []
@@ -274,26 +313,30 @@ def main() -> int:
     slow_median = statistics.median(slow)
     bare_median = statistics.median(bare)
     ratio = slow_median / fast_median
-    stage = {
-        name: statistics.median(values) for name, values in fast_stages.items() if name != "frame"
-    }
-    work = stage["edges"] + stage["fusion"]
+    work = statistics.median(fast_stages["edges"]) + statistics.median(fast_stages["fusion"])
     stage_ratio = statistics.median(slow_stages["edges+fusion"]) / work
     print(f"input: 8 stereo frames of two 640x480 eyes from {source}")
     print(
-        "fusion per 640x480 frame (decode the 1280x480 stereo JPEG + Canny + fusion + encode, "
-        f"1 thread, CPU time): median {fast_median:.2f} ms, p90 "
-        f"{statistics.quantiles(fast, n=10)[-1]:.2f} ms over {len(fast)} frames; target <= "
-        f"{TARGET_MS:g} ms {verdict(fast_median <= TARGET_MS)}"
+        f"bare decode + encode of the same frames (alternated, the baseline): median "
+        f"{bare_median:.2f} ms"
     )
-    print("  stages (median ms): " + ", ".join(f"{k} {v:.2f}" for k, v in stage.items()))
-    of_bare = fast_median / bare_median
     print(
-        f"bare decode + encode of the same frames (alternated): median {bare_median:.2f} ms; "
-        f"the fused frame costs {of_bare:.2f}x of it, target <= {TARGET_OF_BARE:g}x "
-        f"{verdict(of_bare <= TARGET_OF_BARE)} (edges alone {stage['edges'] / bare_median:.2f}x,"
-        f" fusion alone {stage['fusion'] / bare_median:.2f}x of it)"
+        "fused 640x480 frame (decode the 1280x480 stereo JPEG + fusion + encode, 1 thread, CPU "
+        f"time), target <= {TARGET_OF_BARE:g}x of the bare frame:"
     )
+    print(
+        f"  thesis: median {fast_median:.2f} ms, p90 {statistics.quantiles(fast, n=10)[-1]:.2f} "
+        f"ms over {len(fast)} frames (target <= {TARGET_MS:g} ms "
+        f"{verdict(fast_median <= TARGET_MS)}); {stage_line(fast_stages, bare_median)}"
+    )
+    if camera_stages:
+        camera_median = statistics.median(camera_stages["frame"])
+        print(
+            f"  camera: median {camera_median:.2f} ms, p90 "
+            f"{statistics.quantiles(camera_stages['frame'], n=10)[-1]:.2f} ms; "
+            f"{stage_line(camera_stages, bare_median)}; "
+            f"{camera_median / fast_median:.2f}x the thesis's frame"
+        )
     print(
         f"per-pixel reference: median {slow_median:.0f} ms a frame over {len(slow)} frames "
         f"(outputs identical); vectorised {ratio:.0f}x faster per frame, target >= "
@@ -301,13 +344,28 @@ def main() -> int:
         "edges+fusion stages alone (the JPEG codec is common to both)"
     )
     if args.processes:
-        replay_s, bare_s = whole_processes()
+        cpu = whole_processes()
+        bare_s = cpu["bare"]
         print(
-            f"whole processes (CPU s, median of 2, alternated): morduc-client replay of "
-            f"{REPLAYED_FRAMES} recorded frames {replay_s:.2f} s, bare decode + encode + write "
-            f"{bare_s:.2f} s: {replay_s / bare_s:.2f}x (start-up included)"
+            f"whole processes (CPU s, median of 2, alternated, start-up included): bare decode "
+            f"+ encode + write of {REPLAYED_FRAMES} recorded frames {bare_s:.2f} s (baseline); "
+            f"morduc-client replay with their camera.json {cpu['camera']:.2f} s = "
+            f"{cpu['camera'] / bare_s:.2f}x {verdict(cpu['camera'] / bare_s <= TARGET_OF_BARE)}, "
+            f"--registration thesis {cpu['thesis']:.2f} s = {cpu['thesis'] / bare_s:.2f}x "
+            f"{verdict(cpu['thesis'] / bare_s <= TARGET_OF_BARE)}"
         )
     return 0
+
+
+def stage_line(stages: dict[str, list[float]], bare_ms: float) -> str:
+    """The frame's ratio to the bare frame, with its stages' medians (ms)."""
+    frame = statistics.median(stages["frame"]) / bare_ms
+    split = ", ".join(
+        f"{name} {statistics.median(values):.2f}"
+        for name, values in stages.items()
+        if name != "frame"
+    )
+    return f"{frame:.2f}x the bare frame {verdict(frame <= TARGET_OF_BARE)} ({split})"
 
 
 if __name__ == "__main__":
