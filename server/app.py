@@ -405,10 +405,12 @@ async def _end_streams(app: web.Application) -> None:
 def make_app(
     settings: ServerSettings, robot_factory: RobotFactory | None = None
 ) -> web.Application:
-    """The aiohttp application for ``settings`` (sources opened in ``cleanup_ctx``)."""
+    """The aiohttp application for ``settings`` (sources opened in ``cleanup_ctx``); the
+    options of its source specs are put in force first (:class:`SourceSpecError` if bad)."""
     from server.wiring import camera_model as open_camera_model
-    from server.wiring import open_robot
+    from server.wiring import open_robot, settings_in_force
 
+    settings = settings_in_force(settings)
     factory = robot_factory or open_robot
     app = web.Application(middlewares=[plain_errors])
 

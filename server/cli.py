@@ -17,6 +17,10 @@ from typing import Any
 from server.cliargs import OneLineParser, default_note, quiet_opencv
 from server.config import ServerSettings, SettingsError, load_settings
 from server.errors import RobotError
+from server.sources.registry import options_help
+
+SPEC_KINDS = ("camera", "laser", "drive")
+"""The settings that are source specs: their help lists what each scheme takes after '?'."""
 
 log = logging.getLogger(__name__)
 
@@ -43,6 +47,12 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--config", type=Path, default=None, help="TOML settings file")
     parser.add_argument("-v", "--verbose", action="count", default=0, help="more log output")
     for name, info in ServerSettings.model_fields.items():
+        text = info.description or ""
+        if name in SPEC_KINDS:
+            text += (
+                "; options after '?' (key=value&...) override their flags for this source, "
+                f"one value for every sim source: {options_help(name)}"
+            )
         choices = None
         if typing.get_origin(info.annotation) is typing.Literal:
             choices = list(typing.get_args(info.annotation))
@@ -53,17 +63,19 @@ def build_parser() -> argparse.ArgumentParser:
             choices=choices,
             default=None,
             metavar=None if choices else name.upper(),
-            help=default_note(info.description or "", info.default),
+            help=default_note(text, info.default),
         )
     return parser
 
 
 async def serve(settings: ServerSettings, ready: asyncio.Event | None = None) -> None:
     """Run the server until SIGINT/SIGTERM; sources are opened before the port is."""
-    from server.app import make_app
+    from server.app import STATE, make_app
     from server.listen import start_site
 
-    runner, site = await start_site(make_app(settings), settings)
+    app = make_app(settings)
+    runner, site = await start_site(app, settings)
+    settings = app[STATE].settings  # with the specs' options in force
     stop = asyncio.Event()
     loop = asyncio.get_running_loop()
     for sig in (signal.SIGINT, signal.SIGTERM):

@@ -44,14 +44,16 @@ class ServerSettings(BaseSettings):
         5.0, gt=0, description="seconds an idle keep-alive connection stays open"
     )
     camera: str = Field(
-        "sim", description="camera source: sim | v4l2:N | v4l2:N,M | file:PATH (video or glob)"
+        "sim",
+        description="camera source: sim[:SCENE] | v4l2:N | v4l2:N,M | file:PATH (video or glob)",
     )
     laser: str = Field(
         "sim",
-        description="laser source: sim | lms200:<pyserial URL> | stereo | both[:PRIMARY] | "
-        "fused[:PRIMARY] (PRIMARY = sim or lms200:URL; sim when left out)",
+        description="laser source: sim[:SCENE] | lms200:<pyserial URL> | stereo | "
+        "both[:PRIMARY] | fused[:PRIMARY] (PRIMARY = sim or lms200:URL, sim when left out; "
+        "the mode's own options go before that colon: fused?row=240:lms200:URL?baud=38400)",
     )
-    drive: str = Field("sim", description="drive source: sim")
+    drive: str = Field("sim", description="drive source: sim[:SCENE]")
     scene: str = Field("lab", description="simulator scene: a built-in name or a .toml path")
     seed: int = Field(
         0,
