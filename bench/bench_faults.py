@@ -14,7 +14,8 @@ import tempfile
 import time
 from pathlib import Path
 
-from server.lms200.emulator import Faults, LMS200Emulator, room_scan
+from server.lms200.emulator import LMS200Emulator
+from server.lms200.scanner import Faults, room_scan
 from server.lms200.source import LMS200Laser
 
 

@@ -14,7 +14,8 @@ from aiohttp import web
 from aiohttp.test_utils import TestClient
 
 from protocol.headers import parse_data_header
-from server.lms200.emulator import LMS200Emulator, room_scan
+from server.lms200.emulator import LMS200Emulator
+from server.lms200.scanner import room_scan
 
 from .conftest import MakeClient
 

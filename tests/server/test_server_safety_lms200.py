@@ -16,7 +16,8 @@ from aiohttp.test_utils import TestClient
 from server.app import make_app
 from server.config import ServerSettings, load_settings
 from server.laser_rig import LaserRig
-from server.lms200.emulator import Faults, LMS200Emulator
+from server.lms200.emulator import LMS200Emulator
+from server.lms200.scanner import Faults
 from server.lms200.source import LMS200Laser
 from server.robot import Robot
 from server.sim.scene import Pose

@@ -28,7 +28,8 @@ from hypothesis import strategies as st
 from protocol.headers import LASER_SAMPLES, NO_RETURN_CODES, LaserData
 from protocol.resources import Move
 from server.lms200.driver import LMS200Driver
-from server.lms200.emulator import DAZZLE, Faults, LMS200Emulator
+from server.lms200.emulator import LMS200Emulator
+from server.lms200.scanner import DAZZLE, Faults
 from server.safety import FREE_CODES, PosedScan, RangeScan, SafetyLimits, check_step
 from server.sim.geometry import WorldGeometry
 from server.sim.render import CameraSpec

@@ -24,7 +24,8 @@ from protocol.lms200 import (
 )
 from server.errors import DeviceError, DeviceTimeoutError, SourceSpecError
 from server.lms200.driver import LMS200Config, LMS200Driver, LMS200PortError
-from server.lms200.emulator import Faults, LMS200Emulator, room_scan
+from server.lms200.emulator import LMS200Emulator
+from server.lms200.scanner import Faults, room_scan
 from server.lms200.source import LMS200Laser
 
 pytestmark = pytest.mark.timeout(60)

@@ -11,7 +11,8 @@ import pytest
 
 from protocol.headers import LaserData
 from server.lms200.driver import LMS200Driver
-from server.lms200.emulator import DAZZLE, Faults, LMS200Emulator, room_scan
+from server.lms200.emulator import LMS200Emulator
+from server.lms200.scanner import DAZZLE, Faults, room_scan
 from server.sources.base import LaserReading
 
 pytestmark = pytest.mark.timeout(60)
