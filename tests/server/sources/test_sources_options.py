@@ -172,3 +172,16 @@ def test_a_bad_option_is_one_line_and_exit_2(
     monkeypatch.chdir(tmp_path)
     assert main(["--port", "0", *argv]) == 2
     assert capsys.readouterr().err == f"morduc-server: {line}\n"
+
+
+def test_the_help_of_each_spec_lists_what_its_schemes_take(
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    with pytest.raises(SystemExit):
+        main(["--help"])
+    text = " ".join(capsys.readouterr().out.split())
+    sim = "sim: seed, fps, width, height, baseline_mm, step_mm, step_deg"
+    assert f"{sim}; v4l2/file: fps (default: sim)" in text
+    assert "stereo/both/fused: row, method, disparities, calib, offset_mm (default: sim)" in text
+    assert "lms200: its port URL's query, baud, max_age_ms, mode, target_baud, variant" in text
+    assert "fused?row=240:lms200:URL?baud=38400" in text
