@@ -5,7 +5,8 @@ that never finishes its request head all the time it wants, and takes every conn
 the kernel hands it. :class:`GuardedConnection` sits between the transport and aiohttp's
 protocol: a connection beyond ``--max-connections`` is answered 503 and closed at once;
 one that has not sent a whole request head ``--header-timeout-s`` after its first byte
-(or after it opened, when it sends nothing) is closed, with a 408 if it had begun one.
+(or after it opened, when it sends nothing) is closed, with a 408 if it had begun one (the
+connections are looked at every quarter of the deadline, at most a second apart).
 :class:`GuardedSite` listens with it, dual-stack for ``--host ::``.
 """
 
@@ -30,8 +31,6 @@ from server.counters import Counters
 
 log = logging.getLogger(__name__)
 
-HEAD_ENDS = (b"\r\n\r\n", b"\n\n")
-"""What ends a request head (aiohttp's parser also takes bare line feeds)."""
 FD_RESERVE = 64
 """File descriptors kept for everything but connections (sources, pools, log files)."""
 
@@ -61,17 +60,47 @@ def head_timeout_reply(seconds: float) -> bytes:
 
 
 class ConnectionGuard:
-    """The live connections of one server, its cap and its request-head deadline."""
+    """The live connections of one server, its cap and its request-head deadline.
+
+    The deadline is kept by one sweep over the live connections every quarter of it (while
+    any is open), not by a timer per request: a keep-alive request costs a clock read.
+    """
 
     def __init__(self, max_connections: int, header_timeout_s: float) -> None:
         self.max_connections = max_connections
         self.header_timeout_s = header_timeout_s
         self.live: set[GuardedConnection] = set()
         self.counters = Counters("refused_full", "head_timeouts")
+        self._sweep: asyncio.TimerHandle | None = None
 
     def stats(self) -> dict[str, int]:
         """What ``/status.json`` shows of the connections."""
         return {"open": len(self.live), "max": self.max_connections, **self.counters.values()}
+
+    def admit(self, connection: GuardedConnection) -> None:
+        """Count ``connection`` live and make sure the sweep runs."""
+        self.live.add(connection)
+        if self._sweep is None:
+            self._schedule(asyncio.get_running_loop())
+
+    def _schedule(self, loop: asyncio.AbstractEventLoop) -> None:
+        every = min(1.0, max(0.01, self.header_timeout_s / 4))
+        self._sweep = loop.call_later(every, self._sweep_heads, loop)
+
+    def _sweep_heads(self, loop: asyncio.AbstractEventLoop) -> None:
+        self._sweep = None
+        now = loop.time()
+        for connection in [c for c in self.live if c.head_overdue(now, self.header_timeout_s)]:
+            self.counters.count("head_timeouts")
+            connection.close_overdue(self.header_timeout_s)
+        if self.live:
+            self._schedule(loop)
+
+    def close(self) -> None:
+        """Stop the sweep (the site is stopping)."""
+        if self._sweep is not None:
+            self._sweep.cancel()
+            self._sweep = None
 
 
 CONNECTIONS = web.AppKey("connections", ConnectionGuard)
@@ -85,7 +114,8 @@ class GuardedConnection(asyncio.Protocol):
         self._server = server
         self._inner: RequestHandler | None = None
         self._transport: asyncio.Transport | None = None
-        self._deadline: asyncio.TimerHandle | None = None
+        self._head_since: float | None = None
+        """When the head now awaited began to be awaited; ``None`` between heads."""
         self._began = False
         """Whether the head now awaited has begun (some of its bytes arrived)."""
         self._tail = b""
@@ -99,24 +129,23 @@ class GuardedConnection(asyncio.Protocol):
             transport.write(FULL_REPLY)
             transport.close()
             return
-        guard.live.add(self)
+        guard.admit(self)
         self._inner = self._server()
         self._inner.connection_made(transport)
-        self._await_head()
+        self._head_since = asyncio.get_running_loop().time()  # a silent one runs out too
 
-    def _await_head(self) -> None:
-        self._began = False
-        loop = asyncio.get_running_loop()
-        self._deadline = loop.call_later(self._guard.header_timeout_s, self._head_overdue)
+    def head_overdue(self, now: float, timeout_s: float) -> bool:
+        """Whether the head awaited has been awaited ``timeout_s`` or more by ``now``."""
+        return self._head_since is not None and now - self._head_since >= timeout_s
 
-    def _head_overdue(self) -> None:
-        self._deadline = None
+    def close_overdue(self, timeout_s: float) -> None:
+        """Close this connection for a late head: with a 408 if it had begun one."""
+        self._head_since = None
         transport = self._transport
         if transport is None or transport.is_closing():
             return
-        self._guard.counters.count("head_timeouts")
         if self._began:
-            transport.write(head_timeout_reply(self._guard.header_timeout_s))
+            transport.write(head_timeout_reply(timeout_s))
         transport.close()
 
     def data_received(self, data: bytes) -> None:
@@ -127,23 +156,21 @@ class GuardedConnection(asyncio.Protocol):
 
     def _watch_heads(self, data: bytes) -> None:
         """Follow where request heads end; the deadline runs while one is incomplete."""
-        seen = self._tail + data
-        start = 0
-        while True:
-            if self._deadline is None:  # a head ended: any byte now begins the next one
-                if start >= len(seen):
-                    break
-                self._await_head()
-            self._began = self._began or start < len(seen)
-            ends = [i for i in (seen.find(end, start) for end in HEAD_ENDS) if i >= 0]
-            if not ends:
-                break
-            end = min(ends)
-            start = end + (4 if seen.startswith(b"\r\n\r\n", end) else 2)
-            if self._deadline is not None:
-                self._deadline.cancel()
-                self._deadline = None
-        self._tail = seen[max(start, len(seen) - 3) :]
+        seen = self._tail + data if self._tail else data
+        crlf, lf = seen.rfind(b"\r\n\r\n"), seen.rfind(b"\n\n")
+        end = max(crlf + 4 if crlf >= 0 else -1, lf + 2 if lf >= 0 else -1)
+        if end < 0:  # no head ended here: this is (more of) the head awaited
+            if self._head_since is None:
+                self._head_since = asyncio.get_running_loop().time()
+            self._began = True
+            self._tail = seen[-3:]
+            return
+        if end < len(seen):  # the last head ended and the next one began
+            self._head_since = asyncio.get_running_loop().time()
+            self._began = True
+        else:
+            self._head_since, self._began = None, False
+        self._tail = seen[max(end, len(seen) - 3) :]
 
     def eof_received(self) -> None:
         if self._inner is not None:
@@ -158,9 +185,7 @@ class GuardedConnection(asyncio.Protocol):
             self._inner.resume_writing()
 
     def connection_lost(self, exc: Exception | None) -> None:
-        if self._deadline is not None:
-            self._deadline.cancel()
-            self._deadline = None
+        self._head_since = None
         self._transport = None
         if self._inner is not None:
             self._guard.live.discard(self)
@@ -287,6 +312,10 @@ class GuardedSite(web.BaseSite):
     def dual_stack(self) -> bool:
         """True when the site takes IPv4 and IPv6 on one socket (``--host ::``)."""
         return self._host == "::" and socket.has_dualstack_ipv6()
+
+    async def stop(self) -> None:
+        self.guard.close()
+        await super().stop()
 
     async def start(self) -> None:
         await super().start()
