@@ -9,6 +9,7 @@ from client.fusion.colormap import (
     render_colour_map,
 )
 from client.fusion.edges import detect_edges
+from client.fusion.frame import fuse_stereo
 from client.fusion.options import Eye, FusionOptions, Mode
 from client.fusion.overlay import (
     FusedEye,
@@ -16,7 +17,6 @@ from client.fusion.overlay import (
     ObstacleGroup,
     ObstacleLine,
     fuse_eye,
-    fuse_stereo,
 )
 from protocol.image import split_stereo
 

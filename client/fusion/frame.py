@@ -102,3 +102,9 @@ def fuse_frame(
     if len(fused) == 1:
         return FusedFrame(fused[0].image, fused)
     return FusedFrame(np.hstack([eye.image for eye in fused]), fused)
+
+
+def fuse_stereo(stereo_pair: Image, laser_scan: Any, options: FusionOptions) -> FusedFrame:
+    """:func:`fuse_frame` by the thesis's method, whatever ``options.registration`` says."""
+    thesis = options.model_copy(update={"registration": Registration.THESIS})
+    return fuse_frame(stereo_pair, laser_scan, thesis)

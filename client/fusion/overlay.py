@@ -20,8 +20,8 @@ import numpy.typing as npt
 
 from client.fusion.colormap import LaserColourMap, laser_array, laser_colour_map, red_to_distance
 from client.fusion.edges import detect_edges
-from client.fusion.options import Eye, FusionOptions
-from protocol.image import Image, check_image, split_stereo
+from client.fusion.options import FusionOptions
+from protocol.image import Image, check_image
 
 if TYPE_CHECKING:
     from client.fusion.registered import OutOfView
@@ -448,33 +448,3 @@ def fuse_eye(
         _paint_lines(image, lines)
         _write_labels(image, groups)
     return FusedEye(image, edges, colour_map, groups)
-
-
-def fuse_stereo(stereo_pair: Image, laser_scan: Any, options: FusionOptions) -> FusedFrame:
-    """Split a stereo frame and fuse the laser onto the eye ``options.eye`` chooses.
-
-    Parameters
-    ----------
-    stereo_pair : (H, 2W, 3) uint8 BGR
-        Left and right eyes side by side; not modified.
-    laser_scan : (181,) int
-        Laser samples in mm.
-    options : FusionOptions
-
-    Returns
-    -------
-    FusedFrame
-        ``image`` is (H, W, 3) for one eye, (H, 2W, 3) with both eyes augmented side by
-        side for ``Eye.BOTH``.
-    """
-    left, right = split_stereo(stereo_pair)
-    fused: tuple[FusedEye, ...]
-    if options.eye is Eye.LEFT:
-        fused = (fuse_eye(left, laser_scan, options),)
-    elif options.eye is Eye.RIGHT:
-        fused = (fuse_eye(right, laser_scan, options),)
-    else:
-        fused = (fuse_eye(left, laser_scan, options), fuse_eye(right, laser_scan, options))
-    if len(fused) == 1:
-        return FusedFrame(fused[0].image, fused)
-    return FusedFrame(np.hstack([eye.image for eye in fused]), fused)
