@@ -14,9 +14,19 @@ import tempfile
 import time
 from pathlib import Path
 
+from server.errors import DeviceError
 from server.lms200.emulator import LMS200Emulator
 from server.lms200.scanner import Faults, room_scan
 from server.lms200.source import LMS200Laser
+from server.sources.base import LaserReading
+
+
+def _reading(laser: LMS200Laser) -> LaserReading | None:
+    """The latest scan; ``None`` while the laser says it is unavailable (an outage)."""
+    try:
+        return laser.read()
+    except DeviceError:
+        return None
 
 
 def run(
@@ -27,7 +37,7 @@ def run(
         laser = LMS200Laser.from_spec(spec)
         try:
             deadline = time.monotonic() + 5.0
-            while laser.read() is None and time.monotonic() < deadline:
+            while _reading(laser) is None and time.monotonic() < deadline:
                 time.sleep(0.01)
             first = laser.driver.stats()["scans"]
             t0 = time.monotonic()
@@ -39,7 +49,7 @@ def run(
                 back = time.monotonic() + outage_s
                 time.sleep(outage_s)
                 while True:
-                    reading = laser.read()
+                    reading = _reading(laser)
                     if reading is not None and reading.stamp > back:
                         recover.append(reading.stamp - back)
                         break
