@@ -268,8 +268,11 @@ async def test_the_teleguide_console_drives_with_the_camera_model_into_a_bag(
                 await asyncio.sleep(0.02)
             result = await session.move(Move.LEFT, "key ArrowLeft")
             assert result.status == 200
+            # every published frame, as a page sees them: the move's is newest only until the
+            # next camera frame is fused, a few milliseconds later
+            seen = session.version
             while session.latest.telemetry.get("move") != "lft":
-                await asyncio.sleep(0.02)
+                seen = await session.wait_change(seen)
     finally:
         await session.stop()
         bag.close()
