@@ -12,10 +12,11 @@ import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from types import TracebackType
-from typing import IO, Any, Self
+from typing import IO, Any
 
 from tqdm import tqdm
+
+from protocol.closing import Closing
 
 logger = logging.getLogger(__name__)
 
@@ -23,7 +24,7 @@ FRAME_NAME = "frame_{index:06d}.jpg"
 INDEX_NAME = "frames.jsonl"
 
 
-class FrameWriter:
+class FrameWriter(Closing):
     """Writes ``DIR/frame_000001.jpg``, ... and one line per frame in ``DIR/frames.jsonl``."""
 
     def __init__(self, out_dir: Path) -> None:
@@ -51,17 +52,6 @@ class FrameWriter:
         if self._index is not None:
             self._index.close()
             self._index = None
-
-    def __enter__(self) -> Self:
-        return self
-
-    def __exit__(
-        self,
-        exc_type: type[BaseException] | None,
-        exc: BaseException | None,
-        tb: TracebackType | None,
-    ) -> None:
-        self.close()
 
 
 @dataclass

@@ -21,13 +21,13 @@ import math
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from types import TracebackType
-from typing import Any, Self
+from typing import Any
 
 import cv2
 import numpy as np
 
 from protocol.camera import EyeSide, StereoHeadModel
+from protocol.closing import Closing
 from protocol.errors import ProtocolError
 from protocol.headers import TICK_WRAP, LaserData, Odometry
 from protocol.image import encode_jpeg, split_stereo
@@ -141,7 +141,7 @@ def _quaternion_z(theta_deg: float) -> tuple[float, float, float, float]:
     return 0.0, 0.0, math.sin(half), math.cos(half)
 
 
-class DriveBag:
+class DriveBag(Closing):
     """Writes one drive as a ROS 2 bag (MCAP) at ``path``, a folder that must not exist yet."""
 
     def __init__(self, path: Path, camera: StereoHeadModel | None = None) -> None:
@@ -168,17 +168,6 @@ class DriveBag:
             return
         self._closed = True
         self._writer.close()
-
-    def __enter__(self) -> Self:
-        return self
-
-    def __exit__(
-        self,
-        exc_type: type[BaseException] | None,
-        exc: BaseException | None,
-        tb: TracebackType | None,
-    ) -> None:
-        self.close()
 
     # -- one reply ----------------------------------------------------------------------
     def add_reply(

@@ -15,9 +15,9 @@ import threading
 import time
 from collections.abc import Callable
 from dataclasses import replace
-from types import TracebackType
 from typing import Any, Self
 
+from protocol.closing import Closing
 from protocol.errors import TelegramError
 from protocol.lms200 import POWER_UP_BAUD, StatusReply, Variant
 from server.counters import Counters
@@ -43,7 +43,7 @@ __all__ = ["DETECT_ORDER", "LMS200Config", "LMS200Driver", "LMS200PortError"]
 logger = logging.getLogger(__name__)
 
 
-class LMS200Driver:
+class LMS200Driver(Closing):
     """One LMS200 behind a serial URL, delivering the latest scan in the Morduc form.
 
     ``start()`` opens the port and runs the start-up: continuous output off (``0x20 0x25``,
@@ -136,14 +136,6 @@ class LMS200Driver:
 
     def __enter__(self) -> Self:
         return self.start()
-
-    def __exit__(
-        self,
-        exc_type: type[BaseException] | None,
-        exc: BaseException | None,
-        tb: TracebackType | None,
-    ) -> None:
-        self.close()
 
     def _shut_down_scanner(self) -> None:
         try:

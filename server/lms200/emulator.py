@@ -19,9 +19,9 @@ import threading
 import time
 import tty
 from pathlib import Path
-from types import TracebackType
 from typing import Self
 
+from protocol.closing import Closing
 from protocol.lms200 import BAUD_MODES, POWER_UP_BAUD, OperatingMode, Units, Variant
 from server.lms200.scanner import Faults, ScannerModel, ScanProvider, room_scan
 
@@ -34,7 +34,7 @@ _IDLE_WAIT_S = 0.05
 _SHORTEST_WAIT_S = 0.0005
 
 
-class LMS200Emulator:
+class LMS200Emulator(Closing):
     """A pty peer that behaves like an LMS200 at the other end of the host's serial port.
 
     ``scan_provider`` gives the scene's 181-sample scan each time the scanner measures.
@@ -108,14 +108,6 @@ class LMS200Emulator:
 
     def __enter__(self) -> Self:
         return self.start()
-
-    def __exit__(
-        self,
-        exc_type: type[BaseException] | None,
-        exc: BaseException | None,
-        tb: TracebackType | None,
-    ) -> None:
-        self.close()
 
     @property
     def path(self) -> str:

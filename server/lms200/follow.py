@@ -15,11 +15,11 @@ import math
 import threading
 import urllib.error
 import urllib.request
-from types import TracebackType
-from typing import Any, Self
+from typing import Any
 
 import numpy as np
 
+from protocol.closing import Closing
 from protocol.headers import LaserData
 from server.lms200.complaints import Complaints
 from server.sim.robot import SimRobot
@@ -54,7 +54,7 @@ def odometry_of(status: Any) -> tuple[float, float, float]:
     return float(values[0]), float(values[1]), float(values[2])
 
 
-class FollowedRobot:
+class FollowedRobot(Closing):
     """A scan provider for :class:`LMS200Emulator`: scans from the pose a server reports.
 
     ``url`` is the server's base URL (``http://127.0.0.1:8080``). Context-managed; ``close()``
@@ -116,14 +116,3 @@ class FollowedRobot:
         """Stop following; calling it twice is harmless."""
         self._stop.set()
         self._thread.join(timeout=5)
-
-    def __enter__(self) -> Self:
-        return self
-
-    def __exit__(
-        self,
-        exc_type: type[BaseException] | None,
-        exc: BaseException | None,
-        tb: TracebackType | None,
-    ) -> None:
-        self.close()

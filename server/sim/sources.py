@@ -15,12 +15,12 @@ import threading
 import time
 from dataclasses import dataclass, replace
 from pathlib import Path
-from types import TracebackType
-from typing import Any, Self
+from typing import Any
 
 import numpy as np
 import numpy.typing as npt
 
+from protocol.closing import Closing
 from protocol.resources import Move
 from server.errors import DeviceError
 from server.sim.laser import LaserSpec
@@ -185,7 +185,7 @@ class SimDrive(_Closable, DriveSource):
 
 
 @dataclass(slots=True)
-class SimRig:
+class SimRig(Closing):
     """One simulated robot and its three sources; closing the rig closes them all."""
 
     robot: SimRobot
@@ -202,17 +202,6 @@ class SimRig:
         """Close every source; idempotent."""
         for source in self.sources:
             source.close()
-
-    def __enter__(self) -> Self:
-        return self
-
-    def __exit__(
-        self,
-        exc_type: type[BaseException] | None,
-        exc: BaseException | None,
-        tb: TracebackType | None,
-    ) -> None:
-        self.close()
 
 
 def open_sim(

@@ -11,12 +11,12 @@ import abc
 import logging
 from collections.abc import Iterable
 from dataclasses import dataclass
-from types import TracebackType
-from typing import Any, Self
+from typing import Any
 
 import numpy as np
 import numpy.typing as npt
 
+from protocol.closing import Closing
 from protocol.headers import BUMPER_MASK, LaserData, normalise_degrees
 from protocol.resources import Move
 
@@ -95,24 +95,13 @@ class DriveState:
     collisions: int
 
 
-class Source(abc.ABC):  # noqa: B024 - a life cycle, not an interface of its own
+class Source(Closing):
     """Common life cycle: open on construction, ``close()`` idempotent, context-managed."""
 
     name: str = "source"
 
-    def close(self) -> None:  # noqa: B027 - most backends have nothing to release
+    def close(self) -> None:
         """Release the device; calling it twice is harmless."""
-
-    def __enter__(self) -> Self:
-        return self
-
-    def __exit__(
-        self,
-        exc_type: type[BaseException] | None,
-        exc: BaseException | None,
-        tb: TracebackType | None,
-    ) -> None:
-        self.close()
 
 
 class CameraSource(Source):
