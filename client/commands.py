@@ -30,29 +30,26 @@ from client.teleguide.options import TELEGUIDE_TABLE, TeleguideConfig, add_flags
 from protocol.resources import Service
 
 
-def _runs(target: str) -> Callable[..., int]:
-    """The command function ``module:name``, imported only when that command runs: each
-    command loads what it uses (``replay`` never loads the HTTP client)."""
-    module, _, name = target.partition(":")
-
-    def call(*args: Any) -> int:
-        return int(getattr(importlib.import_module(module), name)(*args))
-
-    return call
-
-
 def _command(
     name: str,
-    func: Callable[[ConfigT, argparse.Namespace], int],
+    target: str,
     model: type[ConfigT] = ClientConfig,  # type: ignore[assignment]
     table: str | None = None,
+    operands: Callable[[argparse.Namespace], tuple[Any, ...]] = lambda args: (),
 ) -> Callable[[argparse.Namespace], int]:
-    """Wrap a subcommand: merge its options, turn bad input into one line and exit code 2."""
+    """A subcommand's handler: merge its options, call ``target`` (``module:function``, taking
+    the config and ``operands(args)``), turn bad input into one line and exit code 2.
+
+    The module is imported only when its command runs: each command loads what it uses
+    (``replay`` never loads the HTTP client).
+    """
+    module, _, function = target.partition(":")
 
     def handler(args: argparse.Namespace) -> int:
         try:
             config = load_config(args, model, table)
-            return func(config, args)
+            run = getattr(importlib.import_module(module), function)
+            return int(run(config, *operands(args)))
         except UsageError as err:
             print(f"morduc-client {name}: {err}", file=sys.stderr)
             return EXIT_USAGE
@@ -224,9 +221,7 @@ def add_parsers(subparsers: argparse._SubParsersAction[argparse.ArgumentParser])
     )
     _add_rosbag(run)
     _add_fusion(run)
-    run.set_defaults(
-        func=_command("run", lambda config, args: _runs("client.run:run_live")(config))
-    )
+    run.set_defaults(func=_command("run", "client.run:run_live"))
 
     replay = subparsers.add_parser(
         "replay",
@@ -246,10 +241,7 @@ def add_parsers(subparsers: argparse._SubParsersAction[argparse.ArgumentParser])
     _add_fusion(replay)
     replay.set_defaults(
         func=_command(
-            "replay",
-            lambda config, args: _runs("client.replay:run_replay")(
-                config, args.inputs, args.resource
-            ),
+            "replay", "client.replay:run_replay", operands=lambda a: (a.inputs, a.resource)
         )
     )
 
@@ -269,9 +261,7 @@ def add_parsers(subparsers: argparse._SubParsersAction[argparse.ArgumentParser])
     )
     _add_common(record)
     _add_rosbag(record)
-    record.set_defaults(
-        func=_command("record", lambda config, args: _runs("client.record:run_record")(config))
-    )
+    record.set_defaults(func=_command("record", "client.record:run_record"))
 
     teleguide = subparsers.add_parser(
         "teleguide",
@@ -285,10 +275,7 @@ def add_parsers(subparsers: argparse._SubParsersAction[argparse.ArgumentParser])
     _add_fusion(teleguide)
     teleguide.set_defaults(
         func=_command(
-            "teleguide",
-            lambda config, args: _runs("client.teleguide.command:run_teleguide")(config),
-            TeleguideConfig,
-            TELEGUIDE_TABLE,
+            "teleguide", "client.teleguide.command:run_teleguide", TeleguideConfig, TELEGUIDE_TABLE
         )
     )
 
@@ -310,10 +297,7 @@ def add_parsers(subparsers: argparse._SubParsersAction[argparse.ArgumentParser])
     _add_common(convert, out=False)
     convert.set_defaults(
         func=_command(
-            "convert",
-            lambda config, args: _runs("client.convert:run_convert")(
-                config, args.inputs, args.rosbag
-            ),
+            "convert", "client.convert:run_convert", operands=lambda a: (a.inputs, a.rosbag)
         )
     )
 
