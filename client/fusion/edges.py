@@ -62,6 +62,13 @@ def detect_edges(
     return np.asarray(edges, dtype=np.uint8)
 
 
+def edge_margin(options: FusionOptions) -> int:
+    """Rows around a pixel its edge depends on: the smoothing, the gradients, the non-maximum
+    suppression and the dilation each read a few."""
+    blur, aperture, dilation = options.canny_blur_px, options.canny_aperture, options.edge_dilation
+    return max(blur, 1) // 2 + aperture // 2 + 1 + max(dilation, 0)
+
+
 def edges_in_rows(eye: Image, rows: slice, options: FusionOptions) -> Image:
     """:func:`detect_edges` with the fusion's options, of the rows ``rows`` only (zero
     elsewhere): the fusion looks at no others, and the rest of the image is not worth its
@@ -71,6 +78,8 @@ def edges_in_rows(eye: Image, rows: slice, options: FusionOptions) -> Image:
     suppression and the dilation read around them, so each pixel in ``rows`` is classified
     from the same neighbourhood as in the whole image; only an edge chain that would reach a
     strong edge outside the margin is not followed there.
+
+    ``eye`` may be BGR or already grey (the registered fusion converts its band rows once).
 
     Returns
     -------
@@ -83,7 +92,7 @@ def edges_in_rows(eye: Image, rows: slice, options: FusionOptions) -> Image:
     if stop <= start:
         return edges
     blur, dilation = options.canny_blur_px, options.edge_dilation
-    margin = max(blur, 1) // 2 + options.canny_aperture // 2 + 1 + max(dilation, 0)
+    margin = edge_margin(options)
     first, last = max(0, start - margin), min(height, stop + margin)
     found = detect_edges(
         eye[first:last],

@@ -28,7 +28,7 @@ from client.fusion.colormap import (
     red_to_distance,
     red_to_green,
 )
-from client.fusion.edges import edges_in_rows
+from client.fusion.edges import edge_margin, edges_in_rows
 from client.fusion.options import FusionOptions
 from client.fusion.overlay import (
     FusedEye,
@@ -291,6 +291,7 @@ def stereo_trim(
     *,
     other_cx: float,
     baseline_mm: float,
+    eye_grey: Image | None = None,
 ) -> ObstacleBands:
     """Lower each band's top to where the other eye stops seeing the obstacle's depth.
 
@@ -300,7 +301,8 @@ def stereo_trim(
     difference over a ``STEREO_WINDOW_PX`` window above ``STEREO_MISMATCH`` for
     ``STEREO_RUN_PX`` rows, both eyes compared at half resolution), the pixel lies at another
     depth, and the band stops below the lowest such run. ``other_cx`` is the other eye's
-    principal point; the other eye is the right one when ``eye.left_mm > 0``.
+    principal point; the other eye is the right one when ``eye.left_mm > 0``. ``eye_grey``
+    is this eye in grey over the rows compared (:func:`band_grey`), converted here otherwise.
     """
     height, width = eye_image.shape[:2]
     live = bands.coloured & (bands.top <= bands.bottom)
@@ -323,11 +325,11 @@ def stereo_trim(
         np.broadcast_to(np.arange(half_h, dtype=np.float32)[:, None], (half_h, half_w))
     )
     size = (half_w, half_h)
-    grey = cv2.resize(
-        cv2.cvtColor(eye_image[first:last, : 2 * half_w], cv2.COLOR_BGR2GRAY),
-        size,
-        interpolation=cv2.INTER_AREA,
-    )
+    if eye_grey is None:
+        grey_rows = cv2.cvtColor(eye_image[first:last, : 2 * half_w], cv2.COLOR_BGR2GRAY)
+    else:
+        grey_rows = eye_grey[first:last, : 2 * half_w]
+    grey = cv2.resize(grey_rows, size, interpolation=cv2.INTER_AREA)
     other_grey = cv2.resize(
         cv2.cvtColor(other_image[first:last], cv2.COLOR_BGR2GRAY),
         (width // 2, half_h),
@@ -341,14 +343,33 @@ def stereo_trim(
         ((mismatch > STEREO_MISMATCH) & seen_by_both).astype(np.uint8),
         np.ones((max(1, STEREO_RUN_PX // 2), 1), np.uint8),
     )
-    elsewhere = rows_between(slice(first, last), bands.top, bands.bottom)
+    # The lowest full row inside each column's band whose half row disagrees, found on the
+    # half rows: half row h holds rows first + 2h and first + 2h + 1, so it meets the band
+    # top..bottom where (top - first) // 2 <= h <= (bottom - first) // 2.
+    elsewhere = rows_between(
+        slice(0, half_h), (bands.top - first) // 2, (bands.bottom - first) // 2
+    )
     elsewhere[:, : 2 * half_w] &= (
-        cv2.resize(half_elsewhere, (2 * half_w, 2 * half_h), interpolation=cv2.INTER_NEAREST) != 0
+        cv2.resize(half_elsewhere, (2 * half_w, half_h), interpolation=cv2.INTER_NEAREST) != 0
     )
     elsewhere[:, 2 * half_w :] = False
-    lowest = lowest_rows(elsewhere, first)
-    top = np.where(lowest >= 0, np.maximum(bands.top, lowest + 1), bands.top)
+    half_row = lowest_rows(elsewhere)
+    lowest = np.minimum(first + 2 * half_row + 1, bands.bottom)
+    top = np.where(half_row >= 0, np.maximum(bands.top, lowest + 1), bands.top)
     return replace(bands, top=top.astype(np.int64))
+
+
+def band_grey(eye_image: Image, bands: ObstacleBands, options: FusionOptions) -> Image:
+    """The eye in grey over its bands' rows and the margins the stereo trim and the edges read
+    around them, zero elsewhere: converted once for both."""
+    height = eye_image.shape[0]
+    rows = band_rows(bands, height)
+    grey = np.zeros(eye_image.shape[:2], dtype=np.uint8)
+    if rows.stop > rows.start:
+        margin = max(STEREO_WINDOW_PX + 1, edge_margin(options))
+        first, last = max(0, rows.start - margin), min(height, rows.stop + margin)
+        grey[first:last] = cv2.cvtColor(eye_image[first:last], cv2.COLOR_BGR2GRAY)
+    return grey
 
 
 def band_rows(bands: ObstacleBands, height: int) -> slice:
@@ -360,20 +381,25 @@ def band_rows(bands: ObstacleBands, height: int) -> slice:
 
 
 def colour_bands(
-    eye_image: Image, bands: ObstacleBands, options: FusionOptions, edges: Image | None = None
+    eye_image: Image,
+    bands: ObstacleBands,
+    options: FusionOptions,
+    edges: Image | None = None,
+    *,
+    eye_grey: Image | None = None,
 ) -> tuple[Image, Image]:
     """Blend each band's colour into the image: edges opaque, surface with alpha.
 
     Both are scaled by the band's nearness weight; only band pixels are touched. The edges
     are the thesis's (Canny and dilation with ``options``), searched in the band rows only
-    unless ``edges`` is given. Returns the new (H, W, 3) image and the (H, W) edge image
-    used (zero outside the rows searched).
+    unless ``edges`` is given (from ``eye_grey``, :func:`band_grey`, where given). Returns the
+    new (H, W, 3) image and the (H, W) edge image used (zero outside the rows searched).
     """
     height, width = eye_image.shape[:2]
     out = np.array(eye_image, copy=True, order="C")
     rows = band_rows(bands, height)
     if edges is None:
-        edges = edges_in_rows(eye_image, rows, options)
+        edges = edges_in_rows(eye_image if eye_grey is None else eye_grey, rows, options)
     if rows.stop <= rows.start:
         return out, edges
     pixel_rows, pixel_columns = bands.pixels()
@@ -420,21 +446,33 @@ def registered_lines(
     leftmost = int(chosen[0])
     lines: list[ObstacleLine] = []
     segments: list[tuple[tuple[int, int], tuple[int, int]] | None] = []
-    for k, bearing in enumerate(chosen.tolist()):
+    # one conversion per array, not per line (rint is round's half-to-even)
+    columns = np.rint(end_u).astype(np.int64).tolist()
+    rows = np.rint(end_v).astype(np.int64).tolist()
+    rows_of = zip(
+        chosen.tolist(),
+        columns,
+        rows,
+        red.tolist(),
+        green.tolist(),
+        samples[chosen].tolist(),
+        distance.tolist(),
+        strict=True,
+    )
+    for bearing, column, row, line_red, line_green, laser_mm, distance_mm in rows_of:
         lines.append(
             ObstacleLine(
                 strip=leftmost - bearing,
                 bearing=bearing,
-                column=round(float(end_u[k])),
-                row=round(float(end_v[k])),
-                red=int(red[k]),
-                green=int(green[k]),
-                laser_mm=int(samples[bearing]),
-                distance_mm=float(distance[k]),
+                column=column,
+                row=row,
+                red=line_red,
+                green=line_green,
+                laser_mm=laser_mm,
+                distance_mm=distance_mm,
             )
         )
-        end = (lines[-1].column, lines[-1].row)
-        segments.append((centre, end) if end[1] < eye.height else None)
+        segments.append((centre, (column, row)) if row < eye.height else None)
     return lines, segments
 
 
@@ -616,6 +654,7 @@ def fuse_registered_eye(
         )
     view = bearing_view(laser_scan, eye)
     bands = obstacle_bands(view, eye, options)
+    grey = band_grey(eye_image, bands, options)  # for the trim and the edges alike
     if other is not None:
         other_image, other_cx, baseline_mm = other
         check_image(other_image, "other eye")
@@ -624,10 +663,16 @@ def fuse_registered_eye(
                 f"the other eye has shape {other_image.shape}, this one {eye_image.shape}"
             )
         bands = stereo_trim(
-            bands, eye_image, other_image, eye, other_cx=other_cx, baseline_mm=baseline_mm
+            bands,
+            eye_image,
+            other_image,
+            eye,
+            other_cx=other_cx,
+            baseline_mm=baseline_mm,
+            eye_grey=grey,
         )
     if options.mode.colors:
-        image, edges = colour_bands(eye_image, bands, options)
+        image, edges = colour_bands(eye_image, bands, options, eye_grey=grey)
     else:
         image = np.array(eye_image, copy=True, order="C")
         edges = np.zeros((height, width), np.uint8)
