@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import json
+import subprocess
+import sys
 from pathlib import Path
 
 import cv2
@@ -17,6 +19,7 @@ from protocol.reply import parse_reply
 from protocol.resources import parse_resource
 from tests.conftest import load_module
 
+REPO = Path(__file__).resolve().parents[2]
 fakes = load_module(Path(__file__).with_name("client_fakes.py"))
 
 FAST = ["--retries", "2", "--backoff", "0.01", "--timeout", "5"]
@@ -281,6 +284,27 @@ def test_replay_matches_the_live_run(tmp_path: Path) -> None:
     assert main(["replay", str(tmp_path / "record"), "--out", str(tmp_path / "replay")]) == 0
     for name in ("frame_000001.jpg", "frame_000002.jpg"):
         assert (tmp_path / "run" / name).read_bytes() == (tmp_path / "replay" / name).read_bytes()
+
+
+REPLAY_LOADS = """
+import sys
+import cv2
+from client.cli import main
+code = main(["replay", sys.argv[1], "--out", sys.argv[2]])
+print(code, cv2.getNumThreads(), sorted(m for m in ("aiohttp", "rosbags") if m in sys.modules))
+"""
+
+
+def test_replay_loads_no_http_client_and_fuses_on_one_thread(tmp_path: Path) -> None:
+    recorded = REPO / "fixtures" / "replies" / "lab"
+    out = subprocess.run(
+        [sys.executable, "-c", REPLAY_LOADS, str(recorded), str(tmp_path / "out")],
+        capture_output=True,
+        text=True,
+        check=True,
+        cwd=REPO,
+    ).stdout
+    assert out.splitlines()[-1].split() == ["0", "1", "[]"], out
 
 
 @pytest.mark.parametrize("command", ["run", "record"])

@@ -29,7 +29,15 @@ from client.fusion import (
     split_stereo,
 )
 from client.fusion.colormap import kept_bearings, quantisation_mm
-from client.fusion.overlay import distance_label, line_pixels, obstacle_bases, robot_centre
+from client.fusion.edges import edges_in_rows
+from client.fusion.overlay import (
+    distance_label,
+    line_pixels,
+    lowest_rows,
+    obstacle_bases,
+    robot_centre,
+    rows_between,
+)
 
 
 def _load_reference() -> ModuleType:
@@ -497,3 +505,56 @@ def test_options_keep_the_thesis_constraints() -> None:
     options = FusionOptions(mode="lines", eye="both")  # type: ignore[arg-type]
     assert options.mode is Mode.LINES and options.eye is Eye.BOTH
     assert options.kept_bearings == 81 and options.leftmost_bearing == 130
+
+
+# The row helpers and the edges of some rows, against their obvious forms.
+
+
+@settings(max_examples=60)
+@given(
+    st.integers(0, 40),
+    st.integers(1, 40),
+    st.lists(st.tuples(st.integers(-50, 90), st.integers(-50, 90)), min_size=1, max_size=12),
+)
+def test_rows_between_is_top_to_bottom_inclusive(
+    start: int, count: int, runs: list[tuple[int, int]]
+) -> None:
+    top = np.array([t for t, _ in runs], dtype=np.int64)
+    bottom = np.array([b for _, b in runs], dtype=np.int64)
+    rows = np.arange(start, start + count)[:, None]
+    expected = (rows >= top) & (rows <= bottom)
+    assert np.array_equal(rows_between(slice(start, start + count), top, bottom), expected)
+
+
+@settings(max_examples=60)
+@given(st.integers(0, 500), st.integers(1, 30), st.integers(1, 12), st.integers(0, 2**32 - 1))
+def test_lowest_rows_is_the_last_true_row_of_each_column(
+    first_row: int, height: int, width: int, seed: int
+) -> None:
+    found = np.random.default_rng(seed).random((height, width)) < 0.2
+    expected = [
+        first_row + int(np.flatnonzero(found[:, c])[-1]) if found[:, c].any() else -1
+        for c in range(width)
+    ]
+    assert lowest_rows(found, first_row).tolist() == expected
+
+
+def test_edges_of_some_rows_are_the_whole_image_s_there_and_nothing_elsewhere() -> None:
+    options = FusionOptions(canny_blur_px=5, edge_dilation=1)
+    image = np.full((HEIGHT, WIDTH, 3), 40, dtype=np.uint8)
+    rows = slice(30, 85)
+    for x, y in ((10, 40), (60, 50), (120, 42)):  # inside the rows, clear of their ends
+        cv2.rectangle(image, (x, y), (x + 25, y + 25), (200, 180, 90), -1)
+    cv2.rectangle(image, (40, 3), (80, 15), (90, 220, 90), -1)  # far above them
+    whole = detect_edges(
+        image,
+        options.canny_low_threshold,
+        options.canny_high_threshold,
+        options.canny_aperture,
+        options.edge_dilation,
+        blur=options.canny_blur_px,
+    )
+    some = edges_in_rows(image, rows, options)
+    assert whole[rows].any() and whole[: rows.start].any()
+    assert np.array_equal(some[rows], whole[rows])
+    assert not some[: rows.start].any() and not some[rows.stop :].any()

@@ -205,3 +205,12 @@ def test_without_a_model_the_thesis_method_is_used() -> None:
 def test_an_image_of_another_size_than_the_model_is_refused() -> None:
     with pytest.raises(ValueError, match="320x240 but the camera model's eye is 640x480"):
         fuse_registered_eye(np.zeros((240, 320, 3), np.uint8), scan_with({}), OPTIONS, LEFT)
+
+
+def test_band_pixels_are_the_band_mask_column_by_column() -> None:
+    samples = scan_with({b: 900 + 40 * abs(b - 90) for b in range(40, 141)})
+    bands = obstacle_bands(bearing_view(samples, LEFT), LEFT, OPTIONS)
+    rows, columns = bands.pixels()
+    expected_columns, expected_rows = np.nonzero(bands.mask(LEFT.height).T)
+    assert rows.size > 0
+    assert np.array_equal(rows, expected_rows) and np.array_equal(columns, expected_columns)

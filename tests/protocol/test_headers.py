@@ -194,6 +194,24 @@ def test_laser_round_trip(values: list[int]) -> None:
     assert parse_data_header(build_data_header(laser)) == laser
 
 
+@given(
+    st.lists(st.integers(0, 99999), min_size=LASER_SAMPLES, max_size=LASER_SAMPLES),
+    st.booleans(),
+    st.booleans(),
+)
+def test_a_well_formed_header_split_at_once_is_still_checked(
+    values: list[int], named: bool, trailing: bool
+) -> None:
+    line = ("Data: " if named else "") + samples_line(values)
+    line = line if trailing else line.rstrip("/")
+    too_far = [i for i, v in enumerate(values) if v > 0xFFFF]
+    if too_far:
+        with pytest.raises(LaserDataError, match=f"laser sample {too_far[0]} is"):
+            parse_data_header(line)
+    else:
+        assert parse_data_header(line).samples == tuple(values)
+
+
 def test_bearing_unit_vectors_follow_the_lms200_convention() -> None:
     assert AHEAD_BEARING == 90
     for bearing, (ahead, left) in {0: (0, -1), 90: (1, 0), 180: (0, 1)}.items():

@@ -253,3 +253,11 @@ def test_random_bytes_only_raise_reply_errors(data: bytes) -> None:
         reader.next_reply()
     except ReplyError:
         pass
+
+
+def test_a_reply_parses_its_scan_once() -> None:
+    samples = "/".join(str(100 + i) for i in range(LASER_SAMPLES))
+    raw = build_reply(b"", [("Data", f"Laser/{samples}/"), ("Content-Type", "text/plain")])
+    reply = parse_reply(raw)
+    assert reply.laser is reply.laser
+    assert reply.laser is not None and reply.laser.samples[:2] == (100, 101)
