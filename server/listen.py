@@ -77,6 +77,11 @@ class ConnectionGuard:
         """What ``/status.json`` shows of the connections."""
         return {"open": len(self.live), "max": self.max_connections, **self.counters.values()}
 
+    @property
+    def sweeping(self) -> bool:
+        """Whether the deadline's sweep is scheduled (only while a connection is open)."""
+        return self._sweep is not None
+
     def admit(self, connection: GuardedConnection) -> None:
         """Count ``connection`` live and make sure the sweep runs."""
         self.live.add(connection)

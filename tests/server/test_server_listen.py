@@ -1,0 +1,95 @@
+"""The request-head deadline's bookkeeping, without sockets: which bytes start a head's clock,
+which end it, and the sweep that closes the late ones."""
+
+from __future__ import annotations
+
+import asyncio
+
+import pytest
+
+from server.listen import ConnectionGuard, GuardedConnection
+
+
+class Inner:
+    """aiohttp's side of a connection: takes whatever it is handed."""
+
+    def __init__(self) -> None:
+        self.data = b""
+
+    def connection_made(self, transport: object) -> None:
+        pass
+
+    def data_received(self, data: bytes) -> None:
+        self.data += data
+
+    def connection_lost(self, exc: Exception | None) -> None:
+        pass
+
+
+class Transport(asyncio.Transport):
+    def __init__(self) -> None:
+        super().__init__()
+        self.written = b""
+        self.closed = False
+
+    def is_closing(self) -> bool:
+        return self.closed
+
+    def write(self, data: bytes | bytearray | memoryview) -> None:
+        self.written += bytes(data)
+
+    def close(self) -> None:
+        self.closed = True
+
+
+def connection(timeout_s: float = 0.2) -> tuple[ConnectionGuard, GuardedConnection, Transport]:
+    guard = ConnectionGuard(max_connections=8, header_timeout_s=timeout_s)
+    conn = GuardedConnection(guard, Inner)  # type: ignore[arg-type]
+    transport = Transport()
+    conn.connection_made(transport)
+    return guard, conn, transport
+
+
+@pytest.mark.parametrize(
+    ("chunks", "awaiting"),
+    [
+        ([b"GET / HTTP/1.1\r\nHost: x\r\n\r\n"], False),
+        ([b"GET / HTTP/1.1\r\nHost: x\r\n\r", b"\n"], False),  # the end split across reads
+        ([b"GET / HTTP/1.1\nHost: x\n\n"], False),  # bare line feeds
+        ([b"GET / HTTP/1.1\r\n\r\nGET / HTTP/1.1\r\n\r\n"], False),  # two pipelined
+        ([b"GET / HTTP/1.1\r\n\r\nGET / HT"], True),  # the next one begun
+        ([b"GET / HTTP/1.1\r\nHost"], True),
+        ([], True),  # opened, nothing sent yet
+    ],
+)
+async def test_the_deadline_runs_while_a_head_is_incomplete(
+    chunks: list[bytes], awaiting: bool
+) -> None:
+    guard, conn, _ = connection()
+    for chunk in chunks:
+        conn.data_received(chunk)
+    now = asyncio.get_running_loop().time()
+    assert conn.head_overdue(now + 1.0, 0.2) is awaiting
+    assert not conn.head_overdue(now, 0.2)
+    guard.close()
+
+
+async def test_the_sweep_closes_late_heads_only_with_a_408_for_a_begun_one() -> None:
+    guard, silent, silent_transport = connection(timeout_s=0.1)
+    half = GuardedConnection(guard, Inner)  # type: ignore[arg-type]
+    half_transport = Transport()
+    half.connection_made(half_transport)
+    half.data_received(b"GET / HTTP/1.1\r\n")
+    served = GuardedConnection(guard, Inner)  # type: ignore[arg-type]
+    served_transport = Transport()
+    served.connection_made(served_transport)
+    served.data_received(b"GET / HTTP/1.1\r\n\r\n")
+    await asyncio.sleep(0.3)
+    assert silent_transport.closed and silent_transport.written == b""
+    assert half_transport.closed and half_transport.written.startswith(b"HTTP/1.1 408 ")
+    assert not served_transport.closed
+    assert guard.counters["head_timeouts"] == 2
+    for conn in (silent, half, served):
+        conn.connection_lost(None)
+    await asyncio.sleep(0.15)
+    assert not guard.live and not guard.sweeping  # the sweep stops when nobody is connected
