@@ -13,8 +13,9 @@ import sys
 import time
 from collections.abc import Sequence
 from pathlib import Path
-from types import TracebackType
 from typing import IO
+
+from protocol.closing import Closing
 
 
 class ServerError(RuntimeError):
@@ -28,7 +29,7 @@ def free_port(host: str = "127.0.0.1") -> int:
         return int(sock.getsockname()[1])
 
 
-class SimulatedServer:
+class SimulatedServer(Closing):
     """``morduc-server`` (``python -m server.cli``) in a child process on 127.0.0.1."""
 
     def __init__(
@@ -136,14 +137,10 @@ class SimulatedServer:
             self._log.close()
             self._log = None
 
+    def close(self) -> None:
+        """The same as :meth:`stop` (so that ``with`` stops it)."""
+        self.stop()
+
     def __enter__(self) -> SimulatedServer:
         self.start()
         return self
-
-    def __exit__(
-        self,
-        exc_type: type[BaseException] | None,
-        exc: BaseException | None,
-        tb: TracebackType | None,
-    ) -> None:
-        self.stop()
