@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import argparse
 import importlib.util
+import itertools
 import os
 import resource
 import shutil
@@ -114,15 +115,17 @@ def vectorised_frame(
     ok, out = cv2.imencode(".jpg", fused.image, [cv2.IMWRITE_JPEG_QUALITY, 85])
     t4 = time.thread_time()
     assert ok
-    for name, seconds in (
-        ("decode", t1 - t0),
-        ("edges", t2 - t1),
-        ("fusion", t3 - t2),
-        ("encode", t4 - t3),
-        ("frame", t4 - t0),
-    ):
-        stages.setdefault(name, []).append(seconds * 1000.0)
+    record(stages, ("decode", "edges", "fusion", "encode"), (t0, t1, t2, t3, t4))
     return bytes(out.tobytes())
+
+
+def record(
+    stages: dict[str, list[float]], names: tuple[str, ...], marks: tuple[float, ...]
+) -> None:
+    """Add each stage's ms (between neighbouring ``marks``) and the whole frame's."""
+    for name, (start, end) in zip(names, itertools.pairwise(marks), strict=True):
+        stages.setdefault(name, []).append((end - start) * 1000.0)
+    stages.setdefault("frame", []).append((marks[-1] - marks[0]) * 1000.0)
 
 
 def camera_frame(
@@ -141,13 +144,7 @@ def camera_frame(
     ok, _ = cv2.imencode(".jpg", fused.image, [cv2.IMWRITE_JPEG_QUALITY, 85])
     t3 = time.thread_time()
     assert ok
-    for name, seconds in (
-        ("decode", t1 - t0),
-        ("fusion", t2 - t1),
-        ("encode", t3 - t2),
-        ("frame", t3 - t0),
-    ):
-        stages.setdefault(name, []).append(seconds * 1000.0)
+    record(stages, ("decode", "fusion", "encode"), (t0, t1, t2, t3))
 
 
 def bare_frame(jpeg: bytes, times: list[float]) -> None:

@@ -17,9 +17,9 @@ import tempfile
 import time
 from collections.abc import Callable
 from pathlib import Path
-from types import TracebackType
 from typing import Self
 
+from protocol.closing import Closing
 from server.process import free_port
 
 REPO = Path(__file__).resolve().parent.parent
@@ -52,7 +52,7 @@ def in_front_of(robot_port: int) -> NginxProxy:
     return NginxProxy(lambda port: render(robot_port, port))
 
 
-class NginxProxy:
+class NginxProxy(Closing):
     """nginx on ``127.0.0.1:port`` with a config of its own; context-managed."""
 
     def __init__(self, config_for: Callable[[int], str]) -> None:
@@ -123,11 +123,3 @@ class NginxProxy:
             if process.stderr is not None:
                 process.stderr.close()
         shutil.rmtree(self.prefix, ignore_errors=True)
-
-    def __exit__(
-        self,
-        exc_type: type[BaseException] | None,
-        exc: BaseException | None,
-        tb: TracebackType | None,
-    ) -> None:
-        self.close()
