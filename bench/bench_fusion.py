@@ -39,7 +39,8 @@ from types import ModuleType
 import cv2
 import numpy as np
 
-from client.fusion import FusionOptions, detect_edges, fuse_eye, split_stereo
+from client.fusion import FusionOptions, fuse_eye, split_stereo
+from client.fusion.edges import fusion_edges
 from client.fusion.frame import fuse_frame
 from client.fusion.options import Registration
 from protocol.camera import CAMERA_MODEL_PATH, StereoHeadModel, parse_camera_model
@@ -101,14 +102,7 @@ def vectorised_frame(
     stereo = cv2.imdecode(np.frombuffer(jpeg, np.uint8), cv2.IMREAD_COLOR)
     t1 = time.thread_time()
     left, _ = split_stereo(stereo)
-    edges = detect_edges(
-        left,
-        options.canny_low_threshold,
-        options.canny_high_threshold,
-        options.canny_aperture,
-        options.edge_dilation,
-        blur=options.canny_blur_px,
-    )
+    edges = fusion_edges(left, options)
     t2 = time.thread_time()
     fused = fuse_eye(left, laser, options, edges)
     t3 = time.thread_time()

@@ -33,7 +33,8 @@ import cv2
 import numpy as np
 import numpy.typing as npt
 
-from client.fusion import FusionOptions, Mode, detect_edges, laser_colour_map, red_to_distance
+from client.fusion import FusionOptions, Mode, laser_colour_map, red_to_distance
+from client.fusion.edges import fusion_edges
 from client.fusion.frame import fuse_frame
 from client.fusion.options import Registration
 from client.fusion.overlay import colour_mask, obstacle_bases
@@ -121,14 +122,7 @@ def thesis_colours(
     eye: npt.NDArray[np.uint8], samples: npt.NDArray[np.int64], options: FusionOptions
 ) -> tuple[Mask, Floats]:
     """The pixels the thesis's method colours and the distance each colour stands for."""
-    edges = detect_edges(
-        eye,
-        options.canny_low_threshold,
-        options.canny_high_threshold,
-        options.canny_aperture,
-        options.edge_dilation,
-        blur=options.canny_blur_px,
-    )
+    edges = fusion_edges(eye, options)
     colour_map = laser_colour_map(samples, eye.shape[1], options)
     base_row, _ = obstacle_bases(edges, options.map_top_px)
     mask = colour_mask(edges, base_row, colour_map, options)

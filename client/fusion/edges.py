@@ -62,6 +62,19 @@ def detect_edges(
     return np.asarray(edges, dtype=np.uint8)
 
 
+def fusion_edges(eye: Image, options: FusionOptions) -> Image:
+    """:func:`detect_edges` with the fusion's Canny options (thresholds, aperture, dilation,
+    smoothing)."""
+    return detect_edges(
+        eye,
+        options.canny_low_threshold,
+        options.canny_high_threshold,
+        options.canny_aperture,
+        options.edge_dilation,
+        blur=options.canny_blur_px,
+    )
+
+
 def edge_margin(options: FusionOptions) -> int:
     """Rows around a pixel its edge depends on: the smoothing, the gradients, the non-maximum
     suppression and the dilation each read a few."""
@@ -91,16 +104,8 @@ def edges_in_rows(eye: Image, rows: slice, options: FusionOptions) -> Image:
     edges = np.zeros(eye.shape[:2], dtype=np.uint8)
     if stop <= start:
         return edges
-    blur, dilation = options.canny_blur_px, options.edge_dilation
     margin = edge_margin(options)
     first, last = max(0, start - margin), min(height, stop + margin)
-    found = detect_edges(
-        eye[first:last],
-        options.canny_low_threshold,
-        options.canny_high_threshold,
-        options.canny_aperture,
-        dilation,
-        blur=blur,
-    )
+    found = fusion_edges(eye[first:last], options)
     edges[start:stop] = found[start - first : stop - first]
     return edges

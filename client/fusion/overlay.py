@@ -19,7 +19,7 @@ import numpy as np
 import numpy.typing as npt
 
 from client.fusion.colormap import LaserColourMap, laser_array, laser_colour_map, red_to_distance
-from client.fusion.edges import detect_edges
+from client.fusion.edges import fusion_edges
 from client.fusion.options import FusionOptions
 from protocol.image import Image, check_image
 
@@ -424,14 +424,7 @@ def fuse_eye(
     height, width = eye.shape[:2]
     top = min(max(options.map_top_px, 0), height)
     if edges is None:
-        edges = detect_edges(
-            eye,
-            options.canny_low_threshold,
-            options.canny_high_threshold,
-            options.canny_aperture,
-            options.edge_dilation,
-            blur=options.canny_blur_px,
-        )
+        edges = fusion_edges(eye, options)
     else:
         check_image(edges, "edges", channels=None)
         if edges.shape != (height, width):
