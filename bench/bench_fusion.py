@@ -20,7 +20,6 @@ frames with the recording's ``camera.json`` (camera registration, the default) a
 from __future__ import annotations
 
 import argparse
-import importlib.util
 import itertools
 import os
 import resource
@@ -38,6 +37,7 @@ from types import ModuleType
 
 import cv2
 import numpy as np
+from _load import load_file
 
 from client.fusion import FusionOptions, fuse_eye, split_stereo
 from client.fusion.edges import fusion_edges
@@ -61,17 +61,6 @@ for i, path in enumerate(sorted(Path(sys.argv[1]).glob("*.http"))):
     ok, jpeg = cv2.imencode(".jpg", image[:, : image.shape[1] // 2], [cv2.IMWRITE_JPEG_QUALITY, 85])
     (out / f"frame_{i:06d}.jpg").write_bytes(jpeg.tobytes())
 """
-
-
-def load_reference() -> ModuleType:
-    path = ROOT / "tests" / "client" / "fusion_reference.py"
-    spec = importlib.util.spec_from_file_location("fusion_reference", path)
-    if spec is None or spec.loader is None:
-        raise SystemExit(f"bench_fusion: cannot load the reference {path}")
-    module = importlib.util.module_from_spec(spec)
-    sys.modules["fusion_reference"] = module
-    spec.loader.exec_module(module)
-    return module
 
 
 def synthetic_stereo_jpeg(seed: int) -> tuple[bytes, list[int]]:
@@ -262,7 +251,7 @@ def main() -> int:
     )
     args = parser.parse_args()
     cv2.setNumThreads(1)
-    reference = load_reference()
+    reference = load_file(ROOT / "tests" / "client" / "fusion_reference.py")
     if args.synthetic:
         source = "synthetic boxes, default options"
         options = FusionOptions(max_line_dist_mm=4000)

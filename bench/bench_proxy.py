@@ -12,7 +12,6 @@ and its rate against nginx serving the same bytes as a static file (``_wrk.Stati
 from __future__ import annotations
 
 import argparse
-import importlib.util
 import json
 import resource
 import sys
@@ -22,6 +21,7 @@ import urllib.request
 from pathlib import Path
 from typing import Any
 
+from _load import load_file
 from _wrk import GENERATOR_BOUND, StaticCeiling, require_wrk, wrk
 
 from server.process import SimulatedServer
@@ -33,16 +33,7 @@ SATURATED = 0.8
 """wrk is taken as saturated when it used this share of its threads' cores or more."""
 
 
-def _load_module(path: Path) -> Any:
-    spec = importlib.util.spec_from_file_location(path.stem, path)
-    assert spec is not None and spec.loader is not None
-    module = importlib.util.module_from_spec(spec)
-    sys.modules[path.stem] = module
-    spec.loader.exec_module(module)
-    return module
-
-
-nginx: Any = _load_module(REPO / "tests" / "nginx_proxy.py")
+nginx: Any = load_file(REPO / "tests" / "nginx_proxy.py")
 
 
 def status(port: int) -> dict[str, Any]:

@@ -3,14 +3,11 @@
 from __future__ import annotations
 
 import asyncio
-import importlib.util
 import re
-import sys
 from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
-from types import ModuleType
 from typing import Any
 
 from aiohttp import web
@@ -23,19 +20,9 @@ from client.teleguide.session import RobotSession
 from protocol.headers import Odometry
 from protocol.reply import morduc_headers
 from protocol.resources import parse_resource
+from tests.conftest import load_module
 
-
-def load_sibling(name: str) -> ModuleType:
-    """A helper module next to this one (the tests folder is not a package)."""
-    spec = importlib.util.spec_from_file_location(name, Path(__file__).with_name(f"{name}.py"))
-    assert spec is not None and spec.loader is not None
-    module = importlib.util.module_from_spec(spec)
-    sys.modules.setdefault(name, module)
-    spec.loader.exec_module(module)
-    return module
-
-
-client_fakes = load_sibling("client_fakes")
+client_fakes = load_module(Path(__file__).with_name("client_fakes.py"))
 laser, stereo_jpeg = client_fakes.laser, client_fakes.stereo_jpeg
 
 TOKEN_META = re.compile(r'name="teleguide-token" content="([^"]+)"')

@@ -2,10 +2,7 @@
 
 from __future__ import annotations
 
-import importlib.util
-import sys
 from pathlib import Path
-from types import ModuleType
 
 import cv2
 import numpy as np
@@ -38,19 +35,9 @@ from client.fusion.overlay import (
     robot_centre,
     rows_between,
 )
+from tests.conftest import load_module
 
-
-def _load_reference() -> ModuleType:
-    path = Path(__file__).with_name("fusion_reference.py")
-    spec = importlib.util.spec_from_file_location("fusion_reference", path)
-    assert spec is not None and spec.loader is not None
-    module = importlib.util.module_from_spec(spec)
-    sys.modules.setdefault("fusion_reference", module)
-    spec.loader.exec_module(module)
-    return module
-
-
-reference = _load_reference()
+reference = load_module(Path(__file__).with_name("fusion_reference.py"))
 
 HEIGHT, WIDTH = 120, 160
 FAR = 6000
