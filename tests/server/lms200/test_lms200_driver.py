@@ -6,7 +6,6 @@ import os
 import threading
 import time
 import tty
-from collections.abc import Callable
 from pathlib import Path
 
 import pytest
@@ -27,17 +26,9 @@ from server.lms200.driver import LMS200Config, LMS200Driver, LMS200PortError
 from server.lms200.emulator import LMS200Emulator
 from server.lms200.scanner import Faults, room_scan
 from server.lms200.source import LMS200Laser
+from tests.conftest import wait_until
 
 pytestmark = pytest.mark.timeout(60)
-
-
-def _wait_until(condition: Callable[[], bool], timeout_s: float = 5.0) -> bool:
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        if condition():
-            return True
-        time.sleep(0.02)
-    return condition()
 
 
 @pytest.fixture
@@ -51,7 +42,7 @@ def test_poll_mode(link: Path) -> None:
             reading = driver.wait_for_scan(3.0)
             assert reading is not None
             assert reading.laser == room_scan()
-            assert _wait_until(lambda: driver.stats()["scans"] >= 3)
+            assert wait_until(lambda: driver.stats()["scans"] >= 3)
             status = driver.status()
             assert status.baud == 38400
             assert status.operating_mode == OperatingMode.ON_REQUEST
@@ -73,7 +64,7 @@ def test_continuous_mode_across_a_baud_switch(link: Path) -> None:
             assert driver.stats()["baud"] == 500000
             first = driver.wait_for_scan(2.0)
             assert first is not None
-            assert _wait_until(lambda: driver.stats()["scans"] >= 20, 2.0)
+            assert wait_until(lambda: driver.stats()["scans"] >= 20, 2.0)
             assert driver.status().baud == 500000
         finally:
             driver.close()
@@ -107,8 +98,8 @@ def test_keeps_delivering_through_faults(
 ) -> None:
     with LMS200Emulator(link=link, baud=500000, faults=faults) as emulator:
         with LMS200Driver(f"{link}?baud=500000&mode={mode}") as driver:
-            assert _wait_until(lambda: driver.stats()["scans"] >= 25, 5.0), driver.stats()
-            assert _wait_until(lambda: driver.stats()[counter] > 0, 3.0), driver.stats()
+            assert wait_until(lambda: driver.stats()["scans"] >= 25, 5.0), driver.stats()
+            assert wait_until(lambda: driver.stats()[counter] > 0, 3.0), driver.stats()
         injected = emulator.stats()
         assert (injected["garbage_bursts"] + injected["corrupted"] + injected["dropped"]) > 0
 
@@ -118,11 +109,11 @@ def test_reconnects_after_the_device_disappears_and_returns(link: Path) -> None:
         with LMS200Driver(f"{link}?baud=38400&mode=continuous&max_age_ms=300") as driver:
             assert driver.wait_for_scan(2.0) is not None
             emulator.disconnect(0.5)
-            assert _wait_until(lambda: not driver.connected, 2.0)
-            assert _wait_until(lambda: driver.stale, 2.0)
-            assert _wait_until(lambda: driver.connected, 5.0), driver.stats()
+            assert wait_until(lambda: not driver.connected, 2.0)
+            assert wait_until(lambda: driver.stale, 2.0)
+            assert wait_until(lambda: driver.connected, 5.0), driver.stats()
             before = driver.stats()["scans"]
-            assert _wait_until(lambda: driver.stats()["scans"] > before + 2, 3.0)
+            assert wait_until(lambda: driver.stats()["scans"] > before + 2, 3.0)
             stats = driver.stats()
             assert stats["reconnects"] >= 1
             assert "lost" in str(stats["last_error"]) or "open" in str(stats["last_error"])
@@ -134,10 +125,10 @@ def test_reconnects_to_a_power_cycled_scanner(link: Path) -> None:
         with LMS200Driver(f"{link}?target_baud=38400&mode=continuous") as driver:
             assert emulator.baud == 38400
             emulator.disconnect(0.3)
-            assert _wait_until(lambda: driver.stats()["reconnects"] >= 1, 5.0)
-            assert _wait_until(lambda: driver.connected, 5.0), driver.stats()
+            assert wait_until(lambda: driver.stats()["reconnects"] >= 1, 5.0)
+            assert wait_until(lambda: driver.connected, 5.0), driver.stats()
             before = driver.stats()["scans"]
-            assert _wait_until(lambda: driver.stats()["scans"] > before, 3.0)
+            assert wait_until(lambda: driver.stats()["scans"] > before, 3.0)
             # It came back at 9600 in request mode; the driver found it and set it up again.
             assert emulator.baud == 38400
             assert emulator.mode is OperatingMode.CONTINUOUS
@@ -148,9 +139,9 @@ def test_periodic_disconnect_fault(link: Path) -> None:
     faults = Faults(disconnect_every_s=1.0, disconnect_for_s=0.2)
     with LMS200Emulator(link=link, baud=500000, faults=faults) as emulator:
         with LMS200Driver(f"{link}?baud=500000&mode=continuous") as driver:
-            assert _wait_until(lambda: driver.stats()["reconnects"] >= 1, 5.0)
+            assert wait_until(lambda: driver.stats()["reconnects"] >= 1, 5.0)
             before = driver.stats()["scans"]
-            assert _wait_until(lambda: driver.stats()["scans"] > before + 10, 3.0)
+            assert wait_until(lambda: driver.stats()["scans"] > before + 10, 3.0)
         assert emulator.stats()["disconnects"] >= 1
 
 
@@ -246,14 +237,14 @@ def test_laser_source_from_spec(link: Path) -> None:
     try:
         assert laser.age_ms() is None
         assert laser.stale
-        assert _wait_until(lambda: laser.stats()["last_error"] is not None, 2.0)
+        assert wait_until(lambda: laser.stats()["last_error"] is not None, 2.0)
         with pytest.raises(
             DeviceError,
             match=f"^no laser scan yet: cannot open LMS200 port {link}: No such file or directory$",
         ):
             laser.read()
         with LMS200Emulator(link=link, baud=38400):
-            assert _wait_until(lambda: laser.driver.latest() is not None, 6.0), laser.stats()
+            assert wait_until(lambda: laser.driver.latest() is not None, 6.0), laser.stats()
             reading = laser.read()
             assert reading is not None and reading.laser == room_scan()
             assert not laser.stale

@@ -7,7 +7,6 @@ import os
 import threading
 import time
 import tty
-from collections.abc import Callable
 from pathlib import Path
 
 import pytest
@@ -18,21 +17,13 @@ from server.lms200.complaints import Complaints
 from server.lms200.driver import LMS200Driver
 from server.lms200.emulator import LMS200Emulator
 from server.lms200.source import LMS200Laser
+from tests.conftest import wait_until
 
 pytestmark = pytest.mark.timeout(60)
 
 FLOOD = bytes.fromhex("02802c03b0")
 """STX, the scanner's address, LEN 812 and a reply code: every five bytes a frame start whose
 CRC must be checked over 816 bytes."""
-
-
-def _wait_until(condition: Callable[[], bool], timeout_s: float = 5.0) -> bool:
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        if condition():
-            return True
-        time.sleep(0.02)
-    return condition()
 
 
 class _Flood:
@@ -77,7 +68,7 @@ def test_a_flood_during_restarts_leaves_a_driver_that_recovers(tmp_path: Path) -
         reconnect_max_s=0.2,
     ).start(wait=False)
     try:
-        assert _wait_until(lambda: driver.stats()["startups"] >= 3, 10.0), driver.stats()
+        assert wait_until(lambda: driver.stats()["startups"] >= 3, 10.0), driver.stats()
         assert driver.stats()["bad_crc"] > 0
         flood.close()
         with LMS200Emulator(link=link, baud=38400):
@@ -108,7 +99,7 @@ def test_the_reader_survives_an_error_of_its_own(
             driver = LMS200Driver(f"{link}?baud=500000&mode=continuous").start(wait=False)
             try:
                 assert driver.wait_for_scan(10.0) is not None, driver.stats()
-                assert _wait_until(lambda: driver.stats()["scans"] >= 10)
+                assert wait_until(lambda: driver.stats()["scans"] >= 10)
                 assert driver.stats()["thread_errors"] == 3
             finally:
                 driver.close()
@@ -122,10 +113,10 @@ def test_a_dead_laser_says_why(tmp_path: Path) -> None:
     laser = LMS200Laser.from_spec(f"lms200:{link}?baud=38400&max_age_ms=300")
     try:
         with LMS200Emulator(link=link, baud=38400) as emulator:
-            assert _wait_until(lambda: laser.driver.latest() is not None, 8.0)
+            assert wait_until(lambda: laser.driver.latest() is not None, 8.0)
             assert laser.read() is not None
             emulator.disconnect(30.0)
-            assert _wait_until(lambda: laser.driver.error is not None and laser.stale, 5.0)
+            assert wait_until(lambda: laser.driver.error is not None and laser.stale, 5.0)
             with pytest.raises(DeviceError, match=r"^no laser scan for \d+\.\d s: "):
                 laser.read()
     finally:
