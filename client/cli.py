@@ -7,29 +7,21 @@ import logging
 import os
 import sys
 from collections.abc import Sequence
-from typing import NoReturn
 
 from client import commands, decode
-from server.cliargs import quiet_opencv
-
-
-class _Parser(argparse.ArgumentParser):
-    """An argument parser whose usage errors are one line on stderr (exit status 2)."""
-
-    def error(self, message: str) -> NoReturn:
-        self.exit(2, f"{self.prog}: error: {message} (see --help)\n")
+from server.cliargs import OneLineParser, keep_frame_buffers, quiet_opencv
 
 
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser with every subcommand registered."""
-    parser = _Parser(
+    parser = OneLineParser(
         prog="morduc-client",
         description="Headless 3MORDUC teleguide client: fetch frames from a Morduc server, "
         "fuse the laser onto the camera image, write augmented JPEGs.",
     )
     parser.add_argument("-v", "--verbose", action="count", default=0, help="more log output")
     subparsers: argparse._SubParsersAction[argparse.ArgumentParser] = parser.add_subparsers(
-        dest="command", required=True, metavar="COMMAND", parser_class=_Parser
+        dest="command", required=True, metavar="COMMAND", parser_class=OneLineParser
     )
     commands.add_parsers(subparsers)
     decode.add_parser(subparsers)
@@ -55,6 +47,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     )
     quiet_opencv(args.verbose > 0)
     one_opencv_thread()
+    keep_frame_buffers()
     try:
         code: int = args.func(args)
     except KeyboardInterrupt:

@@ -1,9 +1,11 @@
 """What the command lines share: one-line usage errors, checked number types, help that
-states each default once, and OpenCV kept quiet (the client's command line uses it too)."""
+states each default once, OpenCV kept quiet and frame buffers kept for the next frame (the
+client's command line uses it too)."""
 
 from __future__ import annotations
 
 import argparse
+import ctypes
 import math
 import os
 from typing import NoReturn
@@ -87,3 +89,32 @@ def quiet_opencv(verbose: bool = False) -> None:
     import cv2
 
     cv2.utils.logging.setLogLevel(cv2.utils.logging.LOG_LEVEL_SILENT)
+
+
+_M_TRIM_THRESHOLD = -1
+_M_MMAP_THRESHOLD = -3
+"""glibc's ``mallopt`` parameters (``malloc.h``)."""
+FRAME_BUFFER_BYTES = 32 * 1024 * 1024
+"""Allocations up to this size come from the heap and freed ones stay there: a 1280x960
+stereo frame is 7.4 MB. It is glibc's own ceiling for the mmap threshold on 64-bit."""
+
+
+def keep_frame_buffers() -> bool:
+    """Keep freed image buffers in the process for the next frame, where the C library has
+    ``mallopt`` (glibc); returns whether it did.
+
+    By default glibc maps each buffer over 128 KiB afresh and hands it back when freed, so
+    every frame's decode, copies and encode fault their pages in again: about 860 page
+    faults, 1.2 ms, per decode of a 1280x480 stereo JPEG here. With the mmap threshold and
+    the trim threshold raised, freed buffers are reused; the process keeps up to
+    ``2 * FRAME_BUFFER_BYTES`` of freed memory.
+    """
+    try:
+        mallopt = ctypes.CDLL(None).mallopt
+    except (AttributeError, OSError):
+        return False
+    mallopt.argtypes = [ctypes.c_int, ctypes.c_int]
+    mallopt.restype = ctypes.c_int
+    mapped = mallopt(_M_MMAP_THRESHOLD, FRAME_BUFFER_BYTES)
+    trimmed = mallopt(_M_TRIM_THRESHOLD, 2 * FRAME_BUFFER_BYTES)
+    return bool(mapped and trimmed)

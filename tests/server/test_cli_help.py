@@ -4,6 +4,7 @@ and no OpenCV log lines before our one-line errors."""
 from __future__ import annotations
 
 import os
+import platform
 import re
 import subprocess
 import sys
@@ -107,6 +108,40 @@ def test_quiet_opencv_silences_its_log() -> None:
         assert cv2.utils.logging.getLogLevel() == cv2.utils.logging.LOG_LEVEL_SILENT
     finally:
         cv2.utils.logging.setLogLevel(before)
+
+
+FAULTS_PER_DECODE = """
+import resource, sys, cv2, numpy as np
+from server.cliargs import keep_frame_buffers
+if sys.argv[1] == "keep" and not keep_frame_buffers():
+    sys.exit("mallopt refused")
+rng = np.random.default_rng(1)
+ok, jpeg = cv2.imencode(".jpg", rng.integers(0, 255, (480, 1280, 3), np.uint8))
+for _ in range(5):
+    cv2.imdecode(jpeg, cv2.IMREAD_COLOR)
+before = resource.getrusage(resource.RUSAGE_SELF).ru_minflt
+for _ in range(20):
+    cv2.imdecode(jpeg, cv2.IMREAD_COLOR)
+print((resource.getrusage(resource.RUSAGE_SELF).ru_minflt - before) / 20)
+"""
+
+
+@pytest.mark.skipif(platform.libc_ver()[0] != "glibc", reason="mallopt is glibc's")
+def test_kept_frame_buffers_decode_without_faulting_pages_in_again() -> None:
+    def faults(mode: str) -> float:
+        done = subprocess.run(
+            [sys.executable, "-c", FAULTS_PER_DECODE, mode],
+            capture_output=True,
+            text=True,
+            timeout=60,
+            check=True,
+            env={**os.environ, "PYTHONPATH": str(Path(__file__).resolve().parents[2])},
+        )
+        return float(done.stdout)
+
+    # A 1280x480 BGR frame is 450 pages; by default each decode maps them afresh.
+    assert faults("default") > 200
+    assert faults("keep") < 20
 
 
 @pytest.mark.skipif(os.path.exists("/dev/video0"), reason="a camera is attached here")
