@@ -10,14 +10,14 @@ import time
 from dataclasses import dataclass
 from typing import Any
 
-import cv2
 import numpy as np
 
 from client.fusion import Eye, FusionOptions
 from client.fusion.frame import fuse_frame
+from protocol import image as images
 from protocol.camera import StereoHeadModel
 from protocol.errors import ProtocolError, ReplyError
-from protocol.image import encode_jpeg, split_stereo
+from protocol.image import ImageError, encode_jpeg, split_stereo
 from protocol.jpeg import jpeg_size
 from protocol.reply import MorducReply
 from protocol.resources import Resource, Service
@@ -54,13 +54,9 @@ def decode_jpeg(
             "(--max-pixels)"
         )
     try:
-        image = cv2.imdecode(np.frombuffer(body, dtype=np.uint8), cv2.IMREAD_COLOR)
-    except cv2.error as err:
-        reason = str(err).strip().splitlines()[-1] if str(err).strip() else "OpenCV error"
-        raise ReplyError(f"{what}: JPEG of {width}x{height} does not decode: {reason}") from err
-    if image is None:
-        raise ReplyError(f"{what}: body of {len(body)} bytes does not decode as a JPEG")
-    return np.asarray(image, dtype=np.uint8)
+        return images.decode_jpeg(body)
+    except ImageError as err:
+        raise ReplyError(f"{what}: JPEG of {width}x{height}: {err}") from err
 
 
 def process_reply(

@@ -23,14 +23,13 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-import cv2
 import numpy as np
 
 from protocol.camera import EyeSide, StereoHeadModel
 from protocol.closing import Closing
 from protocol.errors import ProtocolError
 from protocol.headers import TICK_WRAP, LaserData, Odometry
-from protocol.image import encode_jpeg, split_stereo
+from protocol.image import decode_jpeg, encode_jpeg, split_stereo
 from protocol.laserscan import LaserScan
 from protocol.names import MOTION_HEADER
 from protocol.reply import MorducReply
@@ -270,9 +269,10 @@ class DriveBag(Closing):
 
     def _camera_frame(self, jpeg: bytes, stamp_ns: int) -> None:
         self._write("stereo", stamp_ns, self._compressed(jpeg, "camera_left", stamp_ns))
-        image = cv2.imdecode(np.frombuffer(jpeg, dtype=np.uint8), cv2.IMREAD_COLOR)
-        if image is None:
-            raise ProtocolError("the reply's JPEG body does not decode")
+        try:
+            image = decode_jpeg(jpeg)
+        except ValueError as err:
+            raise ProtocolError(f"the reply's JPEG body does not decode: {err}") from err
         if image.shape[1] % 2:
             return  # not a side-by-side pair: the stereo topic holds it
         for side, eye in zip((EyeSide.LEFT, EyeSide.RIGHT), split_stereo(image), strict=True):

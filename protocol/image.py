@@ -11,6 +11,7 @@ from typing import Any
 import cv2
 import numpy as np
 import numpy.typing as npt
+import simplejpeg
 
 Image = npt.NDArray[np.uint8]
 
@@ -65,6 +66,24 @@ def split_stereo(stereo_pair: npt.NDArray[Any], name: str = "stereo_pair") -> tu
         raise ImageError(f"{name} width {width2} is odd: expected two eyes of equal width")
     width = width2 // 2
     return pair[:, :width], pair[:, width:]
+
+
+def decode_jpeg(data: bytes) -> Image:
+    """The BGR image ``(H, W, 3)`` of a JPEG (colour, grey or CMYK); :class:`ImageError`
+    with libjpeg-turbo's reason if it does not decode.
+
+    libjpeg-turbo through ``simplejpeg``: the same pixels as OpenCV's ``imdecode``, in about
+    half its time, since OpenCV decodes through a buffer of its own.
+
+    >>> decode_jpeg(encode_jpeg(np.zeros((8, 16, 3), np.uint8))).shape
+    (8, 16, 3)
+    """
+    try:
+        image: Image = simplejpeg.decode_jpeg(data, colorspace="BGR")
+    except ValueError as err:
+        reason = str(err).strip() or "libjpeg-turbo refused it"
+        raise ImageError(f"{len(data)} bytes do not decode as a JPEG: {reason}") from None
+    return image
 
 
 def encode_jpeg(image: Image, quality: int = 80) -> bytes:
