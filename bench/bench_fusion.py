@@ -6,13 +6,17 @@ the left eye is augmented in colors+lines mode and encoded, by each registration
 (split per stage: decode, edges = grey, blur, Canny, dilation of the whole eye, fusion =
 colour map, colours, lines, labels, encode) and ``camera`` (decode, fusion = bands, edges of
 the band rows, blend, lines, labels, encode). Times are the thread's CPU time (steady on a
-busy machine). Beside them, in the same run and alternated frame by frame, a bare decode +
-encode of the same frames (target: the whole frame <= 1.5x of it), and the slow per-pixel
+busy machine). The process decodes and keeps its buffers as the client does (simplejpeg,
+``keep_frame_buffers``); OpenCV's ``imdecode`` of the same frames is timed beside it. Beside
+them, in the same run and alternated frame by frame, a bare decode + encode of the same frames
+with the same codec (target: the whole frame <= 1.5x of it), and the slow per-pixel
 reference of the tests (which builds the thesis's full-size colour map and scans the edge
 image one pixel at a time) on a few frames (targets: median <= 10 ms, >= 50x faster). Last,
 whole processes as a user runs them, alternated: ``morduc-client replay`` of 150 recorded
 frames with the recording's ``camera.json`` (camera registration, the default) and with
-``--registration thesis``, against a bare decode + encode + write of the same files (CPU s).
+``--registration thesis``, against two bare processes that decode, encode and write the same
+files (CPU s): with OpenCV and the C library's defaults, as the issue measured it, and with
+the client's decoder and buffers.
 
     .venv/bin/python bench/bench_fusion.py [--frames N] [--reference-frames N]
 """
@@ -44,6 +48,8 @@ from client.fusion.edges import fusion_edges
 from client.fusion.frame import fuse_frame
 from client.fusion.options import Registration
 from protocol.camera import CAMERA_MODEL_PATH, StereoHeadModel, parse_camera_model
+from protocol.image import decode_jpeg
+from server.cliargs import keep_frame_buffers
 
 ROOT = Path(__file__).resolve().parent.parent
 EYE_W, EYE_H = 640, 480
@@ -54,10 +60,17 @@ REPLAYED_FRAMES = 150
 BARE_REPLAY = """
 import sys, cv2, numpy as np
 from pathlib import Path
+if sys.argv[3] == "client-codec":
+    from protocol.image import decode_jpeg
+    from server.cliargs import keep_frame_buffers
+    keep_frame_buffers()
+else:
+    def decode_jpeg(data):
+        return cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_COLOR)
 out = Path(sys.argv[2])
 for i, path in enumerate(sorted(Path(sys.argv[1]).glob("*.http"))):
     raw = path.read_bytes()
-    image = cv2.imdecode(np.frombuffer(raw[raw.index(b"\\r\\n\\r\\n") + 4:], np.uint8), 1)
+    image = decode_jpeg(raw[raw.index(b"\\r\\n\\r\\n") + 4:])
     ok, jpeg = cv2.imencode(".jpg", image[:, : image.shape[1] // 2], [cv2.IMWRITE_JPEG_QUALITY, 85])
     (out / f"frame_{i:06d}.jpg").write_bytes(jpeg.tobytes())
 """
@@ -88,7 +101,7 @@ def vectorised_frame(
     jpeg: bytes, laser: list[int], options: FusionOptions, stages: dict[str, list[float]]
 ) -> bytes:
     t0 = time.thread_time()
-    stereo = cv2.imdecode(np.frombuffer(jpeg, np.uint8), cv2.IMREAD_COLOR)
+    stereo = decode_jpeg(jpeg)
     t1 = time.thread_time()
     left, _ = split_stereo(stereo)
     edges = fusion_edges(left, options)
@@ -120,7 +133,7 @@ def camera_frame(
 ) -> None:
     """The same frame fused through the camera model (edges searched inside the fusion)."""
     t0 = time.thread_time()
-    stereo = cv2.imdecode(np.frombuffer(jpeg, np.uint8), cv2.IMREAD_COLOR)
+    stereo = decode_jpeg(jpeg)
     t1 = time.thread_time()
     fused = fuse_frame(stereo, laser, options, model)
     t2 = time.thread_time()
@@ -133,10 +146,18 @@ def camera_frame(
 def bare_frame(jpeg: bytes, times: list[float]) -> None:
     """The same frame's decode and the encode of one eye, nothing between."""
     t0 = time.thread_time()
-    stereo = cv2.imdecode(np.frombuffer(jpeg, np.uint8), cv2.IMREAD_COLOR)
+    stereo = decode_jpeg(jpeg)
     ok, _ = cv2.imencode(".jpg", stereo[:, : stereo.shape[1] // 2], [cv2.IMWRITE_JPEG_QUALITY, 85])
     times.append((time.thread_time() - t0) * 1000.0)
     assert ok
+
+
+def opencv_decode(jpeg: bytes, times: list[float]) -> None:
+    """OpenCV's decode of the same frame: the client's decoder before simplejpeg."""
+    t0 = time.thread_time()
+    stereo = cv2.imdecode(np.frombuffer(jpeg, np.uint8), cv2.IMREAD_COLOR)
+    times.append((time.thread_time() - t0) * 1000.0)
+    assert stereo is not None
 
 
 def child_cpu_s(args: list[str]) -> float:
@@ -164,7 +185,7 @@ def whole_processes(rounds: int = 2) -> dict[str, float]:
         for scene in ("lab", "desk_2m_a")
         for p in (ROOT / "fixtures" / "replies" / scene).glob("*_datilaserandimg*.http")
     )
-    runs: dict[str, list[float]] = {"camera": [], "thesis": [], "bare": []}
+    runs: dict[str, list[float]] = {"camera": [], "thesis": [], "bare": [], "bare-codec": []}
     with tempfile.TemporaryDirectory(prefix="morduc-bench-fusion-") as tmp:
         frames = Path(tmp) / "recorded"
         frames.mkdir()
@@ -181,7 +202,8 @@ def whole_processes(rounds: int = 2) -> dict[str, float]:
                 child_cpu_s(replay_args(frames, out / "thesis", "--registration", "thesis"))
             )
             bare = [sys.executable, "-c", BARE_REPLAY, str(frames), str(out)]
-            runs["bare"].append(child_cpu_s(bare))
+            runs["bare"].append(child_cpu_s([*bare, "opencv"]))
+            runs["bare-codec"].append(child_cpu_s([*bare, "client-codec"]))
     return {name: statistics.median(values) for name, values in runs.items()}
 
 
@@ -192,7 +214,7 @@ def reference_frame(
     options: FusionOptions,
     stages: dict[str, list[float]],
 ) -> bytes:
-    stereo = cv2.imdecode(np.frombuffer(jpeg, np.uint8), cv2.IMREAD_COLOR)
+    stereo = decode_jpeg(jpeg)
     left = np.ascontiguousarray(stereo[:, :EYE_W])
     t1 = time.thread_time()
     image, _ = reference.reference_fuse(left, laser, options)
@@ -251,6 +273,7 @@ def main() -> int:
     )
     args = parser.parse_args()
     cv2.setNumThreads(1)
+    keep_frame_buffers()
     reference = load_file(ROOT / "tests" / "client" / "fusion_reference.py")
     if args.synthetic:
         source = "synthetic boxes, default options"
@@ -272,10 +295,12 @@ def main() -> int:
     fast_stages: dict[str, list[float]] = {}
     camera_stages: dict[str, list[float]] = {}
     bare: list[float] = []
+    opencv: list[float] = []
     for i in range(args.frames):
         jpeg, laser = inputs[i % len(inputs)]
         vectorised_frame(jpeg, laser, options, fast_stages)
         bare_frame(jpeg, bare)
+        opencv_decode(jpeg, opencv)
         if model is not None:
             camera_frame(jpeg, laser, camera_options, model, camera_stages)
     fast = fast_stages["frame"]
@@ -296,9 +321,12 @@ def main() -> int:
     work = statistics.median(fast_stages["edges"]) + statistics.median(fast_stages["fusion"])
     stage_ratio = statistics.median(slow_stages["edges+fusion"]) / work
     print(f"input: 8 stereo frames of two 640x480 eyes from {source}")
+    decode_median = statistics.median(fast_stages["decode"])
+    opencv_median = statistics.median(opencv)
     print(
         f"bare decode + encode of the same frames (alternated, the baseline): median "
-        f"{bare_median:.2f} ms"
+        f"{bare_median:.2f} ms; the decode alone {decode_median:.2f} ms (simplejpeg) against "
+        f"OpenCV's imdecode {opencv_median:.2f} ms = {decode_median / opencv_median:.2f}x"
     )
     print(
         "fused 640x480 frame (decode the 1280x480 stereo JPEG + fusion + encode, 1 thread, CPU "
@@ -325,15 +353,23 @@ def main() -> int:
     )
     if args.processes:
         cpu = whole_processes()
-        bare_s = cpu["bare"]
         print(
-            f"whole processes (CPU s, median of 2, alternated, start-up included): bare decode "
-            f"+ encode + write of {REPLAYED_FRAMES} recorded frames {bare_s:.2f} s (baseline); "
-            f"morduc-client replay with their camera.json {cpu['camera']:.2f} s = "
-            f"{cpu['camera'] / bare_s:.2f}x {verdict(cpu['camera'] / bare_s <= TARGET_OF_BARE)}, "
-            f"--registration thesis {cpu['thesis']:.2f} s = {cpu['thesis'] / bare_s:.2f}x "
-            f"{verdict(cpu['thesis'] / bare_s <= TARGET_OF_BARE)}"
+            f"whole processes (CPU s, median of 2, alternated, start-up included): "
+            f"morduc-client replay of {REPLAYED_FRAMES} recorded frames with their camera.json "
+            f"{cpu['camera']:.2f} s, --registration thesis {cpu['thesis']:.2f} s; against a "
+            "bare decode + encode + write of the same files"
         )
+        for name, what in (
+            ("bare", "with OpenCV and the C library's defaults (as the issue measured)"),
+            ("bare-codec", "with the client's decoder and kept buffers (the same codec)"),
+        ):
+            bare_s = cpu[name]
+            camera_x, thesis_x = cpu["camera"] / bare_s, cpu["thesis"] / bare_s
+            print(
+                f"  {what}: {bare_s:.2f} s; camera {camera_x:.2f}x "
+                f"{verdict(camera_x <= TARGET_OF_BARE)}, thesis {thesis_x:.2f}x "
+                f"{verdict(thesis_x <= TARGET_OF_BARE)}"
+            )
     return 0
 
 

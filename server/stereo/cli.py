@@ -24,6 +24,7 @@ from server.cliargs import (
     DefaultsOnceFormatter,
     OneLineParser,
     finite,
+    keep_frame_buffers,
     positive,
     quiet_opencv,
 )
@@ -307,6 +308,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         format="%(levelname)s %(name)s: %(message)s",
     )
     quiet_opencv(args.verbose)
+    keep_frame_buffers()
     try:
         return _COMMANDS[args.command](args)
     except (CalibrationError, StereoScanError, ProtocolError, OSError, cv2.error) as err:
