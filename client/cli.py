@@ -8,12 +8,13 @@ import os
 import sys
 from collections.abc import Sequence
 
-from client import commands, decode
-from server.cliargs import OneLineParser, keep_frame_buffers, quiet_opencv
+from server.cliargs import OneLineParser, keep_frame_buffers, one_blas_thread, quiet_opencv
 
 
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser with every subcommand registered."""
+    from client import commands, decode  # they load numpy: after one_blas_thread()
+
     parser = OneLineParser(
         prog="morduc-client",
         description="Headless 3MORDUC teleguide client: fetch frames from a Morduc server, "
@@ -39,6 +40,7 @@ def one_opencv_thread() -> None:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point; returns the process exit code."""
+    one_blas_thread()
     parser = build_parser()
     args = parser.parse_args(argv)
     logging.basicConfig(

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -287,24 +288,43 @@ def test_replay_matches_the_live_run(tmp_path: Path) -> None:
 
 
 REPLAY_LOADS = """
-import sys
-import cv2
+import os, sys
 from client.cli import main
+numpy_at_import = "numpy" in sys.modules
 code = main(["replay", sys.argv[1], "--out", sys.argv[2]])
-print(code, cv2.getNumThreads(), sorted(m for m in ("aiohttp", "rosbags") if m in sys.modules))
+import cv2
+threads = len(os.listdir("/proc/self/task")) if os.path.isdir("/proc/self/task") else 0
+loaded = sorted(m for m in ("aiohttp", "rosbags") if m in sys.modules)
+print(code, cv2.getNumThreads(), numpy_at_import, os.environ["OPENBLAS_NUM_THREADS"], loaded)
+print(threads)
 """
 
 
-def test_replay_loads_no_http_client_and_fuses_on_one_thread(tmp_path: Path) -> None:
+def replay_in_a_process(out: Path, blas: str | None) -> tuple[list[str], int]:
+    env = {k: v for k, v in os.environ.items() if k != "OPENBLAS_NUM_THREADS"}
+    if blas is not None:
+        env["OPENBLAS_NUM_THREADS"] = blas
     recorded = REPO / "fixtures" / "replies" / "lab"
-    out = subprocess.run(
-        [sys.executable, "-c", REPLAY_LOADS, str(recorded), str(tmp_path / "out")],
+    lines = subprocess.run(
+        [sys.executable, "-c", REPLAY_LOADS, str(recorded), str(out)],
         capture_output=True,
         text=True,
         check=True,
         cwd=REPO,
-    ).stdout
-    assert out.splitlines()[-1].split() == ["0", "1", "[]"], out
+        env=env,
+    ).stdout.splitlines()
+    return lines[-2].split(), int(lines[-1])
+
+
+def test_replay_loads_no_http_client_and_runs_on_one_thread(tmp_path: Path) -> None:
+    """Neither OpenCV's pool nor OpenBLAS's threads: numpy loads after the setting, and a
+    setting in the environment is kept."""
+    summary, threads = replay_in_a_process(tmp_path / "one", None)
+    assert summary == ["0", "1", "False", "1", "[]"]
+    summary, more_threads = replay_in_a_process(tmp_path / "two", "2")
+    assert summary == ["0", "1", "False", "2", "[]"]
+    if threads:  # Linux: the process's threads are listed in /proc
+        assert more_threads > threads
 
 
 @pytest.mark.parametrize("command", ["run", "record"])

@@ -14,7 +14,7 @@ import cv2
 import pytest
 
 from server import cli as server_cli
-from server.cliargs import quiet_opencv
+from server.cliargs import one_blas_thread, quiet_opencv
 from server.stereo import cli as stereo_cli
 
 STEREO_COMMANDS = ("calibrate", "scan", "eval", "export-camera")
@@ -108,6 +108,17 @@ def test_quiet_opencv_silences_its_log() -> None:
         assert cv2.utils.logging.getLogLevel() == cv2.utils.logging.LOG_LEVEL_SILENT
     finally:
         cv2.utils.logging.setLogLevel(before)
+
+
+def test_one_blas_thread_keeps_a_setting_and_says_when_it_comes_too_late(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    monkeypatch.delenv("OPENBLAS_NUM_THREADS", raising=False)
+    assert one_blas_thread() is False  # this process loaded numpy long ago
+    assert os.environ["OPENBLAS_NUM_THREADS"] == "1"
+    monkeypatch.setenv("OPENBLAS_NUM_THREADS", "3")
+    one_blas_thread()
+    assert os.environ["OPENBLAS_NUM_THREADS"] == "3"
 
 
 FAULTS_PER_DECODE = """
