@@ -58,15 +58,18 @@ TARGET_RATIO = 50.0
 TARGET_OF_BARE = 1.5
 REPLAYED_FRAMES = 150
 BARE_REPLAY = """
-import sys, cv2, numpy as np
-from pathlib import Path
+import sys
 if sys.argv[3] == "client-codec":
-    from protocol.image import decode_jpeg
-    from server.cliargs import keep_frame_buffers
+    from server.cliargs import keep_frame_buffers, one_blas_thread
+    one_blas_thread()
     keep_frame_buffers()
+    from protocol.image import decode_jpeg
+    import cv2
 else:
+    import cv2, numpy as np
     def decode_jpeg(data):
         return cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_COLOR)
+from pathlib import Path
 out = Path(sys.argv[2])
 for i, path in enumerate(sorted(Path(sys.argv[1]).glob("*.http"))):
     raw = path.read_bytes()
@@ -177,7 +180,7 @@ def replay_args(frames: Path, out: Path, *extra: str) -> list[str]:
     return [*replay, "--config", config, *extra]
 
 
-def whole_processes(rounds: int = 2) -> dict[str, float]:
+def whole_processes(rounds: int = 3) -> dict[str, float]:
     """Median CPU s of replaying 150 recorded frames (camera, thesis) and of the bare process,
     alternated."""
     sources = sorted(
@@ -354,14 +357,14 @@ def main() -> int:
     if args.processes:
         cpu = whole_processes()
         print(
-            f"whole processes (CPU s, median of 2, alternated, start-up included): "
+            f"whole processes (CPU s, median of 3, alternated, start-up included): "
             f"morduc-client replay of {REPLAYED_FRAMES} recorded frames with their camera.json "
             f"{cpu['camera']:.2f} s, --registration thesis {cpu['thesis']:.2f} s; against a "
             "bare decode + encode + write of the same files"
         )
         for name, what in (
             ("bare", "with OpenCV and the C library's defaults (as the issue measured)"),
-            ("bare-codec", "with the client's decoder and kept buffers (the same codec)"),
+            ("bare-codec", "with the client's decoder, kept buffers and one BLAS thread"),
         ):
             bare_s = cpu[name]
             camera_x, thesis_x = cpu["camera"] / bare_s, cpu["thesis"] / bare_s

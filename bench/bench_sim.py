@@ -29,6 +29,7 @@ import numpy.typing as npt
 
 from client.fusion import FusionOptions, fuse_stereo
 from client.pipeline import decode_jpeg
+from server.cliargs import keep_frame_buffers
 from server.images import encode_jpeg
 from server.sim import PlacementError, Pose, SimRobot
 from server.sim.render import CameraSpec, StereoRenderer
@@ -185,6 +186,7 @@ def main() -> int:
     parser.add_argument("--size-frames", type=int, default=20, help="poses per image size")
     args = parser.parse_args()
     cv2.setNumThreads(1)
+    keep_frame_buffers()  # as the server's and the client's command lines do
 
     setup = time.perf_counter()
     robot = SimRobot(args.scene, seed=0)
