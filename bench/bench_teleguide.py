@@ -22,6 +22,7 @@ from _load import free_port, start, stop
 from client.teleguide.options import TeleguideConfig
 from client.teleguide.server import make_app, serve
 from client.teleguide.session import FUSION_WORKERS, RobotSession
+from server.cliargs import keep_frame_buffers
 
 
 def server_frames(port: int) -> int:
@@ -82,6 +83,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--seconds", type=float, default=8.0, help="measured window")
     args = parser.parse_args()
+    keep_frame_buffers()  # as morduc-client's command line does
     port = free_port()
     server = start(["-m", "server.cli", "--port", str(port), "--scene", "lab"], port)
     try:
