@@ -29,7 +29,7 @@ from protocol.camera import EyeSide, StereoHeadModel
 from protocol.closing import Closing
 from protocol.errors import ProtocolError
 from protocol.headers import TICK_WRAP, LaserData, Odometry
-from protocol.image import decode_jpeg, encode_jpeg, split_stereo
+from protocol.image import ImageError, decode_jpeg, encode_jpeg, split_stereo
 from protocol.laserscan import LaserScan
 from protocol.names import MOTION_HEADER
 from protocol.reply import MorducReply
@@ -271,7 +271,7 @@ class DriveBag(Closing):
         self._write("stereo", stamp_ns, self._compressed(jpeg, "camera_left", stamp_ns))
         try:
             image = decode_jpeg(jpeg)
-        except ValueError as err:
+        except ImageError as err:
             raise ProtocolError(f"the reply's JPEG body does not decode: {err}") from err
         if image.shape[1] % 2:
             return  # not a side-by-side pair: the stereo topic holds it

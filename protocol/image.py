@@ -6,6 +6,7 @@ frame is the left eye then the right eye side by side, ``(H, 2W, 3)``. Pure func
 
 from __future__ import annotations
 
+import contextlib
 from typing import Any
 
 import cv2
@@ -72,8 +73,11 @@ def decode_jpeg(data: bytes) -> Image:
     """The BGR image ``(H, W, 3)`` of a JPEG (colour, grey or CMYK); :class:`ImageError`
     with libjpeg-turbo's reason if it does not decode.
 
-    libjpeg-turbo through ``simplejpeg``: the same pixels as OpenCV's ``imdecode``, in about
-    half its time, since OpenCV decodes through a buffer of its own.
+    libjpeg-turbo through ``simplejpeg``: the same pixels as OpenCV's ``imdecode`` in 0.8 of
+    its time here, half where freed buffers are not kept (OpenCV fills a buffer of its own
+    besides the image: twice the page faults). Its strict mode also
+    refuses damage it could recover from ("Corrupt JPEG data: 145 extraneous bytes"); such a
+    frame goes to OpenCV, which decodes it as it always did, and refuses a truncated one.
 
     >>> decode_jpeg(encode_jpeg(np.zeros((8, 16, 3), np.uint8))).shape
     (8, 16, 3)
@@ -82,8 +86,15 @@ def decode_jpeg(data: bytes) -> Image:
         image: Image = simplejpeg.decode_jpeg(data, colorspace="BGR")
     except ValueError as err:
         reason = str(err).strip() or "libjpeg-turbo refused it"
-        raise ImageError(f"{len(data)} bytes do not decode as a JPEG: {reason}") from None
-    return image
+    else:
+        return image
+    recovered = None
+    if data.startswith(b"\xff\xd8"):  # a JPEG's start: OpenCV would decode a PNG too
+        with contextlib.suppress(cv2.error):
+            recovered = cv2.imdecode(np.frombuffer(data, dtype=np.uint8), cv2.IMREAD_COLOR)
+    if recovered is None:
+        raise ImageError(f"{len(data)} bytes do not decode as a JPEG: {reason}")
+    return np.asarray(recovered, dtype=np.uint8)
 
 
 def encode_jpeg(image: Image, quality: int = 80) -> bytes:

@@ -8,6 +8,7 @@ import argparse
 import ctypes
 import math
 import os
+import sys
 from typing import NoReturn
 
 EXIT_USAGE = 2
@@ -98,10 +99,8 @@ def one_blas_thread() -> bool:
 
     The client's matrix products are a few hundred 3-vectors a frame: OpenBLAS's own
     threads bring nothing to them, and they spin after each product. On a 150-frame replay
-    here they took 0.45 s of CPU, a third of the whole, 0.08 s of it at numpy's import.
+    here they took 0.45 s of its 1.63 s of CPU, 0.08 s of it at numpy's import.
     """
-    import sys
-
     os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
     return "numpy" not in sys.modules
 

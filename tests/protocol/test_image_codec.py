@@ -1,5 +1,5 @@
-"""The JPEG decoder both sides share: simplejpeg's decode gives OpenCV's pixels, and what
-does not decode is an error naming why."""
+"""The JPEG decoder both sides share: simplejpeg's decode gives OpenCV's pixels, damage
+OpenCV recovers from is recovered, and what does not decode is an error naming why."""
 
 from __future__ import annotations
 
@@ -80,6 +80,21 @@ def test_a_png_body_is_not_a_jpeg() -> None:
     assert reply.image is not None and reply.image.startswith(b"\x89PNG")
     with pytest.raises(ImageError, match="do not decode as a JPEG"):
         decode_jpeg(reply.image)
+
+
+def test_recoverable_damage_is_decoded_as_opencv_does() -> None:
+    rng = np.random.default_rng(0)
+    scene = cv2.GaussianBlur(rng.integers(0, 255, (96, 128, 3), np.uint8), (5, 5), 0)
+    ok, encoded = cv2.imencode(".jpg", scene)
+    assert ok
+    data = bytearray(encoded.tobytes())
+    middle = len(data) // 2
+    data[middle : middle + 20] = bytes(20)
+    with pytest.raises(ValueError, match="Corrupt JPEG data"):
+        simplejpeg.decode_jpeg(bytes(data), colorspace="BGR")  # its strict mode refuses it
+    expected = cv2.imdecode(np.frombuffer(bytes(data), np.uint8), cv2.IMREAD_COLOR)
+    assert expected is not None
+    np.testing.assert_array_equal(decode_jpeg(bytes(data)), expected)
 
 
 def test_a_truncated_frame_says_why() -> None:
