@@ -117,11 +117,12 @@ def keep_frame_buffers() -> bool:
     """Keep freed image buffers in the process for the next frame, where the C library has
     ``mallopt`` (glibc); returns whether it did.
 
-    By default glibc maps each buffer over 128 KiB afresh and hands it back when freed, so
-    every frame's decode, copies and encode fault their pages in again: about 860 page
-    faults, 1.2 ms, per decode of a 1280x480 stereo JPEG here. With the mmap threshold and
-    the trim threshold raised, freed buffers are reused; the process keeps up to
-    ``2 * FRAME_BUFFER_BYTES`` of freed memory.
+    glibc starts by mapping each buffer over 128 KiB afresh and handing it back when freed,
+    and moves its thresholds by what the process happens to free. In the client they stayed
+    where every frame's decode, copies and encode fault their pages in again: about 860
+    page faults, 1.2 ms, per decode of a 1280x480 stereo JPEG here. With both thresholds
+    set, freed buffers are reused; the process keeps up to ``2 * FRAME_BUFFER_BYTES`` of
+    freed memory at the top of its heap.
     """
     try:
         mallopt = ctypes.CDLL(None).mallopt

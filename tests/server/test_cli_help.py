@@ -122,8 +122,13 @@ def test_one_blas_thread_keeps_a_setting_and_says_when_it_comes_too_late(
 
 
 FAULTS_PER_DECODE = """
-import resource, sys, cv2, numpy as np
+import ctypes, resource, sys, cv2, numpy as np
 from server.cliargs import keep_frame_buffers
+# glibc's starting thresholds (128 KiB), fixed: where they drift to depends on what the
+# process freed before, so a plain process may or may not fault.
+mallopt = ctypes.CDLL(None).mallopt
+mallopt(-3, 128 * 1024)
+mallopt(-1, 128 * 1024)
 if sys.argv[1] == "keep" and not keep_frame_buffers():
     sys.exit("mallopt refused")
 rng = np.random.default_rng(1)
@@ -150,8 +155,9 @@ def test_kept_frame_buffers_decode_without_faulting_pages_in_again() -> None:
         )
         return float(done.stdout)
 
-    # A 1280x480 BGR frame is 450 pages; by default each decode maps them afresh.
-    assert faults("default") > 200
+    # A 1280x480 BGR frame is 450 pages: at the starting thresholds each decode maps them
+    # afresh; kept, they are reused.
+    assert faults("start") > 200
     assert faults("keep") < 20
 
 
