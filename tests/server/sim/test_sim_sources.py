@@ -73,10 +73,13 @@ def test_camera_read_is_paced_to_its_frame_rate() -> None:
         # each frame is stamped once its time has come (a standing robot's is not rendered)
         assert stamps[-1] - first >= 6 / 40.0 - 0.005
         assert all(b > a for a, b in itertools.pairwise(stamps))
+    with open_sim("empty", fps=4.0, width=160, height=120) as rig:
+        rig.camera.read()
         start = time.monotonic()
         for _ in range(3):
             rig.camera.capture()
-        assert time.monotonic() - start < 6 / 40.0, "capture does not wait"
+        # paced, three captures would take 0.75 s; three small renders take milliseconds
+        assert time.monotonic() - start < 0.5, "capture does not wait"
 
 
 def test_unpaced_camera_does_not_wait() -> None:
