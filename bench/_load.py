@@ -11,6 +11,10 @@ import time
 from pathlib import Path
 from types import ModuleType
 
+from server.process import free_port
+
+__all__ = ["free_port", "load_file", "start", "stop"]
+
 REPO = Path(__file__).resolve().parent.parent
 
 
@@ -24,13 +28,6 @@ def load_file(path: Path) -> ModuleType:
     sys.modules[path.stem] = module
     spec.loader.exec_module(module)
     return module
-
-
-def free_port() -> int:
-    with socket.socket() as sock:
-        sock.bind(("127.0.0.1", 0))
-        port: int = sock.getsockname()[1]
-        return port
 
 
 def start(args: list[str], port: int, timeout: float = 20.0) -> subprocess.Popen[bytes]:

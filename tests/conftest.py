@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import importlib.util
 import os
-import socket
 import sys
 import time
 from collections.abc import Callable
@@ -13,6 +12,8 @@ from types import ModuleType
 
 import pytest
 from hypothesis import HealthCheck, settings
+
+from server import process
 
 # Hypothesis's per-example deadline is a timed assertion: on a loaded 2-core machine it fails
 # tests whose behaviour is right. Speed is the benchmarks' business.
@@ -70,7 +71,4 @@ def morduc_data() -> Path:
 @pytest.fixture
 def free_port() -> int:
     """A free TCP port on 127.0.0.1."""
-    with socket.socket() as sock:
-        sock.bind(("127.0.0.1", 0))
-        port: int = sock.getsockname()[1]
-        return port
+    return process.free_port()

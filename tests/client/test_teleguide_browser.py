@@ -10,7 +10,6 @@ import json
 import os
 import shutil
 import signal
-import socket
 import subprocess
 import sys
 import threading
@@ -22,7 +21,8 @@ from typing import Any
 
 import pytest
 
-from server.process import SimulatedServer
+from server.process import SimulatedServer, free_port
+from tests.conftest import load_module
 
 pytestmark = pytest.mark.slow
 
@@ -35,23 +35,9 @@ from selenium.webdriver.chrome.service import Service  # noqa: E402
 from selenium.webdriver.common.action_chains import ActionChains  # noqa: E402
 from selenium.webdriver.common.keys import Keys  # noqa: E402
 
-BROWSER_FLAGS = (
-    "--headless",
-    "--no-sandbox",
-    "--disable-gpu",
-    "--disable-quic",
-    "--no-first-run",
-    "--disable-background-networking",
-    "--disable-component-update",
-    "--disable-sync",
-    "--window-size=1400,1000",
-)
-
-
-def _free_port() -> int:
-    with socket.socket() as sock:
-        sock.bind(("127.0.0.1", 0))
-        return int(sock.getsockname()[1])
+screenshot = load_module(Path(__file__).resolve().parents[2] / "tools" / "teleguide_screenshot.py")
+BROWSER_FLAGS = (*screenshot.FLAGS, "--window-size=1400,1000")
+"""The screenshot tool's headless flags, in a window tall enough for the whole page."""
 
 
 def _get_json(url: str) -> Any:
@@ -74,7 +60,7 @@ class ConsoleProcess:
     """``morduc-client teleguide`` in a child process."""
 
     def __init__(self, robot_url: str, log: Path) -> None:
-        self.port = _free_port()
+        self.port = free_port()
         self.url = f"http://127.0.0.1:{self.port}/"
         self.log = log
         command = [
