@@ -4,8 +4,9 @@ The input is stereo JPEGs of two 640x480 eyes fetched from the simulated server 
 through the lab, with its camera model (``--synthetic``: drawn boxes instead, thesis only);
 the left eye is augmented in colors+lines mode and encoded, by each registration: ``thesis``
 (split per stage: decode, edges = grey, blur, Canny, dilation of the whole eye, fusion =
-colour map, colours, lines, labels, encode) and ``camera`` (decode, fusion = bands, edges of
-the band rows, blend, lines, labels, encode). Times are the thread's CPU time (steady on a
+colour map, colours, lines, labels, encode; the edges timed again call by call, with Canny's
+cost before it marks any edge) and ``camera`` (decode, fusion = bands, edges of the band
+rows, blend, lines, labels, encode). Times are the thread's CPU time (steady on a
 busy machine). The process decodes and keeps its buffers as the client does (simplejpeg,
 ``keep_frame_buffers``); OpenCV's ``imdecode`` of the same frames is timed beside it. Beside
 them, in the same run and alternated frame by frame, a bare decode + encode of the same frames
@@ -57,6 +58,8 @@ TARGET_MS = 10.0
 TARGET_RATIO = 50.0
 TARGET_OF_BARE = 1.5
 REPLAYED_FRAMES = 150
+UNREACHED = 1e9
+"""A Canny threshold above any gradient of a uint8 image (inside OpenCV's int)."""
 BARE_REPLAY = """
 import sys
 if sys.argv[3] == "client-codec":
@@ -116,6 +119,35 @@ def vectorised_frame(
     assert ok
     record(stages, ("decode", "edges", "fusion", "encode"), (t0, t1, t2, t3, t4))
     return bytes(out.tobytes())
+
+
+def edge_split(jpeg: bytes, options: FusionOptions, stages: dict[str, list[float]]) -> None:
+    """The edges stage of the same frame split into its OpenCV calls (grey, blur, Canny,
+    dilation), checked to give :func:`fusion_edges`'s image, and Canny again with thresholds
+    no gradient reaches: what it costs before it marks any edge."""
+    left, _ = split_stereo(decode_jpeg(jpeg))
+    blur, dilation = options.canny_blur_px, options.edge_dilation
+    t0 = time.thread_time()
+    grey = cv2.cvtColor(left, cv2.COLOR_BGR2GRAY)
+    t1 = time.thread_time()
+    smooth = cv2.GaussianBlur(grey, (blur, blur), 0) if blur > 1 else grey
+    t2 = time.thread_time()
+    low, high, aperture = (
+        options.canny_low_threshold,
+        options.canny_high_threshold,
+        options.canny_aperture,
+    )
+    edges = cv2.Canny(smooth, low, high, apertureSize=aperture)
+    t3 = time.thread_time()
+    if dilation:
+        edges = cv2.dilate(edges, np.ones((3, 3), np.uint8), iterations=dilation)
+    t4 = time.thread_time()
+    cv2.Canny(smooth, UNREACHED, UNREACHED, apertureSize=aperture)
+    t5 = time.thread_time()
+    if not np.array_equal(edges, fusion_edges(left, options)):
+        raise SystemExit("bench_fusion: the split edges differ from fusion_edges")
+    record(stages, ("grey", "blur", "Canny", "dilation"), (t0, t1, t2, t3, t4))
+    stages.setdefault("Canny without edges", []).append((t5 - t4) * 1000.0)
 
 
 def record(
@@ -299,10 +331,12 @@ def main() -> int:
     camera_stages: dict[str, list[float]] = {}
     bare: list[float] = []
     opencv: list[float] = []
+    edge_stages: dict[str, list[float]] = {}
     for i in range(args.frames):
         jpeg, laser = inputs[i % len(inputs)]
         vectorised_frame(jpeg, laser, options, fast_stages)
         bare_frame(jpeg, bare)
+        edge_split(jpeg, options, edge_stages)
         opencv_decode(jpeg, opencv)
         if model is not None:
             camera_frame(jpeg, laser, camera_options, model, camera_stages)
@@ -339,6 +373,16 @@ def main() -> int:
         f"  thesis: median {fast_median:.2f} ms, p90 {statistics.quantiles(fast, n=10)[-1]:.2f} "
         f"ms over {len(fast)} frames (target <= {TARGET_MS:g} ms "
         f"{verdict(fast_median <= TARGET_MS)}); {stage_line(fast_stages, bare_median)}"
+    )
+    smoothing = statistics.median(edge_stages["blur"]) + statistics.median(edge_stages["Canny"])
+    print(
+        "  the thesis's edges, call by call (ms): "
+        + ", ".join(
+            f"{name} {statistics.median(values):.2f}"
+            for name, values in edge_stages.items()
+            if name != "frame"
+        )
+        + f"; blur + Canny of the whole eye alone {smoothing / bare_median:.2f}x the bare frame"
     )
     if camera_stages:
         camera_median = statistics.median(camera_stages["frame"])
