@@ -72,6 +72,8 @@ class LaserScanner:
         self._seg_start = geometry.seg_start[tall]
         self._seg_end = geometry.seg_end[tall]
         self._offsets = np.radians(BEARINGS_DEG - AHEAD_BEARING)
+        self._last: tuple[Pose, Array] | None = None
+        """The last pose cast and its ranges: a standing robot's scans re-draw only noise."""
 
     def origin(self, pose: Pose) -> tuple[float, float]:
         """The mirror's world position in mm."""
@@ -82,13 +84,22 @@ class LaserScanner:
         )
 
     def true_ranges_mm(self, pose: Pose) -> Array:
-        """Truth: the exact range of each beam in mm, shape (181,), ``inf`` where none hits."""
-        directions = unit_directions(pose.theta_rad + self._offsets)
+        """Truth: the exact range of each beam in mm, shape (181,), ``inf`` where none hits.
+
+        Read-only: the same pose as the last call gives the same array, not cast again.
+        """
+        last = self._last
+        if last is not None and last[0] == pose:
+            return last[1]
         if len(self._seg_start) == 0:
-            return np.full(LASER_SAMPLES, np.inf)
-        origin = np.asarray(self.origin(pose))
-        t, _ = ray_segment_hits(origin, directions, self._seg_start, self._seg_end)
-        ranges: Array = t.min(axis=1)
+            ranges: Array = np.full(LASER_SAMPLES, np.inf)
+        else:
+            directions = unit_directions(pose.theta_rad + self._offsets)
+            origin = np.asarray(self.origin(pose))
+            t, _ = ray_segment_hits(origin, directions, self._seg_start, self._seg_end)
+            ranges = t.min(axis=1)
+        ranges.flags.writeable = False
+        self._last = (pose, ranges)
         return ranges
 
     def scan(self, pose: Pose, rng: np.random.Generator) -> LaserData:

@@ -147,6 +147,8 @@ class SimRobot:
         self._renderer = StereoRenderer(self.scene, camera)
         self._laser = LaserScanner(self.scene, laser)
         self._bumper_angles = _bumper_angles()
+        self._pressed: tuple[Pose, int] | None = None
+        """The last pose whose bumpers were found and their bitmask (a standing robot's)."""
         self._pose = self.scene.start
         self._origin = self.scene.start
         self._wheel_rad = np.zeros(2)
@@ -286,6 +288,14 @@ class SimRobot:
     def bumpers(self, pose: Pose | None = None) -> int:
         """The bitmask of the bumper switches an obstacle presses at ``pose`` (default: now)."""
         pose = self.true_pose if pose is None else pose
+        last = self._pressed
+        if last is not None and last[0] == pose:
+            return last[1]
+        mask = self._bumper_mask(pose)
+        self._pressed = (pose, mask)
+        return mask
+
+    def _bumper_mask(self, pose: Pose) -> int:
         g = self._geometry
         if len(g.seg_start) == 0:
             return 0

@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from protocol.headers import BEYOND_MAX, NO_RETURN
+from protocol.resources import Move
 from server.sim import Box, LaserSpec, Pose, Scene, SimRobot, Wall, load_scene
 from server.sim.laser import LaserScanner
 
@@ -112,3 +113,31 @@ def test_lab_start_sees_its_walls_everywhere() -> None:
     samples = np.array(robot.laser_scan().samples)
     assert np.all(samples < BEYOND_MAX)
     assert robot.laser_scan().min_mm is not None
+
+
+def test_a_standing_robot_is_cast_once_and_its_scans_redraw_only_noise(
+    wall_ahead: SceneFactory, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    import server.sim.laser as laser_module
+    from server.sim import geometry
+
+    casts = []
+    cast = geometry.ray_segment_hits
+
+    def counted(*args: object, **kwargs: object) -> object:
+        casts.append(1)
+        return cast(*args, **kwargs)  # type: ignore[arg-type]
+
+    monkeypatch.setattr(laser_module, "ray_segment_hits", counted)
+    robot = SimRobot(wall_ahead(2000.0), seed=3)
+    scans = [robot.laser_scan().samples for _ in range(10)]
+    assert len(casts) == 1
+    assert len(set(scans)) > 1, "each scan draws its own noise"
+    truth = robot.true_ranges_mm()
+    assert not truth.flags.writeable, "the shared truth is read-only"
+    with pytest.raises(ValueError):
+        truth[90] = 0.0
+    robot.step(Move.FORWARD)
+    moved = robot.true_ranges_mm()
+    assert len(casts) == 2
+    assert moved[90] < truth[90]

@@ -207,3 +207,29 @@ def test_set_pose_restarts_odometry_and_move_to_keeps_its_frame(room: SceneFacto
     expect = 1000.0 + 100.0 * math.cos(math.radians(45.0))
     assert state.x_mm == pytest.approx(expect, abs=2.0)
     assert np.hypot(robot.true_pose.x_mm - 1000.0 + 70.71, robot.true_pose.y_mm - 1570.71) < 0.1
+
+
+def test_a_standing_robot_finds_its_bumpers_once(
+    wall_ahead: SceneFactory, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    import server.sim.robot as robot_module
+    from server.sim import geometry
+
+    calls = []
+    distance = geometry.point_segment_distance
+
+    def counted(*args: object) -> object:
+        calls.append(1)
+        return distance(*args)  # type: ignore[arg-type]
+
+    robot = SimRobot(wall_ahead(1000.0))
+    for _ in range(8):
+        robot.step(F)  # pressed against the wall
+    monkeypatch.setattr(robot_module, "point_segment_distance", counted)
+    assert all(bits(robot.state().collisions) == {15, 0, 1} for _ in range(5))
+    assert calls == [], "the pose did not change since the last step found its bumpers"
+    robot.step(B)
+    calls.clear()
+    assert robot.state().collisions == 0
+    assert robot.state().collisions == 0
+    assert calls == [], "the step found the new pose's bumpers; a state asks no more"
