@@ -36,8 +36,12 @@ test: lint typecheck pytest
 fixtures: $(STAMP)
 	$(BIN)/python tools/record_fixtures.py
 
+# make bench: every benchmark, even after one that failed or missed a target; those are
+# named at the end (and make fails)
 bench: $(STAMP)
-	@for b in bench/bench_*.py; do echo "== $$b"; $(BIN)/python $$b || exit 1; done
+	@failed=""; for b in bench/bench_*.py; do echo "== $$b"; \
+		$(BIN)/python $$b || failed="$$failed $$b"; done; \
+	if [ -n "$$failed" ]; then echo "== failed or missed a target:$$failed"; exit 1; fi
 
 clean:
 	rm -rf $(VENV) out .mypy_cache .pytest_cache .ruff_cache
