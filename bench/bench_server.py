@@ -1,18 +1,19 @@
 """The server under wrk: idle CPU, then req/s and CPU of datilaserandimg.jpg by client count.
 
-Beside every figure, in the same run and alternated with it (three rounds, medians): a
-bare aiohttp handler returning the same bytes (the framework's ceiling), and wrk against
-nginx serving them as a static file (the load tool's own ceiling; where the bare handler
-comes near it, the row says the figure is wrk's and prints no ratio). Idle: CPU of the
-simulated robot's server with nobody connected, from /proc/PID/stat, beside the bare
-handler's over the same seconds (target <= 2% of one core). Then 1, 32, 256 and 1,024
-keep-alive clients (target >= 0.9 of bare at 32), and laser.txt (a small body: the
-handler's own cost) at 32, with the server's CPU (1.0 = one core), its JPEG encodes per
-second beside the frames asked for (snapshots whose stereo view was served: encodes +
-reuses) and the simulator's renders: encodes follow the frames that change and are asked
-for, never the requests.
+Beside every figure, in the same run and alternated with it (five rounds): a bare aiohttp
+handler returning the same bytes (the framework's ceiling), and wrk against nginx serving
+them as a static file (the load tool's own ceiling; where the bare handler comes near it, the
+row says the figure is wrk's and prints no ratio). Each round's ours / bare is one pair; a
+row shows the pairs' median and range (the machine's own spread) and the median of ours /
+bare CPU per request. Idle: CPU of the simulated robot's server with nobody connected, from
+/proc/PID/stat, beside the bare handler's over the same seconds (target <= 2% of one core).
+Then 1, 32, 256 and 1,024 keep-alive clients (target >= 0.9 of bare at 32), and laser.txt (a
+small body: the handler's own cost) at 32, with the server's CPU (1.0 = one core), its JPEG
+encodes per second beside the frames asked for (snapshots whose stereo view was served:
+encodes + reuses) and the simulator's renders: encodes follow the frames that change and
+are asked for, never the requests.
 
-    .venv/bin/python bench/bench_server.py [--seconds 3] [--idle-seconds 10]
+    .venv/bin/python bench/bench_server.py [--seconds 2] [--idle-seconds 10]
 """
 
 from __future__ import annotations
@@ -42,10 +43,12 @@ SMALL_RESOURCE = "/laser.txt"
 RESOURCES = (RESOURCE, SMALL_RESOURCE)
 CLIENTS = (1, 32, 256, 1024)
 TARGET_CLIENTS = 32
-ROUNDS = 3
-"""Each row alternates the three servers this many times (medians): the machine's load
-drifts less between neighbouring short runs than between long ones."""
+ROUNDS = 5
+"""Each row alternates the three servers this many times: the machine's load drifts less
+between neighbouring short runs than between long ones, so each round's ours / bare is a
+pair, and the row shows their median and range."""
 IDLE_TARGET = 0.02
+SERVING_TARGET = 0.9
 
 
 def status(port: int) -> dict[str, Any]:
@@ -105,7 +108,8 @@ class Runs:
     port: int | None = None
     """The robot's port, for its counters (ours only)."""
     results: list[WrkResult] = field(default_factory=list)
-    cpu_s: float = 0.0
+    cpu: list[float] = field(default_factory=list)
+    """CPU seconds of each run."""
     counted: dict[str, float] = field(default_factory=dict)
 
     def median(self, attribute: str) -> float:
@@ -116,8 +120,38 @@ class Runs:
         return sum(r.seconds for r in self.results)
 
     @property
+    def cores(self) -> float:
+        """CPU over all runs, in cores (1.0 = one core)."""
+        return sum(self.cpu) / self.seconds if self.seconds else 0.0
+
+    @property
     def errors(self) -> int:
         return sum(r.errors for r in self.results)
+
+    def cpu_per_request(self, index: int) -> float:
+        result = self.results[index]
+        return self.cpu[index] / result.requests if result.requests else float("inf")
+
+
+@dataclass(frozen=True)
+class Paired:
+    """Ours against bare, round by round: req/s ratios and CPU-per-request ratios."""
+
+    rps: list[float]
+    cpu: list[float]
+
+    @classmethod
+    def of(cls, ours: Runs, bare: Runs) -> Paired:
+        rounds = range(len(ours.results))
+        return cls(
+            [ours.results[i].rps / bare.results[i].rps for i in rounds],
+            [ours.cpu_per_request(i) / bare.cpu_per_request(i) for i in rounds],
+        )
+
+    def shown(self) -> str:
+        """The median ratio and the rounds' range, e.g. ``0.91 0.84-0.97``."""
+        low, high = min(self.rps), max(self.rps)
+        return f"{statistics.median(self.rps):.2f} {low:.2f}-{high:.2f}"
 
 
 def counted(robot: dict[str, Any]) -> dict[str, float]:
@@ -137,39 +171,42 @@ def measure(runs: Runs, resource: str, clients: int, seconds: float) -> None:
     result = wrk(runs.url, [resource], clients, seconds)
     (cores,) = meter.stop()
     runs.results.append(result)
-    runs.cpu_s += cores * result.seconds
+    runs.cpu.append(cores * result.seconds)
     if port is not None:
         for name, value in counted(status(port)).items():
             runs.counted[name] = runs.counted.get(name, 0.0) + value - before[name]
 
 
-def row(servers: Servers, resource: str, clients: int, seconds: float) -> tuple[str, bool]:
-    """One table row: the three servers under wrk in alternated rounds (medians), CPU and
-    the robot's encode counters."""
+def row(servers: Servers, resource: str, clients: int, seconds: float) -> tuple[str, bool, Paired]:
+    """One table row: the three servers under wrk in alternated rounds (medians; ours
+    against bare paired round by round), CPU and the robot's encode counters."""
     ceiling = servers.ceilings[resource]
     top = Runs(ceiling.url, ceiling.proc.pid)
     bare = Runs(f"http://127.0.0.1:{servers.bare_port}", servers.bare.pid)
     ours = Runs(f"http://127.0.0.1:{servers.port}", servers.server.pid, servers.port)
     for _ in range(ROUNDS):
         for runs in (top, bare, ours):
-            measure(runs, resource, clients, seconds / ROUNDS)
+            measure(runs, resource, clients, seconds)
     rps, bare_rps, top_rps = ours.median("rps"), bare.median("rps"), top.median("rps")
     rate = {name: value / ours.seconds for name, value in ours.counted.items()}
-    shown = ratio_or_bound(rps, bare_rps, top_rps)
+    paired = Paired.of(ours, bare)
+    bound = ratio_or_bound(rps, bare_rps, top_rps) == "wrk-bound"
+    shown = "wrk-bound" if bound else paired.shown()
+    cpu_x = "" if bound else f"{statistics.median(paired.cpu):.2f}"
     line = (
         f"{resource:<20} {clients:>7} {top_rps:>8.0f} {bare_rps:>8.0f} {rps:>7.0f} "
-        f"{shown:>9} {ours.median('p50_ms'):>7.2f} {ours.median('p99_ms'):>7.2f} "
-        f"{bare.median('p99_ms'):>8.2f} {ours.errors:>4} {ours.cpu_s / ours.seconds:>5.2f} "
-        f"{bare.cpu_s / bare.seconds:>8.2f} {rate['encodes']:>5.1f} "
+        f"{shown:>14} {cpu_x:>7} {ours.median('p50_ms'):>7.2f} {ours.median('p99_ms'):>7.2f} "
+        f"{bare.median('p99_ms'):>8.2f} {ours.errors:>4} {ours.cores:>5.2f} "
+        f"{bare.cores:>8.2f} {rate['encodes']:>5.1f} "
         f"{rate['encodes'] + rate['reuses']:>7.1f} {rate['renders']:>6.1f} "
         f"{status(servers.port)['frame_rate_hz']:>6.1f}"
     )
-    return line, shown == "wrk-bound"
+    return line, bound, paired
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__)
-    parser.add_argument("--seconds", type=float, default=3.0, help="per wrk run")
+    parser.add_argument("--seconds", type=float, default=2.0, help="per wrk run")
     parser.add_argument("--idle-seconds", type=float, default=10.0)
     parser.add_argument("--clients", default=",".join(map(str, CLIENTS)))
     args = parser.parse_args()
@@ -190,19 +227,32 @@ def main() -> None:
         print(f"ceiling: wrk -t1 against {kind} serving the same body; cpu in cores")
         print(
             f"{'resource':<20} {'clients':>7} {'wrk ceil':>8} {'bare rps':>8} {'morduc':>7} "
-            f"{'ratio':>9} {'p50 ms':>7} {'p99 ms':>7} {'bare p99':>8} {'err':>4} "
+            f"{'ratio, range':>14} {'cpu/req':>7} {'p50 ms':>7} {'p99 ms':>7} {'bare p99':>8} "
+            f"{'err':>4} "
             f"{'cpu':>5} {'bare cpu':>8} {'enc/s':>5} {'asked/s':>7} {'rend/s':>6} "
             f"{'cam Hz':>6}"
         )
         plan = [(RESOURCE, int(c)) for c in args.clients.split(",")]
         plan.append((SMALL_RESOURCE, TARGET_CLIENTS))
         bound = False
+        target: Paired | None = None
         for resource, clients in plan:
-            line, limited = row(servers, resource, clients, args.seconds)
+            line, limited, paired = row(servers, resource, clients, args.seconds)
             bound |= limited
+            if (resource, clients) == (RESOURCE, TARGET_CLIENTS) and not limited:
+                target = paired
             print(line)
         if bound:
             print(BOUND_NOTE)
+        if target is not None:
+            median = statistics.median(target.rps)
+            print(
+                f"{RESOURCE} at {TARGET_CLIENTS} clients: {median:.2f} of the bare handler's "
+                f"req/s (median of {ROUNDS} alternated pairs, {min(target.rps):.2f}-"
+                f"{max(target.rps):.2f}), target >= {SERVING_TARGET:g} "
+                f"{'met' if median >= SERVING_TARGET else 'NOT met'}; CPU per request "
+                f"{statistics.median(target.cpu):.2f}x the bare handler's"
+            )
     finally:
         servers.close()
 
