@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import enum
 import re
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 from protocol.errors import ResourceError
 
@@ -74,12 +74,16 @@ class Resource:
     service: Service
     move: Move | None
     extension: Extension
+    name: str = field(init=False, repr=False, compare=False)
+    """The canonical lower-case name, e.g. ``datilaserandimg.fow.jpg`` (made once: the
+    server keys each frame's replies by it)."""
 
     def __post_init__(self) -> None:
         if (self.service, self.extension) not in _PARTS:
             raise ResourceError(
                 f"no resource {self.service.value}.{self.extension.value}; {VALID_FORMS}"
             )
+        object.__setattr__(self, "name", build_resource(self).lstrip("/"))
 
     @property
     def parts(self) -> Parts:
@@ -90,11 +94,6 @@ class Resource:
     def content_type(self) -> str:
         """The reply's ``Content-Type``."""
         return "image/jpeg" if self.extension is Extension.JPG else "text/plain"
-
-    @property
-    def name(self) -> str:
-        """The canonical lower-case name, e.g. ``datilaserandimg.fow.jpg``."""
-        return build_resource(self).lstrip("/")
 
     def without_move(self) -> Resource:
         """The same resource with no movement."""

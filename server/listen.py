@@ -161,6 +161,9 @@ class GuardedConnection(asyncio.Protocol):
 
     def _watch_heads(self, data: bytes) -> None:
         """Follow where request heads end; the deadline runs while one is incomplete."""
+        if data.endswith(b"\r\n\r\n"):  # the common case: whole heads, none begun after
+            self._head_since, self._began, self._tail = None, False, b""
+            return
         seen = self._tail + data if self._tail else data
         crlf, lf = seen.rfind(b"\r\n\r\n"), seen.rfind(b"\n\n")
         end = max(crlf + 4 if crlf >= 0 else -1, lf + 2 if lf >= 0 else -1)

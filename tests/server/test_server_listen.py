@@ -58,6 +58,9 @@ def connection(timeout_s: float = 0.2) -> tuple[ConnectionGuard, GuardedConnecti
         ([b"GET / HTTP/1.1\nHost: x\n\n"], False),  # bare line feeds
         ([b"GET / HTTP/1.1\r\n\r\nGET / HTTP/1.1\r\n\r\n"], False),  # two pipelined
         ([b"GET / HTTP/1.1\r\n\r\nGET / HT"], True),  # the next one begun
+        ([b"GET / HTTP/1.1\r\nHo", b"st: x\r\n\r\n"], False),  # a begun head ended
+        ([b"GET / HTTP/1.1\r\n\r\nGET / HT", b"TP/1.1\r\n\r\n"], False),
+        ([b"GET / HTTP/1.1\r\n\r\n", b"GET / HT"], True),  # begun after a whole one
         ([b"GET / HTTP/1.1\r\nHost"], True),
         ([], True),  # opened, nothing sent yet
     ],
