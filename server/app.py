@@ -83,39 +83,66 @@ def text(status: int, body: str, **headers: str) -> web.Response:
     )
 
 
-@web.middleware
-async def plain_errors(
-    request: web.Request, handler: Callable[[web.Request], Awaitable[web.StreamResponse]]
-) -> web.StreamResponse:
-    """Every error reply is text/plain naming the problem; never a traceback."""
-    state = request.app[STATE]
-    state.counters.count("requests")
-    try:
-        return await handler(request)
-    except web.HTTPNotFound:
-        state.counters.count("404")
-        return text(404, f"no such resource {request.path!r}; {VALID_FORMS}")
-    except web.HTTPMethodNotAllowed as err:
-        state.counters.count("405")
-        allowed = ", ".join(sorted(err.allowed_methods))
-        return text(405, f"method {request.method} not allowed here; use {allowed}", Allow=allowed)
-    except web.HTTPException as err:
-        if err.status >= 400:
-            state.counters.count(str(err.status))
+KEPT_ERROR_HEADERS = ("allow", "retry-after")
+"""The headers of a raised HTTP error that its text reply keeps."""
+Handler = Callable[[web.Request, ServerState], Awaitable[web.StreamResponse]]
+
+
+def answered(handler: Handler) -> Callable[[web.Request], Awaitable[web.StreamResponse]]:
+    """``handler`` given the server's state, the request counted, and every error it
+    raises answered in text/plain naming the problem; never a traceback.
+
+    Each route's handler is wrapped by it rather than the app's by a middleware: aiohttp
+    runs two more coroutines per request for a middleware (this is one), and a request
+    to the robot costs tens of microseconds in all.
+    """
+
+    @functools.wraps(handler)
+    async def answer(request: web.Request) -> web.StreamResponse:
+        state = request.app[STATE]
+        state.counters.count("requests")
+        try:
+            return await handler(request, state)
+        except web.HTTPNotFound:
+            state.counters.count("404")
+            return text(404, f"no such resource {request.path!r}; {VALID_FORMS}")
+        except web.HTTPMethodNotAllowed as err:
+            state.counters.count("405")
+            allowed = ", ".join(sorted(err.allowed_methods))
             return text(
-                err.status,
-                err.text or err.reason,
-                **{k: v for k, v in err.headers.items() if k.lower() in ("allow", "retry-after")},
+                405, f"method {request.method} not allowed here; use {allowed}", Allow=allowed
             )
-        raise
-    except (RobotStoppedError, ConnectionResetError):
-        return text(503, "the robot server is shutting down")
-    except asyncio.CancelledError:
-        raise
-    except Exception:
-        state.counters.count("500")
-        log.exception("internal error answering %s %s", request.method, request.path)
-        return text(500, "internal server error (logged on the server)")
+        except web.HTTPException as err:
+            if err.status >= 400:
+                state.counters.count(str(err.status))
+                return text(
+                    err.status,
+                    err.text or err.reason,
+                    **{k: v for k, v in err.headers.items() if k.lower() in KEPT_ERROR_HEADERS},
+                )
+            raise
+        except (RobotStoppedError, ConnectionResetError):
+            return text(503, "the robot server is shutting down")
+        except asyncio.CancelledError:
+            raise
+        except Exception:
+            state.counters.count("500")
+            log.exception("internal error answering %s %s", request.method, request.path)
+            return text(500, "internal server error (logged on the server)")
+
+    return answer
+
+
+async def unrouted(request: web.Request, state: ServerState) -> web.StreamResponse:
+    """What no route takes (the last route, any method, any path): 405 naming the methods
+    where another route serves the path to them, else 404."""
+    allowed: set[str] = set()
+    for resource in request.app.router.resources():
+        if resource is not request.match_info.route.resource:
+            allowed |= (await resource.resolve(request))[1]
+    if allowed:
+        raise web.HTTPMethodNotAllowed(request.method, allowed)
+    raise web.HTTPNotFound()
 
 
 @functools.lru_cache(maxsize=512)
@@ -123,9 +150,8 @@ def _parse_cached(path: str) -> Resource:
     return parse_path(path)
 
 
-async def morduc_resource(request: web.Request) -> web.StreamResponse:
+async def morduc_resource(request: web.Request, state: ServerState) -> web.StreamResponse:
     """A Morduc service, with its move applied first when it names one."""
-    state = request.app[STATE]
     try:
         resource = _parse_cached(request.path)
     except ResourceError as err:
@@ -205,9 +231,8 @@ async def _build_reply(
     return body, headers
 
 
-async def scan_json(request: web.Request) -> web.Response:
+async def scan_json(request: web.Request, state: ServerState) -> web.Response:
     """``/scan.json?source=laser|stereo``: sensor_msgs/LaserScan fields, metres and radians."""
-    state = request.app[STATE]
     source = request.query.get("source", "laser")
     if source not in ("laser", "stereo"):
         return text(400, f"unknown scan source {source!r}; use source=laser or source=stereo")
@@ -240,9 +265,8 @@ async def scan_json(request: web.Request) -> web.Response:
     )
 
 
-async def stream_mjpg(request: web.Request) -> web.StreamResponse:
+async def stream_mjpg(request: web.Request, state: ServerState) -> web.StreamResponse:
     """``/stream.mjpg?view=...``: multipart/x-mixed-replace; slow viewers drop frames."""
-    state = request.app[STATE]
     view = request.query.get("view", "stereo")
     if view not in VIEW_NAMES:
         return text(400, f"unknown view {view!r}; use one of {', '.join(VIEW_NAMES)}")
@@ -291,9 +315,8 @@ async def stream_mjpg(request: web.Request) -> web.StreamResponse:
     return response
 
 
-async def camera_json(request: web.Request) -> web.Response:
+async def camera_json(request: web.Request, state: ServerState) -> web.Response:
     """``/camera.json``: the stereo head's intrinsics and mounting (404 when unknown)."""
-    state = request.app[STATE]
     if state.camera_model is None:
         return text(404, no_model_reason(state.settings))
     return web.Response(
@@ -301,9 +324,8 @@ async def camera_json(request: web.Request) -> web.Response:
     )
 
 
-async def status_json(request: web.Request) -> web.Response:
+async def status_json(request: web.Request, state: ServerState) -> web.Response:
     """``/status.json``: sources, frame rate, laser age, counters."""
-    state = request.app[STATE]
     body = {
         "uptime_s": round(time.monotonic() - state.started, 1),
         "robot": state.robot.status(),
@@ -361,10 +383,9 @@ def _index_item(url: str, unavailable: dict[str, str]) -> str:
     return f'<li><a href="{html.escape(url)}">{html.escape(url)}</a></li>'
 
 
-async def index(request: web.Request) -> web.Response:
+async def index(request: web.Request, state: ServerState) -> web.Response:
     """``/``: a short page linking every resource; those that would answer 503 in the
     running configuration are listed unlinked, with why."""
-    state = request.app[STATE]
     robot = state.robot
     unavailable = {} if robot.laser.stereo is not None else dict.fromkeys(STEREO_ONLY, NO_STEREO)
     names = [r.name for r in all_resources() if r.move is None]
@@ -402,6 +423,17 @@ async def _end_streams(app: web.Application) -> None:
     await app[STATE].robot.stop()
 
 
+ROUTES: tuple[tuple[str, Handler], ...] = (
+    ("/{name}", morduc_resource),
+    ("/", index),
+    ("/status.json", status_json),
+    ("/scan.json", scan_json),
+    ("/stream.mjpg", stream_mjpg),
+    (CAMERA_MODEL_PATH, camera_json),
+)
+"""The GET (and HEAD) routes, in the order aiohttp tries them."""
+
+
 def make_app(
     settings: ServerSettings, robot_factory: RobotFactory | None = None
 ) -> web.Application:
@@ -412,7 +444,7 @@ def make_app(
 
     settings = settings_in_force(settings)
     factory = robot_factory or open_robot
-    app = web.Application(middlewares=[plain_errors])
+    app = web.Application()
 
     async def robot_ctx(app: web.Application) -> AsyncIterator[None]:
         robot = await factory(settings)
@@ -436,10 +468,9 @@ def make_app(
     app.on_shutdown.append(_end_streams)
     if settings.clock != "wall":
         app.on_response_prepare.append(_clock_date)
-    app.router.add_get("/", index)
-    app.router.add_get("/status.json", status_json)
-    app.router.add_get("/scan.json", scan_json)
-    app.router.add_get("/stream.mjpg", stream_mjpg)
-    app.router.add_get(CAMERA_MODEL_PATH, camera_json)
-    app.router.add_get("/{name}", morduc_resource)
+    # The Morduc resources first: aiohttp tries the routes filed under "/" in the order they
+    # were added, and "/{name}" (never "/" itself) is the one nearly every request takes.
+    for path, handler in ROUTES:
+        app.router.add_get(path, answered(handler))
+    app.router.add_route("*", "/{path:.*}", answered(unrouted))
     return app

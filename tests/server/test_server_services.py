@@ -115,6 +115,22 @@ async def test_other_methods_are_405(client: Client, method: str) -> None:
     assert f"method {method} not allowed" in await response.text()
 
 
+@pytest.mark.parametrize("path", ["/", "/status.json", "/scan.json", "/laser.txt"])
+async def test_a_path_served_to_get_is_405_to_post_naming_get(client: Client, path: str) -> None:
+    response = await client.post(path)
+    assert response.status == 405
+    assert response.content_type == "text/plain"
+    assert response.headers["Allow"] == "GET, HEAD"
+    assert "method POST not allowed here; use GET, HEAD" in await response.text()
+
+
+async def test_a_path_no_route_serves_is_404_to_every_method(client: Client) -> None:
+    for method in ("GET", "POST", "DELETE"):
+        response = await client.request(method, "/a/stereo.jpg")
+        assert response.status == 404, method
+        assert "no such resource '/a/stereo.jpg'" in await response.text()
+
+
 async def test_head_has_headers_and_no_body(client: Client) -> None:
     got = await client.get("/datilaserandimg.jpg")
     head = await client.head("/datilaserandimg.jpg")
