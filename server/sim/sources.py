@@ -2,15 +2,16 @@
 
 ``open_sim`` builds a :class:`SimRig`: one :class:`SimRobot` and the three sources. The
 camera paces ``read`` to its frame rate (so the server's frame loop runs at the camera's
-rate, as with a real camera); ``capture`` takes a frame at once. The world stands still, so
-the camera renders only when the robot's pose changed, or after ``refresh_s`` (a real
-sensor's noise would change the image by then); otherwise the last image is given again,
-stamped now.
+rate, as with a real camera); ``capture`` takes a frame at once. The world stands still and the
+simulated camera draws no image noise, so one pose always renders the same pixels: the
+camera renders only when the robot's pose changed (or, where ``refresh_s`` is set, once the
+last render is that old); otherwise the last image is given again, stamped now.
 """
 
 from __future__ import annotations
 
 import hashlib
+import math
 import threading
 import time
 from dataclasses import dataclass, replace
@@ -40,8 +41,9 @@ from server.sources.base import (
 )
 
 DEFAULT_FPS = 30.0
-DEFAULT_REFRESH_S = 1.0
-"""A standing robot's view is rendered again after this long."""
+DEFAULT_REFRESH_S = math.inf
+"""A standing robot's view is never rendered again: it would be the same pixels, and each
+render of the lab is tens of milliseconds of numpy beside the server's event loop."""
 
 
 class _Closable:
@@ -66,8 +68,8 @@ class SimCamera(_Closable, CameraSource):
     fps
         ``read`` returns at most this many frames per second; ``None`` or 0 means unpaced.
     refresh_s
-        An unchanged pose gives the last image again for at most this long; 0 renders
-        every frame.
+        An unchanged pose gives the last image again for at most this long (by default for
+        ever); 0 renders every frame.
     """
 
     name = "sim"

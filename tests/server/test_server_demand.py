@@ -142,7 +142,6 @@ async def sim_client(make_client: MakeClient) -> Client:
     client = await make_client(scene="lab", width=160, height=120)
     robot = client.server.app[STATE].robot
     robot.demand.linger_s = 0.2
-    robot.camera.refresh_s = 60.0  # type: ignore[attr-defined]
     return client
 
 

@@ -13,7 +13,7 @@ import pytest
 from protocol.headers import LaserData
 from protocol.resources import Move
 from server.errors import DeviceError
-from server.sim import SimRig, load_scene, open_sim
+from server.sim import SimRig, load_scene, open_sim, sources
 from server.sources.base import CameraSource, DriveSource, LaserSource
 
 
@@ -154,6 +154,18 @@ def test_a_standing_robot_is_not_rendered_again_a_moved_one_is() -> None:
         assert turned.image is not first.image
         assert not np.array_equal(turned.image, first.image)
         assert rig.camera.stats()["renders"] == 2
+
+
+def test_a_standing_robot_is_rendered_once_however_long_it_stands(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    with open_sim("lab", fps=None, width=160, height=120) as rig:
+        first = rig.camera.capture()
+        later = time.monotonic() + 24 * 3600.0
+        monkeypatch.setattr(sources.time, "monotonic", lambda: later)
+        again = rig.camera.capture()
+        assert again.image is first.image and again.stamp == later
+        assert rig.camera.stats() == {"renders": 1, "reuses": 1}
 
 
 def test_a_standing_robot_is_rendered_again_after_refresh_s() -> None:
