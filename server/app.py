@@ -46,7 +46,7 @@ from protocol.resources import (
     parse_path,
 )
 from server.access import MoveAccess
-from server.cache import frame_headers, snapshot_for
+from server.cache import frame_headers, ready_for, snapshot_for
 from server.config import ServerSettings
 from server.counters import Counters
 from server.head import no_model_reason
@@ -165,11 +165,16 @@ async def morduc_resource(request: web.Request, state: ServerState) -> web.Strea
         if resource.move is not None:
             snapshot, verdict = await move(request, state, resource.move)
         else:
-            snapshot = await snapshot_for(request, robot, 1.0 / state.settings.fps)
-        return await reply(state, resource, snapshot, verdict)
+            snapshot = ready_for(request, robot) or await snapshot_for(
+                request, robot, 1.0 / state.settings.fps
+            )
+        cached = snapshot.replies.get(resource.name)
+        if cached is None:
+            cached = snapshot.replies[resource.name] = await _build_reply(state, resource, snapshot)
     except UnavailableError as err:
         state.counters.count("503")
         return text(503, f"{resource.name}: {err}", **{"Retry-After": "1"})
+    return reply(state, cached, verdict)
 
 
 async def move(
@@ -186,13 +191,11 @@ async def move(
     return result.snapshot, result.verdict
 
 
-async def reply(
-    state: ServerState, resource: Resource, snapshot: Snapshot, verdict: MotionVerdict | None
+def reply(
+    state: ServerState, cached: tuple[bytes, dict[str, str]], verdict: MotionVerdict | None
 ) -> web.Response:
-    """The Morduc reply to ``resource`` from one snapshot (built once per snapshot)."""
-    cached = snapshot.replies.get(resource.name)
-    if cached is None:
-        cached = snapshot.replies[resource.name] = await _build_reply(state, resource, snapshot)
+    """The Morduc reply from its snapshot's body and headers (built once per snapshot, in
+    ``snapshot.replies``), with the move's verdict where it made one."""
     body, headers = cached
     if verdict is not None:
         headers = {**headers, MOTION_HEADER: verdict.header()}

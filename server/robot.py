@@ -333,6 +333,14 @@ class Robot:
         return self._seq
 
     # -- what handlers ask --------------------------------------------------------------
+    def ready_snapshot(self) -> Snapshot | None:
+        """The latest snapshot if it may answer now (taken since capture last slept), else
+        ``None``: then :meth:`wait_snapshot` waits for a fresh one. Asking keeps the loop
+        capturing. No coroutine: nearly every request is answered so."""
+        self.demand.ask()
+        latest = self.latest
+        return latest if latest is not None and latest.seq > self._stale_seq else None
+
     async def wait_snapshot(
         self, after_seq: int | None = None, newer_than: float | None = None, timeout: float = 5.0
     ) -> Snapshot:
