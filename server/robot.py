@@ -18,7 +18,7 @@ import logging
 import math
 import time
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, TypeGuard
 
 import numpy as np
 import numpy.typing as npt
@@ -339,7 +339,11 @@ class Robot:
         capturing. No coroutine: nearly every request is answered so."""
         self.demand.ask()
         latest = self.latest
-        return latest if latest is not None and latest.seq > self._stale_seq else None
+        return latest if self._fresh(latest) else None
+
+    def _fresh(self, snapshot: Snapshot | None) -> TypeGuard[Snapshot]:
+        """Whether ``snapshot`` was taken since capture last slept (one before is stale)."""
+        return snapshot is not None and snapshot.seq > self._stale_seq
 
     async def wait_snapshot(
         self, after_seq: int | None = None, newer_than: float | None = None, timeout: float = 5.0
@@ -354,8 +358,7 @@ class Robot:
         while True:
             latest = self.latest
             if (
-                latest is not None
-                and latest.seq > self._stale_seq
+                self._fresh(latest)
                 and (after_seq is None or latest.seq > after_seq)
                 and (newer_than is None or latest.taken >= newer_than)
             ):
