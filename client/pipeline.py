@@ -14,10 +14,10 @@ import numpy as np
 
 from client.fusion import Eye, FusionOptions
 from client.fusion.frame import fuse_frame
-from protocol import image as images
 from protocol.camera import StereoHeadModel
 from protocol.errors import ProtocolError, ReplyError
 from protocol.image import ImageError, encode_jpeg, split_stereo
+from protocol.image import decode_jpeg as decode_image
 from protocol.jpeg import jpeg_size
 from protocol.reply import MorducReply
 from protocol.resources import Resource, Service
@@ -54,7 +54,7 @@ def decode_jpeg(
             "(--max-pixels)"
         )
     try:
-        return images.decode_jpeg(body)
+        return decode_image(body)
     except ImageError as err:
         raise ReplyError(f"{what}: JPEG of {width}x{height}: {err}") from err
 
