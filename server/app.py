@@ -17,11 +17,12 @@ import json
 import logging
 import math
 import time
-from collections.abc import AsyncIterator, Awaitable, Callable
+from collections.abc import AsyncIterator, Awaitable, Callable, Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
 from aiohttp import web
+from multidict import CIMultiDict, CIMultiDictProxy
 
 from protocol import mjpeg
 from protocol.camera import CAMERA_MODEL_PATH, StereoHeadModel, build_camera_model
@@ -86,22 +87,31 @@ def text(status: int, body: str, **headers: str) -> web.Response:
 KEPT_ERROR_HEADERS = ("allow", "retry-after")
 """The headers of a raised HTTP error that its text reply keeps."""
 Handler = Callable[[web.Request, ServerState], Awaitable[web.StreamResponse]]
+AtOnce = Callable[[web.Request, ServerState], web.Response | None]
+"""A route's shortcut: the reply when it can give it without a coroutine, else ``None``."""
 
 
-def answered(handler: Handler) -> Callable[[web.Request], Awaitable[web.StreamResponse]]:
-    """``handler`` given the server's state, the request counted, and every error it
+def answered(
+    handler: Handler, app: web.Application, at_once: AtOnce | None = None
+) -> Callable[[web.Request], Awaitable[web.StreamResponse]]:
+    """``handler`` given the state of ``app``'s server, the request counted, and every error it
     raises answered in text/plain naming the problem; never a traceback.
 
     Each route's handler is wrapped by it rather than the app's by a middleware: aiohttp
     runs two more coroutines per request for a middleware (this is one), and a request
-    to the robot costs tens of microseconds in all.
+    to the robot costs tens of microseconds in all. For the same reason ``at_once``, where
+    given, is asked first: what it answers needs no coroutine of the handler's.
     """
 
     @functools.wraps(handler)
     async def answer(request: web.Request) -> web.StreamResponse:
-        state = request.app[STATE]
+        state = app[STATE]
         state.counters.count("requests")
         try:
+            if at_once is not None:
+                response = at_once(request, state)
+                if response is not None:
+                    return response
             return await handler(request, state)
         except web.HTTPNotFound:
             state.counters.count("404")
@@ -150,6 +160,21 @@ def _parse_cached(path: str) -> Resource:
     return parse_path(path)
 
 
+def morduc_at_once(request: web.Request, state: ServerState) -> web.Response | None:
+    """The common Morduc request answered without a coroutine: a read-only resource whose
+    built reply the latest snapshot holds and may give now. ``None`` for anything else (a
+    move, a wait, a reply not built yet, a bad name): :func:`morduc_resource` answers it."""
+    try:
+        resource = _parse_cached(request.path)
+    except ResourceError:
+        return None
+    if resource.move is not None:
+        return None
+    snapshot = ready_for(request, state.robot)
+    cached = snapshot.replies.get(resource.name) if snapshot is not None else None
+    return None if cached is None else reply(state, cached, None)
+
+
 async def morduc_resource(request: web.Request, state: ServerState) -> web.StreamResponse:
     """A Morduc service, with its move applied first when it names one."""
     try:
@@ -191,21 +216,29 @@ async def move(
     return result.snapshot, result.verdict
 
 
+def kept_reply(body: bytes, headers: Mapping[str, str]) -> tuple[bytes, Mapping[str, str]]:
+    """A reply's body and headers as ``snapshot.replies`` keeps them: the headers made once
+    into aiohttp's own multidict, which each reply copies without keying its names again (from
+    a dict, that was a quarter of building a Response)."""
+    return body, CIMultiDictProxy(CIMultiDict(headers))
+
+
 def reply(
-    state: ServerState, cached: tuple[bytes, dict[str, str]], verdict: MotionVerdict | None
+    state: ServerState, cached: tuple[bytes, Mapping[str, str]], verdict: MotionVerdict | None
 ) -> web.Response:
     """The Morduc reply from its snapshot's body and headers (built once per snapshot, in
     ``snapshot.replies``), with the move's verdict where it made one."""
     body, headers = cached
     if verdict is not None:
-        headers = {**headers, MOTION_HEADER: verdict.header()}
+        headers = CIMultiDict(headers)
+        headers[MOTION_HEADER] = verdict.header()
     state.counters.count("replies")
     return web.Response(body=body, headers=headers)
 
 
 async def _build_reply(
     state: ServerState, resource: Resource, snapshot: Snapshot
-) -> tuple[bytes, dict[str, str]]:
+) -> tuple[bytes, Mapping[str, str]]:
     robot = state.robot
     parts = resource.parts
     laser = snapshot.stereo_laser if resource.service is Service.STEREOLASER else snapshot.laser
@@ -231,7 +264,7 @@ async def _build_reply(
         headers[STEREO_LASER_HEADER] = build_data_header(snapshot.stereo_laser)
     if resource.move is None:
         headers.update(frame_headers(snapshot))
-    return body, headers
+    return kept_reply(body, headers)
 
 
 async def scan_json(request: web.Request, state: ServerState) -> web.Response:
@@ -262,7 +295,7 @@ async def scan_json(request: web.Request, state: ServerState) -> web.Response:
             measured -= (snapshot.laser_age_ms or 0.0) / 1000.0
         header = ScanHeader(wall_time_ns(measured))
         body = to_json(scan, header=header).encode("utf-8")
-        cached = snapshot.replies[key] = (body, frame_headers(snapshot))
+        cached = snapshot.replies[key] = kept_reply(body, frame_headers(snapshot))
     return web.Response(
         body=cached[0], headers=cached[1], content_type="application/json", charset="utf-8"
     )
@@ -426,15 +459,15 @@ async def _end_streams(app: web.Application) -> None:
     await app[STATE].robot.stop()
 
 
-ROUTES: tuple[tuple[str, Handler], ...] = (
-    ("/{name}", morduc_resource),
-    ("/", index),
-    ("/status.json", status_json),
-    ("/scan.json", scan_json),
-    ("/stream.mjpg", stream_mjpg),
-    (CAMERA_MODEL_PATH, camera_json),
+ROUTES: tuple[tuple[str, Handler, AtOnce | None], ...] = (
+    ("/{name}", morduc_resource, morduc_at_once),
+    ("/", index, None),
+    ("/status.json", status_json, None),
+    ("/scan.json", scan_json, None),
+    ("/stream.mjpg", stream_mjpg, None),
+    (CAMERA_MODEL_PATH, camera_json, None),
 )
-"""The GET (and HEAD) routes, in the order aiohttp tries them."""
+"""The GET (and HEAD) routes, in the order aiohttp tries them, with their shortcuts."""
 
 
 def make_app(
@@ -473,7 +506,7 @@ def make_app(
         app.on_response_prepare.append(_clock_date)
     # The Morduc resources first: aiohttp tries the routes filed under "/" in the order they
     # were added, and "/{name}" (never "/" itself) is the one nearly every request takes.
-    for path, handler in ROUTES:
-        app.router.add_get(path, answered(handler))
-    app.router.add_route("*", "/{path:.*}", answered(unrouted))
+    for path, handler, at_once in ROUTES:
+        app.router.add_get(path, answered(handler, app, at_once))
+    app.router.add_route("*", "/{path:.*}", answered(unrouted, app))
     return app

@@ -9,7 +9,7 @@ per resource and serves the frame it has to everyone meanwhile (deploy/nginx.con
 
 from __future__ import annotations
 
-from aiohttp import web
+from aiohttp import hdrs, web
 
 from protocol.names import ACCEL_EXPIRES
 from server.robot import Robot, Snapshot, UnavailableError
@@ -32,7 +32,7 @@ def frame_headers(snapshot: Snapshot) -> dict[str, str]:
 def ready_for(request: web.Request, robot: Robot) -> Snapshot | None:
     """The snapshot answering ``request`` at once, without a coroutine; ``None`` when
     :func:`snapshot_for` must wait (a revalidation, or no fresh snapshot yet)."""
-    if "If-None-Match" in request.headers:
+    if hdrs.IF_NONE_MATCH in request.headers:
         return None
     return robot.ready_snapshot()
 
@@ -44,7 +44,7 @@ async def snapshot_for(request: web.Request, robot: Robot, frame_s: float) -> Sn
     snapshot answers, as to anyone.
     """
     latest = robot.latest
-    given = request.headers.get("If-None-Match")
+    given = request.headers.get(hdrs.IF_NONE_MATCH)
     if latest is not None and given is not None:
         if frame_etag(latest) in (tag.strip() for tag in given.split(",")):
             try:

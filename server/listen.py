@@ -154,16 +154,17 @@ class GuardedConnection(asyncio.Protocol):
         transport.close()
 
     def data_received(self, data: bytes) -> None:
-        if self._inner is None:
+        inner = self._inner
+        if inner is None:
             return
-        self._watch_heads(data)
-        self._inner.data_received(data)
+        if data.endswith(b"\r\n\r\n"):  # the common case: whole heads, none begun after
+            self._head_since, self._began, self._tail = None, False, b""
+        else:
+            self._watch_heads(data)
+        inner.data_received(data)
 
     def _watch_heads(self, data: bytes) -> None:
         """Follow where request heads end; the deadline runs while one is incomplete."""
-        if data.endswith(b"\r\n\r\n"):  # the common case: whole heads, none begun after
-            self._head_since, self._began, self._tail = None, False, b""
-            return
         seen = self._tail + data if self._tail else data
         crlf, lf = seen.rfind(b"\r\n\r\n"), seen.rfind(b"\n\n")
         end = max(crlf + 4 if crlf >= 0 else -1, lf + 2 if lf >= 0 else -1)

@@ -17,6 +17,7 @@ import concurrent.futures
 import logging
 import math
 import time
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any, TypeGuard
 
@@ -91,7 +92,7 @@ class Snapshot:
     """What the safety stop reads: each range sensor's latest scan, stamped with the time
     it was measured."""
     _views: dict[View, asyncio.Future[bytes]] = field(default_factory=dict, repr=False)
-    replies: dict[str, tuple[bytes, dict[str, str]]] = field(default_factory=dict, repr=False)
+    replies: dict[str, tuple[bytes, Mapping[str, str]]] = field(default_factory=dict, repr=False)
     """Body and headers per resource name (and ``scan.json`` source), built once per
     snapshot by the handlers."""
     _odometry: Odometry | None = field(default=None, repr=False)
