@@ -8,7 +8,9 @@ import urllib.request
 
 from aiohttp import web
 
-KEEP = ("Server", "Data", "Content-Type", "X-Morduc-Resource", "X-Laser-Age-Ms")
+WRITTEN_BY_AIOHTTP = frozenset({"content-length", "date", "connection", "transfer-encoding"})
+"""Headers aiohttp writes on every reply itself; the bare handler serves every other header
+of the copied reply (ETag and X-Accel-Expires too), so its bytes are ours."""
 
 
 def main() -> None:
@@ -25,7 +27,9 @@ def main() -> None:
     for url in args.copy_from:
         with urllib.request.urlopen(url) as response:
             body = response.read()
-            headers = {k: v for k, v in response.headers.items() if k in KEEP}
+            headers = {
+                k: v for k, v in response.headers.items() if k.lower() not in WRITTEN_BY_AIOHTTP
+            }
         replies[urllib.parse.urlsplit(url).path] = (body, headers)
 
     async def handler(request: web.Request) -> web.Response:
