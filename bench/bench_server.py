@@ -1,6 +1,7 @@
 """The server under wrk: idle CPU, then req/s and CPU of datilaserandimg.jpg by client count.
 
-Beside every figure, in the same run and alternated with it (five rounds): a bare aiohttp
+Beside every figure, in the same run and alternated with it (five rounds, nine at the
+target's 32 clients): a bare aiohttp
 handler returning the same bytes (the framework's ceiling), and wrk against nginx serving
 them as a static file (the load tool's own ceiling; where the bare handler comes near it, the
 row says the figure is wrk's and prints no ratio). Each round's ours / bare is one pair; a
@@ -46,7 +47,11 @@ TARGET_CLIENTS = 32
 ROUNDS = 5
 """Each row alternates the three servers this many times: the machine's load drifts less
 between neighbouring short runs than between long ones, so each round's ours / bare is a
-pair, and the row shows their median and range."""
+pair, and the row shows their median and range. Ours runs after the bare handler in one
+round and before it in the next, so neither always follows the other."""
+TARGET_ROUNDS = 9
+"""Rounds of the target's row (32 clients): its pairs spread by a third on this machine, and
+the median of nine moves less than the median of five."""
 IDLE_TARGET = 0.02
 SERVING_TARGET = 0.9
 
@@ -113,7 +118,7 @@ class Runs:
     counted: dict[str, float] = field(default_factory=dict)
 
     def median(self, attribute: str) -> float:
-        return statistics.median(getattr(r, attribute) for r in self.results)
+        return statistics.median(float(getattr(r, attribute)) for r in self.results)
 
     @property
     def seconds(self) -> float:
@@ -177,15 +182,17 @@ def measure(runs: Runs, resource: str, clients: int, seconds: float) -> None:
             runs.counted[name] = runs.counted.get(name, 0.0) + value - before[name]
 
 
-def row(servers: Servers, resource: str, clients: int, seconds: float) -> tuple[str, bool, Paired]:
+def row(
+    servers: Servers, resource: str, clients: int, seconds: float, rounds: int = ROUNDS
+) -> tuple[str, bool, Paired]:
     """One table row: the three servers under wrk in alternated rounds (medians; ours
     against bare paired round by round), CPU and the robot's encode counters."""
     ceiling = servers.ceilings[resource]
     top = Runs(ceiling.url, ceiling.proc.pid)
     bare = Runs(f"http://127.0.0.1:{servers.bare_port}", servers.bare.pid)
     ours = Runs(f"http://127.0.0.1:{servers.port}", servers.server.pid, servers.port)
-    for _ in range(ROUNDS):
-        for runs in (top, bare, ours):
+    for turn in range(rounds):
+        for runs in (top, bare, ours) if turn % 2 == 0 else (top, ours, bare):
             measure(runs, resource, clients, seconds)
     rps, bare_rps, top_rps = ours.median("rps"), bare.median("rps"), top.median("rps")
     rate = {name: value / ours.seconds for name, value in ours.counted.items()}
@@ -237,9 +244,11 @@ def main() -> None:
         bound = False
         target: Paired | None = None
         for resource, clients in plan:
-            line, limited, paired = row(servers, resource, clients, args.seconds)
+            is_target = (resource, clients) == (RESOURCE, TARGET_CLIENTS)
+            rounds = TARGET_ROUNDS if is_target else ROUNDS
+            line, limited, paired = row(servers, resource, clients, args.seconds, rounds)
             bound |= limited
-            if (resource, clients) == (RESOURCE, TARGET_CLIENTS) and not limited:
+            if is_target and not limited:
                 target = paired
             print(line)
         if bound:
@@ -248,7 +257,7 @@ def main() -> None:
             median = statistics.median(target.rps)
             print(
                 f"{RESOURCE} at {TARGET_CLIENTS} clients: {median:.2f} of the bare handler's "
-                f"req/s (median of {ROUNDS} alternated pairs, {min(target.rps):.2f}-"
+                f"req/s (median of {TARGET_ROUNDS} alternated pairs, {min(target.rps):.2f}-"
                 f"{max(target.rps):.2f}), target >= {SERVING_TARGET:g} "
                 f"{'met' if median >= SERVING_TARGET else 'NOT met'}; CPU per request "
                 f"{statistics.median(target.cpu):.2f}x the bare handler's"
