@@ -339,7 +339,10 @@ def line_pixels(
     """Rasterise every line from the robot's centre: rows, columns and the line index.
 
     A line of ``n = max(|dx|, |dy|)`` steps has the points ``t = 0..n`` at
-    ``centre + round(t * (dx, dy) / n)`` (half up), in integer arithmetic.
+    ``centre + round(t * (dx, dy) / n)`` (half up): ``floor((2 d t + n) / 2n)``. The
+    division is done in float64, where it is exact: numerator and denominator are whole
+    numbers far below 2**53, and a quotient that is not whole lies at least ``1 / 2n`` from
+    the next whole number, far beyond the rounding of one division.
     """
     x0, y0 = robot_centre(height, width)
     if not lines:
@@ -351,10 +354,12 @@ def line_pixels(
     steps = np.maximum(np.abs(dx), np.abs(dy))
     counts = steps + 1
     which = np.repeat(np.arange(len(lines), dtype=np.int64), counts)
-    t = np.arange(int(counts.sum()), dtype=np.int64) - np.repeat(np.cumsum(counts) - counts, counts)
-    n = np.maximum(steps, 1)[which]
-    cols = x0 + (2 * dx[which] * t + n) // (2 * n)
-    rows = y0 + (2 * dy[which] * t + n) // (2 * n)
+    starts = (np.cumsum(counts) - counts).astype(np.float64)
+    t = np.arange(int(counts.sum()), dtype=np.float64) - np.repeat(starts, counts)
+    twice_n = np.repeat(2.0 * np.maximum(steps, 1), counts)
+    half = twice_n * 0.5
+    cols = np.floor((np.repeat(2.0 * dx, counts) * t + half) / twice_n).astype(np.int64) + x0
+    rows = np.floor((np.repeat(2.0 * dy, counts) * t + half) / twice_n).astype(np.int64) + y0
     return rows, cols, which
 
 
@@ -363,16 +368,21 @@ def _paint_lines(out: Image, lines: list[ObstacleLine]) -> None:
     rows, cols, which = line_pixels(lines, height, width)
     if which.size == 0:
         return
+    count = len(lines)
     reds = np.array([line.red for line in lines], dtype=np.int64)
     greens = np.array([line.green for line in lines], dtype=np.uint8)
-    # Sort the points by pixel, then by priority (red, then line order = strip order), and
-    # keep each pixel's last point: the winner.
-    priority = reds * len(lines) + np.arange(len(lines), dtype=np.int64)
-    span = int(priority.max()) + 1
-    ordered = np.sort((rows * width + cols) * span + priority[which])
-    pixel = ordered // span
+    # Where lines cross, the reddest wins, then the later strip: rank the lines so, key each
+    # point by pixel then rank (int32 where it fits), sort, and keep each pixel's last key.
+    by_priority = np.argsort(reds * count + np.arange(count, dtype=np.int64))
+    rank = np.empty(count, dtype=np.int64)
+    rank[by_priority] = np.arange(count, dtype=np.int64)
+    bits = max(count - 1, 1).bit_length()
+    key_type = np.int32 if (height * width) << bits < 2**31 else np.int64
+    key = ((rows * width + cols).astype(key_type) << bits) | rank[which].astype(key_type)
+    key.sort()
+    pixel = key >> bits
     last = np.flatnonzero(np.append(pixel[1:] != pixel[:-1], True))
-    winner = (ordered[last] % span) % len(lines)
+    winner = by_priority[key[last] & ((1 << bits) - 1)]
     flat = out.reshape(-1, 3)
     target = pixel[last]
     flat[target, 0] = 0

@@ -28,6 +28,7 @@ from client.fusion import (
 from client.fusion.colormap import kept_bearings, quantisation_mm
 from client.fusion.edges import edges_in_rows
 from client.fusion.overlay import (
+    ObstacleLine,
     distance_label,
     line_pixels,
     lowest_rows,
@@ -545,3 +546,36 @@ def test_edges_of_some_rows_are_the_whole_image_s_there_and_nothing_elsewhere() 
     assert whole[rows].any() and whole[: rows.start].any()
     assert np.array_equal(some[rows], whole[rows])
     assert not some[: rows.start].any() and not some[rows.stop :].any()
+
+
+@settings(max_examples=300, deadline=None)
+@given(
+    height=st.integers(1, 2000),
+    width=st.integers(1, 2000),
+    ends=st.lists(st.tuples(st.floats(0, 1), st.floats(0, 1)), min_size=1, max_size=12),
+)
+def test_line_points_are_rounded_half_up_exactly(
+    height: int, width: int, ends: list[tuple[float, float]]
+) -> None:
+    """The float division of line_pixels gives the whole-number rounding, ties (a point
+    exactly half way between two pixels) included."""
+    lines = [
+        ObstacleLine(
+            0, 0, min(int(u * width), width - 1), min(int(v * height), height - 1), 0, 0, 0, 0.0
+        )
+        for u, v in ends
+    ]
+    rows, cols, which = line_pixels(lines, height, width)
+    x0, y0 = robot_centre(height, width)
+    expected_rows, expected_cols, expected_which = [], [], []
+    for index, line in enumerate(lines):
+        dx, dy = line.column - x0, line.row - y0
+        n = max(abs(dx), abs(dy))
+        for t in range(n + 1):
+            step = max(n, 1)
+            expected_cols.append(x0 + (2 * dx * t + step) // (2 * step))
+            expected_rows.append(y0 + (2 * dy * t + step) // (2 * step))
+            expected_which.append(index)
+    assert rows.tolist() == expected_rows
+    assert cols.tolist() == expected_cols
+    assert which.tolist() == expected_which
