@@ -13,8 +13,9 @@ them, in the same run and alternated frame by frame, a bare decode + encode of t
 with the same codec (target: the whole frame <= 1.5x of it), and the slow per-pixel
 reference of the tests (which builds the thesis's full-size colour map and scans the edge
 image one pixel at a time) on a few frames (targets: median <= 10 ms, >= 50x faster). Last,
-whole processes as a user runs them, alternated: ``morduc-client replay`` of 150 recorded
-frames with the recording's ``camera.json`` (camera registration, the default) and with
+whole processes as a user runs them (bytecode compiled once, in a first unmeasured round),
+alternated: ``morduc-client replay`` of 150 recorded frames with the recording's
+``camera.json`` (camera registration, the default) and with
 ``--registration thesis``, against two bare processes that decode, encode and write the same
 files (CPU s): with OpenCV and the C library's defaults, as the issue measured it, and with
 the client's decoder and buffers.
@@ -195,10 +196,12 @@ def opencv_decode(jpeg: bytes, times: list[float]) -> None:
     assert stereo is not None
 
 
-def child_cpu_s(args: list[str]) -> float:
-    """User + system CPU seconds of one child process run to its end."""
+def child_cpu_s(args: list[str], bytecode: Path) -> float:
+    """User + system CPU seconds of one child process run to its end, its modules' bytecode
+    cached in ``bytecode`` (as an installed client's is, even where this shell writes none)."""
     before = resource.getrusage(resource.RUSAGE_CHILDREN)
-    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    env = {**os.environ, "PYTHONPATH": str(ROOT), "PYTHONPYCACHEPREFIX": str(bytecode)}
+    env.pop("PYTHONDONTWRITEBYTECODE", None)
     subprocess.run(
         args, cwd=ROOT, env=env, check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL
     )
@@ -229,16 +232,22 @@ def whole_processes(rounds: int = 3) -> dict[str, float]:
             shutil.copy(
                 sources[index % len(sources)], frames / f"{index + 1:06d}_datilaserandimg.jpg.http"
             )
-        for turn in range(rounds):
+        bytecode = Path(tmp) / "bytecode"
+        for turn in range(-1, rounds):  # turn -1 compiles every module once, unmeasured
             out = Path(tmp) / f"out{turn}"
             out.mkdir()
-            runs["camera"].append(child_cpu_s(replay_args(frames, out / "camera")))
-            runs["thesis"].append(
-                child_cpu_s(replay_args(frames, out / "thesis", "--registration", "thesis"))
-            )
             bare = [sys.executable, "-c", BARE_REPLAY, str(frames), str(out)]
-            runs["bare"].append(child_cpu_s([*bare, "opencv"]))
-            runs["bare-codec"].append(child_cpu_s([*bare, "client-codec"]))
+            cpu = {
+                "camera": child_cpu_s(replay_args(frames, out / "camera"), bytecode),
+                "thesis": child_cpu_s(
+                    replay_args(frames, out / "thesis", "--registration", "thesis"), bytecode
+                ),
+                "bare": child_cpu_s([*bare, "opencv"], bytecode),
+                "bare-codec": child_cpu_s([*bare, "client-codec"], bytecode),
+            }
+            if turn >= 0:
+                for name, seconds in cpu.items():
+                    runs[name].append(seconds)
     return {name: statistics.median(values) for name, values in runs.items()}
 
 
@@ -401,7 +410,8 @@ def main() -> int:
     if args.processes:
         cpu = whole_processes()
         print(
-            f"whole processes (CPU s, median of 3, alternated, start-up included): "
+            "whole processes (CPU s, median of 3, alternated, start-up included, bytecode "
+            "cached): "
             f"morduc-client replay of {REPLAYED_FRAMES} recorded frames with their camera.json "
             f"{cpu['camera']:.2f} s, --registration thesis {cpu['thesis']:.2f} s; against a "
             "bare decode + encode + write of the same files"
