@@ -275,22 +275,20 @@ def obstacle_lines(
     red = colour_map.red[starts]
     distance = red_to_distance(red, options.min_laser_dist_mm, options.max_laser_dist_mm)
     chosen = np.flatnonzero((best >= 0) & (distance <= options.max_line_dist_mm))
-    lines = []
-    for strip in chosen.tolist():
-        column = width - 1 - int(best[strip] % width)
-        lines.append(
-            ObstacleLine(
-                strip=strip,
-                bearing=int(colour_map.bearing[column]),
-                column=column,
-                row=int(best[strip] // width),
-                red=int(red[strip]),
-                green=int(colour_map.green[column]),
-                laser_mm=int(colour_map.distance_mm[column]),
-                distance_mm=float(distance[strip]),
-            )
-        )
-    return lines
+    columns = width - 1 - best[chosen] % width
+    # one conversion per array, not per line
+    rows_of = zip(
+        chosen.tolist(),
+        colour_map.bearing[columns].tolist(),
+        columns.tolist(),
+        (best[chosen] // width).tolist(),
+        red[chosen].tolist(),
+        colour_map.green[columns].tolist(),
+        colour_map.distance_mm[columns].tolist(),
+        distance[chosen].astype(np.float64).tolist(),
+        strict=True,
+    )
+    return [ObstacleLine(*values) for values in rows_of]
 
 
 def group_lines(
