@@ -25,6 +25,7 @@ import time
 from pathlib import Path
 from typing import Any
 
+from _bare_server import WRITTEN_BY_AIOHTTP
 from aiohttp import web
 
 from server.app import make_app
@@ -34,8 +35,6 @@ from server.listen import ConnectionGuard, GuardedConnection
 ROOT = Path(__file__).resolve().parent.parent
 PATH = "/laser.txt"
 REQUEST = f"GET {PATH} HTTP/1.1\r\nHost: robot\r\n\r\n".encode()
-WRITTEN_BY_AIOHTTP = frozenset({"content-length", "date", "connection", "server"})
-"""Headers aiohttp writes on every reply itself (``Server`` too, on a laser.txt reply)."""
 WARM_UP = 300
 
 
