@@ -219,7 +219,7 @@ class LaserData:
             object.__setattr__(self, "samples", samples := tuple(samples))
         if len(samples) != LASER_SAMPLES:
             raise LaserDataError(f"expected {LASER_SAMPLES} laser samples, got {len(samples)}")
-        if all(type(value) is int for value in samples) and (
+        if {int}.issuperset(map(type, samples)) and (  # every one an int (no bool), in C
             0 <= min(samples) and max(samples) <= MAX_SAMPLE
         ):
             return  # the common case, checked at once; the loop below names the bad sample

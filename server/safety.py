@@ -17,6 +17,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+from typing import Any, TypeVar
 
 import numpy as np
 import numpy.typing as npt
@@ -66,6 +67,20 @@ BLOCKED = MotionVerdict(True, "blocked")
 """The step was allowed and made, but the base did not move (odometry unchanged)."""
 
 
+ArrayT = TypeVar("ArrayT", bound=npt.NDArray[Any])
+
+
+def _read_only(array: ArrayT) -> ArrayT:
+    array.flags.writeable = False
+    return array
+
+
+NOTHING_NEAR = _read_only(np.zeros(LASER_SAMPLES))
+"""The default ``near_mm``: one shared, read-only array rather than a new one per scan."""
+SEEN_EVERYWHERE = _read_only(np.ones(LASER_SAMPLES, dtype=bool))
+"""The default ``seen``: a sensor that sees every bearing (shared, read-only)."""
+
+
 @dataclass(frozen=True, slots=True, eq=False)
 class RangeScan:
     """One sensor's scan on the 181 Morduc bearings of the robot's laser frame, for the stop.
@@ -79,8 +94,8 @@ class RangeScan:
     sensor: str
     ranges_mm: FloatArray
     stamp: float
-    near_mm: FloatArray = field(default_factory=lambda: np.zeros(LASER_SAMPLES))
-    seen: npt.NDArray[np.bool_] = field(default_factory=lambda: np.ones(LASER_SAMPLES, bool))
+    near_mm: FloatArray = field(default_factory=lambda: NOTHING_NEAR)
+    seen: npt.NDArray[np.bool_] = field(default_factory=lambda: SEEN_EVERYWHERE)
 
     def __post_init__(self) -> None:
         for name in ("ranges_mm", "near_mm", "seen"):
@@ -94,7 +109,8 @@ class RangeScan:
         raw = laser.array()
         ranges = raw.astype(np.float64)
         codes = ~laser.valid()
-        ranges[codes] = np.where(np.isin(raw[codes], list(FREE_CODES)), math.inf, math.nan)
+        if codes.any():  # most scans have none, and isin costs tens of us even then
+            ranges[codes] = np.where(np.isin(raw[codes], list(FREE_CODES)), math.inf, math.nan)
         return cls(sensor, ranges, stamp)
 
 

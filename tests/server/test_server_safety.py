@@ -483,3 +483,21 @@ async def test_fuzzed_requests_never_500(
     )
     await response.read()
     assert response.status in ALLOWED_STATUSES, (method, path, response.status)
+
+
+def test_a_morduc_scan_reads_its_codes_and_shares_read_only_defaults() -> None:
+    samples = [1500] * LASER_SAMPLES
+    samples[10], samples[20] = NO_RETURN, 8186  # nothing within range; a code the stop cannot read
+    scan = RangeScan.from_laser_data(LaserData(tuple(samples)), 1.0, "lms200")
+    other = RangeScan.from_laser_data(LaserData((1500,) * LASER_SAMPLES), 2.0, "lms200")
+    assert scan.ranges_mm[10] == np.inf and np.isnan(scan.ranges_mm[20])
+    assert np.isfinite(np.delete(scan.ranges_mm, [10, 20])).all()
+    assert np.isfinite(other.ranges_mm).all()
+    # Every scan without its own near distances or view shares one copy, which no one may
+    # write: a write through one scan would have changed every other.
+    assert scan.near_mm is other.near_mm and scan.seen is other.seen
+    with pytest.raises(ValueError, match="read-only"):
+        scan.near_mm[0] = 100.0
+    with pytest.raises(ValueError, match="read-only"):
+        scan.seen[0] = False
+    assert not other.near_mm.any() and other.seen.all()
