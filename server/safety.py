@@ -17,7 +17,6 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import Any, TypeVar
 
 import numpy as np
 import numpy.typing as npt
@@ -67,18 +66,12 @@ BLOCKED = MotionVerdict(True, "blocked")
 """The step was allowed and made, but the base did not move (odometry unchanged)."""
 
 
-ArrayT = TypeVar("ArrayT", bound=npt.NDArray[Any])
-
-
-def _read_only(array: ArrayT) -> ArrayT:
-    array.flags.writeable = False
-    return array
-
-
-NOTHING_NEAR = _read_only(np.zeros(LASER_SAMPLES))
+NOTHING_NEAR = np.zeros(LASER_SAMPLES)
 """The default ``near_mm``: one shared, read-only array rather than a new one per scan."""
-SEEN_EVERYWHERE = _read_only(np.ones(LASER_SAMPLES, dtype=bool))
+NOTHING_NEAR.flags.writeable = False
+SEEN_EVERYWHERE = np.ones(LASER_SAMPLES, dtype=bool)
 """The default ``seen``: a sensor that sees every bearing (shared, read-only)."""
+SEEN_EVERYWHERE.flags.writeable = False
 
 
 @dataclass(frozen=True, slots=True, eq=False)
