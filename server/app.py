@@ -176,7 +176,8 @@ def morduc_at_once(request: web.Request, state: ServerState) -> web.Response | N
 
 
 async def morduc_resource(request: web.Request, state: ServerState) -> web.StreamResponse:
-    """A Morduc service, with its move applied first when it names one."""
+    """A Morduc service, with its move applied first when it names one (what
+    :func:`morduc_at_once` could not answer at once)."""
     try:
         resource = _parse_cached(request.path)
     except ResourceError as err:
@@ -190,9 +191,7 @@ async def morduc_resource(request: web.Request, state: ServerState) -> web.Strea
         if resource.move is not None:
             snapshot, verdict = await move(request, state, resource.move)
         else:
-            snapshot = ready_for(request, robot) or await snapshot_for(
-                request, robot, 1.0 / state.settings.fps
-            )
+            snapshot = await snapshot_for(request, robot, 1.0 / state.settings.fps)
         cached = snapshot.replies.get(resource.name)
         if cached is None:
             cached = snapshot.replies[resource.name] = await _build_reply(state, resource, snapshot)
