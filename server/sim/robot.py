@@ -369,9 +369,8 @@ class SimRobot:
     def laser_scan(self) -> LaserData:
         """One noisy LMS200 scan now."""
         ranges = self.true_ranges_mm()
-        with self._lock:
-            noise_rng = np.random.default_rng(self._rng.integers(1 << 63))
-        return self._laser.encode(ranges, noise_rng)
+        with self._lock:  # the robot's one generator: no new one seeded per scan
+            return self._laser.encode(ranges, self._rng)
 
 
 def _relative(origin: Pose, pose: Pose) -> tuple[float, float, float]:
