@@ -1,7 +1,7 @@
 """The server under wrk: idle CPU, then req/s and CPU of datilaserandimg.jpg by client count.
 
-Beside every figure, in the same run and alternated with it (five rounds, nine at the
-target's 32 clients): a bare aiohttp handler returning the same bytes (the framework's
+Beside every figure, in the same run and alternated with it (nine rounds of one second,
+21 at the target's 32 clients): a bare aiohttp handler returning the same bytes (the framework's
 ceiling), and wrk against nginx serving them as a static file (the load tool's own ceiling;
 where the bare handler comes near it, the row says the figure is wrk's and prints no ratio).
 Each round's ours / bare is one pair; a row shows the pairs' median and range (the machine's
@@ -13,7 +13,7 @@ with the server's CPU (1.0 = one core), its JPEG encodes per second beside the f
 for (snapshots whose stereo view was served: encodes + reuses) and the simulator's renders:
 encodes follow the frames that change and are asked for, never the requests.
 
-    .venv/bin/python bench/bench_server.py [--seconds 2] [--idle-seconds 10]
+    .venv/bin/python bench/bench_server.py [--seconds 1] [--idle-seconds 10]
 """
 
 from __future__ import annotations
@@ -43,14 +43,15 @@ SMALL_RESOURCE = "/laser.txt"
 RESOURCES = (RESOURCE, SMALL_RESOURCE)
 CLIENTS = (1, 32, 256, 1024)
 TARGET_CLIENTS = 32
-ROUNDS = 5
-"""Each row alternates the three servers this many times: the machine's load drifts less
+ROUNDS = 9
+"""Each row alternates the three servers this many times: the machine's speed drifts less
 between neighbouring short runs than between long ones, so each round's ours / bare is a
 pair, and the row shows their median and range. Ours runs after the bare handler in one
 round and before it in the next, so neither always follows the other."""
-TARGET_ROUNDS = 9
-"""Rounds of the target's row (32 clients): its pairs spread by a third on this machine, and
-the median of nine moves less than the median of five."""
+TARGET_ROUNDS = 21
+"""Rounds of the target's row (32 clients). On this machine one pair of one-second runs
+spreads by a third; the median of 21 such pairs moved by 0.05 over three runs, that of nine
+pairs of two seconds by 0.17 over five."""
 IDLE_TARGET = 0.02
 SERVING_TARGET = 0.9
 
@@ -167,7 +168,14 @@ def counted(robot: dict[str, Any]) -> dict[str, float]:
 
 
 def measure(runs: Runs, resource: str, clients: int, seconds: float) -> None:
-    """One wrk run added to ``runs``: its server's CPU, and the robot's counters."""
+    """One wrk run added to ``runs``: its server's CPU, and the robot's counters.
+
+    One request first, to every server alike: the others' runs left ours idle, and the
+    first request after idle waits for a fresh frame (up to a frame period). That wake-up
+    is tested on its own; a row measures clients kept busy.
+    """
+    with urllib.request.urlopen(runs.url + resource) as response:
+        response.read()
     port = runs.port
     before = counted(status(port)) if port is not None else {}
     meter = CpuMeter(runs.pid)
@@ -212,7 +220,7 @@ def row(
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__)
-    parser.add_argument("--seconds", type=float, default=2.0, help="per wrk run")
+    parser.add_argument("--seconds", type=int, default=1, help="per wrk run (whole seconds)")
     parser.add_argument("--idle-seconds", type=float, default=10.0)
     parser.add_argument("--clients", default=",".join(map(str, CLIENTS)))
     args = parser.parse_args()
