@@ -1,17 +1,18 @@
 """The server under wrk: idle CPU, then req/s and CPU of datilaserandimg.jpg by client count.
 
-Beside every figure, in the same run and alternated with it (nine rounds of one second,
-21 at the target's 32 clients): a bare aiohttp handler returning the same bytes (the framework's
-ceiling), and wrk against nginx serving them as a static file (the load tool's own ceiling;
-where the bare handler comes near it, the row says the figure is wrk's and prints no ratio).
-Each round's ours / bare is one pair; a row shows the pairs' median and range (the machine's
-own spread) and the median of ours / bare CPU per request. Idle: CPU of the simulated
-robot's server with nobody connected, from /proc/PID/stat, beside the bare handler's over
-the same seconds (target <= 2% of one core). Then 1, 32, 256 and 1,024 keep-alive clients
-(target >= 0.9 of bare at 32), and laser.txt (a small body: the handler's own cost) at 32,
-with the server's CPU (1.0 = one core), its JPEG encodes per second beside the frames asked
-for (snapshots whose stereo view was served: encodes + reuses) and the simulator's renders:
-encodes follow the frames that change and are asked for, never the requests.
+Beside every figure, in the same run and alternated with it (nine rounds of one second, 21
+at the target's 32 clients): a bare aiohttp handler returning the same bytes (the
+framework's ceiling), and wrk against nginx serving them as a static file (the load tool's
+own ceiling; where the bare handler comes near it, the row says the figure is wrk's and
+prints no ratio). Each round's ours / bare is one pair; a row shows the pairs' median and
+range (the machine's own spread) and the median of ours / bare CPU per request. Idle: CPU of
+the simulated robot's server with nobody connected, from /proc/PID/stat, beside the bare
+handler's over the same seconds (target <= 2% of one core). Then 1, 32, 256 and 1,024
+keep-alive clients (target >= 0.9 of bare at 32), and laser.txt (a small body: the handler's
+own cost) at 32, with the server's CPU (1.0 = one core), its JPEG encodes per second beside
+the frames asked for (snapshots whose stereo view was served: encodes + reuses) and the
+simulator's renders: encodes follow the frames that change and are asked for, never the
+requests.
 
     .venv/bin/python bench/bench_server.py [--seconds 1] [--idle-seconds 10]
 """
