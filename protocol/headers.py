@@ -9,7 +9,7 @@ from __future__ import annotations
 import math
 import re
 from collections.abc import Iterable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -212,6 +212,8 @@ class LaserData:
     """
 
     samples: tuple[int, ...]
+    _raw: npt.NDArray[np.int64] | None = field(default=None, init=False, repr=False, compare=False)
+    """The samples as a read-only ``int64`` array, made once (:meth:`array`)."""
 
     def __post_init__(self) -> None:
         samples = self.samples
@@ -263,27 +265,38 @@ class LaserData:
         >>> LaserData.from_array(np.full(181, 8191.0)).samples[0]
         8191
         """
-        return cls(tuple(np.asarray(samples).astype(np.int64).tolist()))
+        raw = np.asarray(samples).astype(np.int64)  # a copy: this scan's own
+        laser = cls(tuple(raw.tolist()))
+        raw.flags.writeable = False
+        object.__setattr__(laser, "_raw", raw)
+        return laser
 
-    def array(self) -> npt.NDArray[np.int64]:
-        """The raw samples as an ``int64`` array of shape (181,)."""
-        return np.asarray(self.samples, dtype=np.int64)
+    def array(self, copy: bool = True) -> npt.NDArray[np.int64]:
+        """The raw samples as an ``int64`` array of shape (181,): a copy of one's own, or with
+        ``copy=False`` the scan's shared read-only one, made once however often it is read
+        (the safety stop, the odometry's nearest range and the fusion each read it)."""
+        raw = self._raw
+        if raw is None:
+            raw = np.asarray(self.samples, dtype=np.int64)
+            raw.flags.writeable = False
+            object.__setattr__(self, "_raw", raw)
+        return raw.copy() if copy else raw
 
     def valid(self) -> npt.NDArray[np.bool_]:
         """Mask of the samples that are distances (not no-return codes)."""
-        raw = self.array()
+        raw = self.array(copy=False)
         return (raw < BEYOND_MAX) | (raw > NO_RETURN)
 
     def ranges_mm(self) -> npt.NDArray[np.float64]:
         """Distances in mm, NaN where the sample is a no-return code."""
-        out = self.array().astype(np.float64)
+        out = self.array(copy=False).astype(np.float64)
         out[~self.valid()] = np.nan
         return out
 
     @property
     def min_mm(self) -> int | None:
         """The smallest valid range, ``None`` when nothing returned."""
-        raw = self.array()[self.valid()]
+        raw = self.array(copy=False)[self.valid()]
         return int(raw.min()) if raw.size else None
 
     @property

@@ -99,7 +99,7 @@ class RangeScan:
     @classmethod
     def from_laser_data(cls, laser: LaserData, stamp: float, sensor: str) -> RangeScan:
         """A Morduc-form scan (LMS200, simulator): :data:`FREE_CODES` free, other codes unknown."""
-        raw = laser.array()
+        raw = laser.array(copy=False)
         ranges = raw.astype(np.float64)
         codes = ~laser.valid()
         if codes.any():  # most scans have none, and isin costs tens of us even then

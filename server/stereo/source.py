@@ -120,7 +120,7 @@ def fuse_nearest(a: LaserData, b: LaserData) -> LaserData:
     Where only one is valid it is taken; where neither is, ``a``'s no-return code is kept
     (``a`` is the primary sensor, e.g. the LMS200). Both inputs are left as they are.
     """
-    raw_a, raw_b = a.array(), b.array()
+    raw_a, raw_b = a.array(copy=False), b.array(copy=False)
     valid_a, valid_b = a.valid(), b.valid()
     take_b = valid_b & (~valid_a | (raw_b < raw_a))
     return LaserData.from_array(np.where(take_b, raw_b, raw_a))

@@ -183,6 +183,23 @@ def test_from_ranges_maps_non_finite_and_far_to_codes() -> None:
     assert laser.samples[:4] == (NO_RETURN, NO_RETURN, BEYOND_MAX, 1234)
 
 
+def test_a_scan_keeps_one_read_only_array_and_hands_out_copies() -> None:
+    source = np.full(LASER_SAMPLES, 1500.0)
+    laser = LaserData.from_array(source)
+    source[0] = 9.0  # the scan owns its samples: the array it came from may change
+    shared = laser.array(copy=False)
+    assert shared is laser.array(copy=False)
+    assert not shared.flags.writeable
+    assert shared[0] == 1500
+    mine = laser.array()
+    mine[0] = 7  # a copy of one's own: writing it leaves the scan as it was
+    assert laser.array()[0] == 1500 == laser.samples[0]
+    assert laser.min_mm == 1500
+    parsed = LaserData(tuple([1200] * LASER_SAMPLES))  # made on first read when parsed
+    assert parsed.array(copy=False) is parsed.array(copy=False)
+    assert parsed == LaserData.from_array(np.full(LASER_SAMPLES, 1200))
+
+
 def test_garbage_header_line() -> None:
     with pytest.raises(LaserDataError, match="illegal laser data"):
         parse_data_header("Sonar/1/2/3/")
