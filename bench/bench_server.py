@@ -51,8 +51,8 @@ pair, and the row shows their median and range. Ours runs after the bare handler
 round and before it in the next, so neither always follows the other."""
 TARGET_ROUNDS = 21
 """Rounds of the target's row (32 clients). On this machine one pair of one-second runs
-spreads by a third; the median of 21 such pairs moved by 0.05 over three runs, that of nine
-pairs of two seconds by 0.17 over five."""
+spreads by a third or more, and the median of 21 such pairs still moved from 0.71 to 1.02
+over six runs (that of nine pairs of two seconds from 0.83 to 1.00 over five)."""
 IDLE_TARGET = 0.02
 SERVING_TARGET = 0.9
 
