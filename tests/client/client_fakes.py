@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import socket
 import socketserver
 import threading
@@ -94,7 +95,11 @@ class ScriptedServer:
 
         class Handler(socketserver.BaseRequestHandler):
             def handle(self) -> None:
-                outer._handle(self.request)
+                # a socket error (a client that gave up and reset, the server closing at the
+                # test's end) ends the connection, as it would a real server's, rather than
+                # printing socketserver's traceback into the test's stderr
+                with contextlib.suppress(OSError):
+                    outer._handle(self.request)
 
         socketserver.ThreadingTCPServer.allow_reuse_address = True
         self._server = socketserver.ThreadingTCPServer(("127.0.0.1", 0), Handler)
