@@ -124,20 +124,37 @@ def cpu_seconds(pid: int) -> float:
     return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
 
+def machine_ticks() -> tuple[int, int]:
+    """(stolen, all) clock ticks of every CPU so far, from /proc/stat's ``cpu`` line.
+
+    Stolen ticks are those the hypervisor gave to another guest while this one had work.
+    """
+    fields = [int(x) for x in Path("/proc/stat").read_text().split("\n", 1)[0].split()[1:]]
+    steal = fields[7] if len(fields) > 7 else 0
+    return steal, sum(fields[:8])
+
+
 class CpuMeter:
-    """CPU of some processes between ``start`` and ``stop``, as cores (1.0 = one core)."""
+    """CPU of some processes between ``start`` and ``stop``, as cores (1.0 = one core), and
+    :attr:`stolen`: the share of the machine's CPU time the hypervisor took meanwhile."""
 
     def __init__(self, *pids: int) -> None:
         self.pids = pids
         self._t0 = 0.0
         self._cpu0: list[float] = []
+        self._ticks0 = (0, 0)
+        self.stolen = 0.0
 
     def start(self) -> None:
         self._t0 = time.monotonic()
         self._cpu0 = [cpu_seconds(p) for p in self.pids]
+        self._ticks0 = machine_ticks()
 
     def stop(self) -> list[float]:
         elapsed = time.monotonic() - self._t0
+        (steal, every), (steal0, every0) = machine_ticks(), self._ticks0
+        steal, every = steal - steal0, every - every0
+        self.stolen = steal / every if every else 0.0
         return [
             (cpu_seconds(p) - c0) / elapsed for p, c0 in zip(self.pids, self._cpu0, strict=True)
         ]

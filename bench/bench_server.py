@@ -1,11 +1,14 @@
 """The server under wrk: idle CPU, then req/s and CPU of datilaserandimg.jpg by client count.
 
-Beside every figure, in the same run and alternated with it (nine rounds of one second, 21
-at the target's 32 clients): a bare aiohttp handler returning the same bytes (the
+Beside every figure, in the same run and alternated with it (nine clean rounds of one
+second, 21 at the target's 32 clients): a bare aiohttp handler returning the same bytes (the
 framework's ceiling), and wrk against nginx serving them as a static file (the load tool's
 own ceiling; where the bare handler comes near it, the row says the figure is wrk's and
 prints no ratio). Each round's ours / bare is one pair; a row shows the pairs' median and
-range (the machine's own spread) and the median of ours / bare CPU per request. Idle: CPU of
+range (the machine's own spread) and the median of ours / bare CPU per request. A round is
+clean where the hypervisor took no more than 2% of the machine during either run (steal in
+/proc/stat); rounds that lost more are run again, up to three times the rounds wanted, and
+the row says how many were clean. Idle: CPU of
 the simulated robot's server with nobody connected, from /proc/PID/stat, beside the bare
 handler's over the same seconds (target <= 2% of one core). Then 1, 32, 256 and 1,024
 keep-alive clients (target >= 0.9 of bare at 32), and laser.txt (a small body: the handler's
@@ -45,9 +48,10 @@ RESOURCES = (RESOURCE, SMALL_RESOURCE)
 CLIENTS = (1, 32, 256, 1024)
 TARGET_CLIENTS = 32
 ROUNDS = 9
-"""Each row alternates the three servers this many times: the machine's speed drifts less
-between neighbouring short runs than between long ones, so each round's ours / bare is a
-pair, and the row shows their median and range. Ours runs after the bare handler in one
+"""Clean rounds each row wants (see :data:`STEAL_LIMIT`). A round runs wrk against ours and
+the bare handler (and, in the first rounds, the static ceiling): the machine's speed drifts
+less between neighbouring short runs than between long ones, so each round's ours / bare is
+a pair, and the row shows their median and range. Ours runs after the bare handler in one
 round and before it in the next, so neither always follows the other."""
 TARGET_ROUNDS = 21
 """Rounds of the target's row (32 clients). On this machine one pair of one-second runs
@@ -55,6 +59,15 @@ spreads by a third or more, and the median of 21 such pairs still moved from 0.7
 over six runs (that of nine pairs of two seconds from 0.83 to 1.00 over five)."""
 IDLE_TARGET = 0.02
 SERVING_TARGET = 0.9
+STEAL_LIMIT = 0.02
+"""A round whose ours or bare run lost more than this share of the machine's CPU time to
+the hypervisor (steal, /proc/stat) measured the neighbours on the host, not the servers:
+on this machine one run in two or three loses 5-28%, and the same server's rate with it. The
+row runs more rounds, up to :data:`EXTRA_ROUNDS` times as many, until it has its clean
+rounds, and its figures are theirs; the target's line gives every round's median too."""
+EXTRA_ROUNDS = 3
+MIN_CLEAN = 5
+"""Fewer clean rounds than this and a row's figures are every round's, and it says so."""
 
 
 def status(port: int) -> dict[str, Any]:
@@ -116,10 +129,14 @@ class Runs:
     results: list[WrkResult] = field(default_factory=list)
     cpu: list[float] = field(default_factory=list)
     """CPU seconds of each run."""
+    stolen: list[float] = field(default_factory=list)
+    """The share of the machine's CPU time the hypervisor took during each run."""
     counted: dict[str, float] = field(default_factory=dict)
 
-    def median(self, attribute: str) -> float:
-        return statistics.median(float(getattr(r, attribute)) for r in self.results)
+    def median(self, attribute: str, rounds: list[int] | None = None) -> float:
+        """The median of a :class:`WrkResult` attribute over ``rounds`` (by default all)."""
+        chosen = self.results if rounds is None else [self.results[i] for i in rounds]
+        return statistics.median(float(getattr(r, attribute)) for r in chosen)
 
     @property
     def seconds(self) -> float:
@@ -141,23 +158,47 @@ class Runs:
 
 @dataclass(frozen=True)
 class Paired:
-    """Ours against bare, round by round: req/s ratios and CPU-per-request ratios."""
+    """Ours against bare, round by round: req/s ratios and CPU-per-request ratios of the
+    clean rounds (neither run stolen from), and of every round."""
 
+    rounds: list[int]
+    """The rounds the figures are of: the clean ones, or every one where too few were."""
+    clean: int
+    """How many rounds were clean."""
     rps: list[float]
     cpu: list[float]
+    all_rps: list[float]
+    """Every round's req/s ratio, stolen from or not."""
 
     @classmethod
     def of(cls, ours: Runs, bare: Runs) -> Paired:
-        rounds = range(len(ours.results))
-        return cls(
-            [ours.results[i].rps / bare.results[i].rps for i in rounds],
-            [ours.cpu_per_request(i) / bare.cpu_per_request(i) for i in rounds],
-        )
+        every = range(len(ours.results))
+        rps = [ours.results[i].rps / bare.results[i].rps for i in every]
+        cpu = [ours.cpu_per_request(i) / bare.cpu_per_request(i) for i in every]
+        clean = [i for i in every if clean_round(ours, bare, i)]
+        used = clean if len(clean) >= MIN_CLEAN else list(every)
+        return cls(used, len(clean), [rps[i] for i in used], [cpu[i] for i in used], rps)
+
+    @property
+    def of_every_round(self) -> bool:
+        """Too few rounds were clean: the figures are every round's."""
+        return self.clean < MIN_CLEAN
+
+    def counted(self) -> str:
+        """Clean rounds over rounds run, e.g. ``21/30``; ``*`` where the figures are every
+        round's."""
+        return f"{self.clean}/{len(self.all_rps)}{'*' if self.of_every_round else ''}"
 
     def shown(self) -> str:
         """The median ratio and the rounds' range, e.g. ``0.91 0.84-0.97``."""
         low, high = min(self.rps), max(self.rps)
         return f"{statistics.median(self.rps):.2f} {low:.2f}-{high:.2f}"
+
+
+def clean_round(ours: Runs, bare: Runs, index: int) -> bool:
+    """Whether neither run of round ``index`` lost more than :data:`STEAL_LIMIT` of the
+    machine to the hypervisor."""
+    return max(ours.stolen[index], bare.stolen[index]) <= STEAL_LIMIT
 
 
 def counted(robot: dict[str, Any]) -> dict[str, float]:
@@ -183,6 +224,7 @@ def measure(runs: Runs, resource: str, clients: int, seconds: float) -> None:
     meter.start()
     result = wrk(runs.url, [resource], clients, seconds)
     (cores,) = meter.stop()
+    runs.stolen.append(meter.stolen)
     runs.results.append(result)
     runs.cpu.append(cores * result.seconds)
     if port is not None:
@@ -199,19 +241,28 @@ def row(
     top = Runs(ceiling.url, ceiling.proc.pid)
     bare = Runs(f"http://127.0.0.1:{servers.bare_port}", servers.bare.pid)
     ours = Runs(f"http://127.0.0.1:{servers.port}", servers.server.pid, servers.port)
-    for turn in range(rounds):
-        for runs in (top, bare, ours) if turn % 2 == 0 else (top, ours, bare):
+    turn = 0
+    while turn < EXTRA_ROUNDS * rounds:
+        if turn < rounds:  # the ceiling only decides whether the row measures wrk
+            measure(top, resource, clients, seconds)
+        for runs in (bare, ours) if turn % 2 == 0 else (ours, bare):
             measure(runs, resource, clients, seconds)
-    rps, bare_rps, top_rps = ours.median("rps"), bare.median("rps"), top.median("rps")
-    rate = {name: value / ours.seconds for name, value in ours.counted.items()}
+        turn += 1
+        if sum(clean_round(ours, bare, i) for i in range(turn)) >= rounds:
+            break
     paired = Paired.of(ours, bare)
+    used = paired.rounds
+    rps, bare_rps, top_rps = ours.median("rps", used), bare.median("rps", used), top.median("rps")
+    stolen = 100 * statistics.median(ours.stolen + bare.stolen)
+    rate = {name: value / ours.seconds for name, value in ours.counted.items()}
     bound = ratio_or_bound(rps, bare_rps, top_rps) == "wrk-bound"
     shown = "wrk-bound" if bound else paired.shown()
     cpu_x = "" if bound else f"{statistics.median(paired.cpu):.2f}"
     line = (
         f"{resource:<20} {clients:>7} {top_rps:>8.0f} {bare_rps:>8.0f} {rps:>7.0f} "
-        f"{shown:>14} {cpu_x:>7} {ours.median('p50_ms'):>7.2f} {ours.median('p99_ms'):>7.2f} "
-        f"{bare.median('p99_ms'):>8.2f} {ours.errors:>4} {ours.cores:>5.2f} "
+        f"{shown:>14} {paired.counted():>6} {stolen:>5.1f} {cpu_x:>7} "
+        f"{ours.median('p50_ms', used):>7.2f} {ours.median('p99_ms', used):>7.2f} "
+        f"{bare.median('p99_ms', used):>8.2f} {ours.errors:>4} {ours.cores:>5.2f} "
         f"{bare.cores:>8.2f} {rate['encodes']:>5.1f} "
         f"{rate['encodes'] + rate['reuses']:>7.1f} {rate['renders']:>6.1f} "
         f"{status(servers.port)['frame_rate_hz']:>6.1f}"
@@ -241,9 +292,15 @@ def main() -> None:
         kind = next(iter(servers.ceilings.values())).kind
         print(f"ceiling: wrk -t1 against {kind} serving the same body; cpu in cores")
         print(
+            f"rounds: clean / run; a round is clean where neither ours nor bare lost more "
+            f"than {100 * STEAL_LIMIT:g}% of the machine to the hypervisor (steal, the "
+            f"median of the row's runs in %); the figures are the clean rounds', or every "
+            f"round's (*) where fewer than {MIN_CLEAN} were clean"
+        )
+        print(
             f"{'resource':<20} {'clients':>7} {'wrk ceil':>8} {'bare rps':>8} {'morduc':>7} "
-            f"{'ratio, range':>14} {'cpu/req':>7} {'p50 ms':>7} {'p99 ms':>7} {'bare p99':>8} "
-            f"{'err':>4} "
+            f"{'ratio, range':>14} {'rounds':>6} {'steal':>5} {'cpu/req':>7} {'p50 ms':>7} "
+            f"{'p99 ms':>7} {'bare p99':>8} {'err':>4} "
             f"{'cpu':>5} {'bare cpu':>8} {'enc/s':>5} {'asked/s':>7} {'rend/s':>6} "
             f"{'cam Hz':>6}"
         )
@@ -263,12 +320,19 @@ def main() -> None:
             print(BOUND_NOTE)
         if target is not None:
             median = statistics.median(target.rps)
+            used, run = len(target.rounds), len(target.all_rps)
+            which = (
+                f"all {run} pairs: {target.clean} were clean"
+                if target.of_every_round
+                else f"{used} clean pairs of {run} run"
+            )
             print(
                 f"{RESOURCE} at {TARGET_CLIENTS} clients: {median:.2f} of the bare handler's "
-                f"req/s (median of {TARGET_ROUNDS} alternated pairs, {min(target.rps):.2f}-"
-                f"{max(target.rps):.2f}), target >= {SERVING_TARGET:g} "
+                f"req/s (median of {which}, {min(target.rps):.2f}-{max(target.rps):.2f}), "
+                f"target >= {SERVING_TARGET:g} "
                 f"{'met' if median >= SERVING_TARGET else 'NOT met'}; CPU per request "
-                f"{statistics.median(target.cpu):.2f}x the bare handler's"
+                f"{statistics.median(target.cpu):.2f}x the bare handler's; every pair's "
+                f"median {statistics.median(target.all_rps):.2f}"
             )
     finally:
         servers.close()
