@@ -61,10 +61,13 @@ IDLE_TARGET = 0.02
 SERVING_TARGET = 0.9
 STEAL_LIMIT = 0.02
 """A round whose ours or bare run lost more than this share of the machine's CPU time to
-the hypervisor (steal, /proc/stat) measured the neighbours on the host, not the servers:
-on this machine one run in two or three loses 5-28%, and the same server's rate with it. The
-row runs more rounds, up to :data:`EXTRA_ROUNDS` times as many, until it has its clean
-rounds, and its figures are theirs; the target's line gives every round's median too."""
+the hypervisor (steal, /proc/stat) measured the neighbours on the host as well as the
+servers: on this machine some hours lose almost nothing, others a median 10-20% of every run
+and up to 28% of one. The row runs more rounds, up to :data:`EXTRA_ROUNDS` times as many,
+until it has its clean rounds, and its figures are theirs; the target's line gives every
+round's median too. In the two runs (of five) with enough clean rounds, their median and
+every round's differed by 0.05 and 0.00: leaving the stolen rounds out makes the figure
+mean what it says, not steadier (clean pairs still spread 0.73-1.33)."""
 EXTRA_ROUNDS = 3
 MIN_CLEAN = 5
 """Fewer clean rounds than this and a row's figures are every round's, and it says so."""
