@@ -7,15 +7,14 @@ own ceiling; where the bare handler comes near it, the row says the figure is wr
 prints no ratio). Each round's ours / bare is one pair; a row shows the pairs' median and
 range (the machine's own spread) and the median of ours / bare CPU per request. A round is
 clean where the hypervisor took no more than 2% of the machine during either run (steal in
-/proc/stat); rounds that lost more are run again, up to three times the rounds wanted, and
-the row says how many were clean. Idle: CPU of
-the simulated robot's server with nobody connected, from /proc/PID/stat, beside the bare
-handler's over the same seconds (target <= 2% of one core). Then 1, 32, 256 and 1,024
-keep-alive clients (target >= 0.9 of bare at 32), and laser.txt (a small body: the handler's
-own cost) at 32, with the server's CPU (1.0 = one core), its JPEG encodes per second beside
-the frames asked for (snapshots whose stereo view was served: encodes + reuses) and the
-simulator's renders: encodes follow the frames that change and are asked for, never the
-requests.
+/proc/stat); a row runs more rounds, up to three times those wanted, until it has its clean
+ones, and says how many were. Idle: CPU of the simulated robot's server with nobody
+connected, from /proc/PID/stat, beside the bare handler's over the same seconds (target <=
+2% of one core). Then 1, 32, 256 and 1,024 keep-alive clients (target >= 0.9 of bare at 32),
+and laser.txt (a small body: the handler's own cost) at 32, with the server's CPU (1.0 = one
+core), its JPEG encodes per second beside the frames asked for (snapshots whose stereo view
+was served: encodes + reuses) and the simulator's renders: encodes follow the frames that
+change and are asked for, never the requests.
 
     .venv/bin/python bench/bench_server.py [--seconds 1] [--idle-seconds 10]
 """
@@ -296,9 +295,9 @@ def main() -> None:
         print(f"ceiling: wrk -t1 against {kind} serving the same body; cpu in cores")
         print(
             f"rounds: clean / run; a round is clean where neither ours nor bare lost more "
-            f"than {100 * STEAL_LIMIT:g}% of the machine to the hypervisor (steal, the "
-            f"median of the row's runs in %); the figures are the clean rounds', or every "
-            f"round's (*) where fewer than {MIN_CLEAN} were clean"
+            f"than {100 * STEAL_LIMIT:g}% of the machine to the hypervisor; steal: the median "
+            f"share of the row's runs it took, in %; the figures are the clean rounds', or "
+            f"every round's (*) where fewer than {MIN_CLEAN} were clean"
         )
         print(
             f"{'resource':<20} {'clients':>7} {'wrk ceil':>8} {'bare rps':>8} {'morduc':>7} "
