@@ -61,10 +61,10 @@ SERVING_TARGET = 0.9
 STEAL_LIMIT = 0.02
 """A round whose ours or bare run lost more than this share of the machine's CPU time to
 the hypervisor (steal, /proc/stat) measured the neighbours on the host as well as the
-servers: on this machine some hours lose almost nothing, others a median 10-20% of every run
-and up to 28% of one. The row runs more rounds, up to :data:`EXTRA_ROUNDS` times as many,
+servers: on this machine some hours lose almost nothing, others a median 10-43% of every
+run. The row runs more rounds, up to :data:`EXTRA_ROUNDS` times as many,
 until it has its clean rounds, and its figures are theirs; the target's line gives every
-round's median too. In the two runs (of five) with enough clean rounds, their median and
+round's median too. In the two runs (of six) with enough clean rounds, their median and
 every round's differed by 0.05 and 0.00: leaving the stolen rounds out makes the figure
 mean what it says, not steadier (clean pairs still spread 0.73-1.33)."""
 EXTRA_ROUNDS = 3
