@@ -152,8 +152,7 @@ class CpuMeter:
 
     def stop(self) -> list[float]:
         elapsed = time.monotonic() - self._t0
-        (steal, every), (steal0, every0) = machine_ticks(), self._ticks0
-        steal, every = steal - steal0, every - every0
+        steal, every = (now - then for now, then in zip(machine_ticks(), self._ticks0, strict=True))
         self.stolen = steal / every if every else 0.0
         return [
             (cpu_seconds(p) - c0) / elapsed for p, c0 in zip(self.pids, self._cpu0, strict=True)

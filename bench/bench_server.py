@@ -59,14 +59,14 @@ over six runs (that of nine pairs of two seconds from 0.83 to 1.00 over five).""
 IDLE_TARGET = 0.02
 SERVING_TARGET = 0.9
 STEAL_LIMIT = 0.02
-"""A round whose ours or bare run lost more than this share of the machine's CPU time to
-the hypervisor (steal, /proc/stat) measured the neighbours on the host as well as the
-servers: on this machine some hours lose almost nothing, others a median 10-43% of every
-run. The row runs more rounds, up to :data:`EXTRA_ROUNDS` times as many,
-until it has its clean rounds, and its figures are theirs; the target's line gives every
-round's median too. In the two runs (of six) with enough clean rounds, their median and
-every round's differed by 0.05 and 0.00: leaving the stolen rounds out makes the figure
-mean what it says, not steadier (clean pairs still spread 0.73-1.33)."""
+"""A round whose ours or bare run lost more than this share of the machine's CPU time to the
+hypervisor (steal, /proc/stat) measured the neighbours on the host as well as the servers:
+on this machine some hours lose almost nothing, others a median 10-43% of every run. The row
+runs more rounds, up to :data:`EXTRA_ROUNDS` times as many, until it has its clean rounds,
+and its figures are theirs; the target's line gives every round's median too. In the two
+runs (of six) with enough clean rounds, their median and every round's differed by 0.05 and
+0.00: leaving the stolen rounds out makes the figure mean what it says, not steadier (clean
+pairs still spread 0.73-1.33)."""
 EXTRA_ROUNDS = 3
 MIN_CLEAN = 5
 """Fewer clean rounds than this and a row's figures are every round's, and it says so."""
@@ -186,7 +186,7 @@ class Paired:
         """Too few rounds were clean: the figures are every round's."""
         return self.clean < MIN_CLEAN
 
-    def counted(self) -> str:
+    def rounds_label(self) -> str:
         """Clean rounds over rounds run, e.g. ``21/30``; ``*`` where the figures are every
         round's."""
         return f"{self.clean}/{len(self.all_rps)}{'*' if self.of_every_round else ''}"
@@ -243,14 +243,14 @@ def row(
     top = Runs(ceiling.url, ceiling.proc.pid)
     bare = Runs(f"http://127.0.0.1:{servers.bare_port}", servers.bare.pid)
     ours = Runs(f"http://127.0.0.1:{servers.port}", servers.server.pid, servers.port)
-    turn = 0
-    while turn < EXTRA_ROUNDS * rounds:
+    clean = 0
+    for turn in range(EXTRA_ROUNDS * rounds):
         if turn < rounds:  # the ceiling only decides whether the row measures wrk
             measure(top, resource, clients, seconds)
         for runs in (bare, ours) if turn % 2 == 0 else (ours, bare):
             measure(runs, resource, clients, seconds)
-        turn += 1
-        if sum(clean_round(ours, bare, i) for i in range(turn)) >= rounds:
+        clean += clean_round(ours, bare, turn)
+        if clean >= rounds:
             break
     paired = Paired.of(ours, bare)
     used = paired.rounds
@@ -262,7 +262,7 @@ def row(
     cpu_x = "" if bound else f"{statistics.median(paired.cpu):.2f}"
     line = (
         f"{resource:<20} {clients:>7} {top_rps:>8.0f} {bare_rps:>8.0f} {rps:>7.0f} "
-        f"{shown:>14} {paired.counted():>6} {stolen:>5.1f} {cpu_x:>7} "
+        f"{shown:>14} {paired.rounds_label():>6} {stolen:>5.1f} {cpu_x:>7} "
         f"{ours.median('p50_ms', used):>7.2f} {ours.median('p99_ms', used):>7.2f} "
         f"{bare.median('p99_ms', used):>8.2f} {ours.errors:>4} {ours.cores:>5.2f} "
         f"{bare.cores:>8.2f} {rate['encodes']:>5.1f} "

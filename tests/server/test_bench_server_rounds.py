@@ -36,7 +36,7 @@ def test_the_figures_are_the_clean_rounds_and_every_round_is_kept_beside_them() 
     # four clean rounds are fewer than a row needs: its figures are every round's, marked
     assert bench.MIN_CLEAN == 5 and paired.of_every_round
     assert paired.rounds == list(range(7)) and paired.rps == paired.all_rps
-    assert paired.counted() == "4/7*"
+    assert paired.rounds_label() == "4/7*"
 
     ours = runs([900, 500, 950, 880, 910, 930, 400, 890], [0, 0.2, 0, 0, 0, 0, 0, 0])
     bare = runs([1000] * 8, [0, 0, 0, 0, 0.1, 0, 0.05, 0])
@@ -44,7 +44,7 @@ def test_the_figures_are_the_clean_rounds_and_every_round_is_kept_beside_them() 
     assert paired.rounds == [0, 2, 3, 5, 7] and not paired.of_every_round
     assert paired.rps == [0.9, 0.95, 0.88, 0.93, 0.89]
     assert paired.cpu == pytest.approx([1.0] * 5)  # the same CPU per request as bare
-    assert paired.counted() == "5/8"
+    assert paired.rounds_label() == "5/8"
     assert paired.shown() == "0.90 0.88-0.95"
 
 
