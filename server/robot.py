@@ -48,10 +48,10 @@ log = logging.getLogger(__name__)
 POSE_HISTORY = 256
 """Steps remembered, so that a scan is carried from the pose at which it was measured."""
 CAMERA_RETRY_S = (0.1, 0.2, 0.5, 1.0)
+"""Back-off between attempts to read a camera that failed."""
 MAX_ENCODES = 4
 """Encodes queued or running beyond which the loop waits before its next capture: a busy
 machine lowers the frame rate instead of piling up encodes (and the moves behind them)."""
-"""Back-off between attempts to read a camera that failed."""
 
 
 class RobotStoppedError(Exception):
