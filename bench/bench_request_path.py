@@ -6,7 +6,7 @@ the bytes, over and over on one keep-alive connection. Beside it, alternated in 
 run, a bare aiohttp handler returning the same bytes (every header of our reply that aiohttp
 does not write itself). Printed: the event loop thread's CPU per request (median of the
 rounds, noisy on a shared machine) and, where valgrind is installed, the instructions of
-the event loop's thread per request counted by callgrind (the same on every run).
+the event loop's thread per request counted by callgrind (within 0.5% from run to run).
 
     .venv/bin/python bench/bench_request_path.py [--requests 3000] [--rounds 7]
 """
@@ -36,6 +36,21 @@ ROOT = Path(__file__).resolve().parent.parent
 PATH = "/laser.txt"
 REQUEST = f"GET {PATH} HTTP/1.1\r\nHost: robot\r\n\r\n".encode()
 WARM_UP = 300
+
+
+def no_address_randomisation() -> tuple[str, ...]:
+    """The prefix that runs a child with the same addresses every run (``setarch -R``), or
+    none where setarch is missing or may not change the personality here.
+
+    With the addresses and the string hashes the same (``PYTHONHASHSEED`` too), the count of
+    one build moved by at most 0.5% over four runs (the snapshots taken meanwhile still vary),
+    not by 1.5% as with both random.
+    """
+    prefix = ("setarch", "-R")
+    if shutil.which("setarch") is None:
+        return ()
+    probe = subprocess.run([*prefix, "true"], capture_output=True, check=False)
+    return prefix if probe.returncode == 0 else ()
 
 
 class KeptTransport(asyncio.Transport):
@@ -153,6 +168,7 @@ def instructions(kind: str, count: int) -> int:
         out = Path(tmp) / "out"
         subprocess.run(
             [
+                *no_address_randomisation(),
                 "valgrind",
                 "--tool=callgrind",
                 "--separate-threads=yes",
@@ -166,7 +182,7 @@ def instructions(kind: str, count: int) -> int:
             ],
             check=True,
             cwd=ROOT,
-            env={**os.environ, "PYTHONPATH": str(ROOT)},
+            env={**os.environ, "PYTHONPATH": str(ROOT), "PYTHONHASHSEED": "0"},
             stdout=subprocess.DEVNULL,
             stderr=subprocess.DEVNULL,
         )
