@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import argparse
 import asyncio
+import functools
 import os
 import shutil
 import statistics
@@ -38,13 +39,14 @@ REQUEST = f"GET {PATH} HTTP/1.1\r\nHost: robot\r\n\r\n".encode()
 WARM_UP = 300
 
 
+@functools.cache
 def no_address_randomisation() -> tuple[str, ...]:
     """The prefix that runs a child with the same addresses every run (``setarch -R``), or
     none where setarch is missing or may not change the personality here.
 
-    With the addresses and the string hashes the same (``PYTHONHASHSEED`` too), the count of
-    one build moved by at most 0.5% over four runs (the snapshots taken meanwhile still vary),
-    not by 1.5% as with both random.
+    With the addresses and the string hashes the same (``PYTHONHASHSEED`` too), the count for
+    the same code moved by at most 0.5% over four runs (the snapshots taken meanwhile still
+    vary), not by 1.5% as with both random.
     """
     prefix = ("setarch", "-R")
     if shutil.which("setarch") is None:
