@@ -63,10 +63,10 @@ STEAL_LIMIT = 0.02
 hypervisor (steal, /proc/stat) measured the neighbours on the host as well as the servers:
 on this machine some hours lose almost nothing, others a median 10-43% of every run. The row
 runs more rounds, up to :data:`EXTRA_ROUNDS` times as many, until it has its clean rounds,
-and its figures are theirs; the target's line gives every round's median too. In the two
-runs (of six) with enough clean rounds, their median and every round's differed by 0.05 and
-0.00: leaving the stolen rounds out makes the figure mean what it says, not steadier (clean
-pairs still spread 0.73-1.33)."""
+and its figures are theirs; the target's line gives every round's median too. In the three
+runs (of ten) with enough clean rounds, their median and every round's differed by 0.05, 0.00
+and 0.00: leaving the stolen rounds out makes the figure mean what it says, not steadier
+(clean pairs still spread 0.73-1.33)."""
 EXTRA_ROUNDS = 3
 MIN_CLEAN = 5
 """Fewer clean rounds than this and a row's figures are every round's, and it says so."""
