@@ -28,4 +28,4 @@ def stream_part(jpeg: bytes) -> bytes:
     [b'Content-Type: image/jpeg', b'Content-Length: 4', b'', b'jpeg', b'--morducframe', b'']
     """
     head = f"Content-Type: image/jpeg\r\nContent-Length: {len(jpeg)}\r\n\r\n".encode("ascii")
-    return head + jpeg + b"\r\n" + _DELIMITER
+    return b"".join((head, jpeg, b"\r\n", _DELIMITER))  # one copy of the frame, not three
