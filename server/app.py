@@ -227,20 +227,21 @@ class FrameResponse(web.Response):
 
     aiohttp (on Python before 3.12.9) writes a ``web.Response`` as one ``bytes`` joining its
     head and body. For a 139 KB frame that copy costs more than the ``send`` it saves: apart,
-    the server served 1.11-1.22x the joined rate at 0.83-0.89x the CPU per request. The copy
-    is also a lottery: on the AMD EPYC measured, it takes 40 us instead of 3 where its
-    destination lies 1 to 15 bytes past its source modulo 4 KiB, for as long as a server's
-    frames land there (two bench_server runs of fifteen served 0.59 and 0.63 of the bare
-    handler, all of the extra in user time). bench/bench_frame_write.py measures both.
+    one server served 1.05-1.22x the joined rate at 0.82-0.89x the CPU per request (three
+    runs). The copy is also a lottery. On the AMD EPYC measured it takes 40-80 us instead of
+    3 when its destination lies 1 to 15 bytes past its source modulo 4 KiB, and a server's
+    frames can keep landing there: three bench_server runs of thirty-five served 0.59-0.63 of
+    the bare handler, all of the extra in user time. bench/bench_frame_write.py measures both.
     """
 
     _send_headers_immediately = True  # aiohttp's own switch: what StreamResponse does
 
 
-FRAME_RESPONSE_FROM = 96 * 1024
+FRAME_RESPONSE_FROM = 128 * 1024
 """Bodies of this many bytes or more (camera frames) are written apart from their head
-(:class:`FrameResponse`). Smaller ones are cheaper copied than sent alone: at 64 KiB apart
-served 0.91 of the joined rate, at 96 KiB 1.00, at 128 KiB 1.22 (bench_frame_write)."""
+(:class:`FrameResponse`). Smaller ones are cheaper copied than sent alone: apart served 0.88
+of the joined rate at 64 KiB and 0.92-1.00 at 96 KiB, but 1.22-1.30 at 128 KiB (two runs of
+bench_frame_write)."""
 
 
 def reply(
