@@ -239,9 +239,9 @@ class FrameResponse(web.Response):
 
 FRAME_RESPONSE_FROM = 128 * 1024
 """Bodies of this many bytes or more (camera frames) are written apart from their head
-(:class:`FrameResponse`). Smaller ones are cheaper copied than sent alone: apart served 0.88
-of the joined rate at 64 KiB and 0.92-1.00 at 96 KiB, but 1.22-1.30 at 128 KiB (two runs of
-bench_frame_write)."""
+(:class:`FrameResponse`). Smaller ones are cheaper copied than sent alone: apart served
+0.88-0.91 of the joined rate at 64 KiB and 0.92-1.00 at 96 KiB, but 1.22-1.30 at 128 KiB (two
+runs of bench_frame_write)."""
 
 
 def reply(

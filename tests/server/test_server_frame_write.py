@@ -9,13 +9,11 @@ from typing import Any
 from aiohttp import web
 from aiohttp.base_protocol import BaseProtocol
 from aiohttp.http_writer import StreamWriter
-from aiohttp.test_utils import TestClient, make_mocked_request
+from aiohttp.test_utils import make_mocked_request
 
 from server.app import FRAME_RESPONSE_FROM, STATE, FrameResponse, kept_reply, reply
 
 from .conftest import MakeClient
-
-Client = TestClient[Any, web.Application]
 
 
 class KeptWrites(asyncio.Transport):
