@@ -1,4 +1,10 @@
-"""Shared test fixtures: the real stereo data, free ports, leak checks."""
+"""Shared test fixtures: the real stereo data, free ports, leak checks; the peers rule.
+
+A test skips, with one line naming what is missing, where a real peer it drives is absent
+(Chromium, nginx, wrk, Node and its Foxglove client, the real stereo data). Under
+``MORDUC_REQUIRE_PEERS=1`` (``.ci/run``) every such skip fails instead: a green CI run has
+run them all.
+"""
 
 from __future__ import annotations
 
@@ -9,8 +15,10 @@ import time
 from collections.abc import Callable
 from pathlib import Path
 from types import ModuleType
+from typing import Any
 
 import pytest
+from _pytest.reports import CollectReport, TestReport
 from hypothesis import HealthCheck, settings
 
 from server import process
@@ -23,6 +31,30 @@ settings.register_profile(
 settings.load_profile("morduc")
 
 REPO = Path(__file__).resolve().parent.parent
+REQUIRE_PEERS = os.environ.get("MORDUC_REQUIRE_PEERS") == "1"
+"""Set by ``.ci/run``: a skip for a missing peer is a failure."""
+
+
+def _fail_the_skip(report: TestReport | CollectReport) -> None:
+    if REQUIRE_PEERS and report.skipped:
+        longrepr = report.longrepr
+        why = longrepr[2] if isinstance(longrepr, tuple) else str(longrepr)
+        report.outcome = "failed"
+        report.longrepr = f"MORDUC_REQUIRE_PEERS=1 and this would skip: {why}"
+
+
+@pytest.hookimpl(hookwrapper=True)
+def pytest_runtest_makereport(item: pytest.Item, call: pytest.CallInfo[None]) -> Any:
+    outcome = yield
+    _fail_the_skip(outcome.get_result())
+
+
+@pytest.hookimpl(hookwrapper=True)
+def pytest_make_collect_report(collector: pytest.Collector) -> Any:
+    outcome = yield
+    _fail_the_skip(outcome.get_result())
+
+
 FIXTURES = REPO / "fixtures"
 
 
