@@ -6,6 +6,8 @@ The server, the client, the LMS200 driver and the tests all share it.
 
 from protocol.errors import (
     HeaderError,
+    JsonError,
+    JsonSizeError,
     LaserDataError,
     ProtocolError,
     ReplyError,
@@ -41,6 +43,8 @@ __all__ = [
     "NO_RETURN",
     "Extension",
     "HeaderError",
+    "JsonError",
+    "JsonSizeError",
     "LaserData",
     "LaserDataError",
     "Move",

@@ -18,7 +18,8 @@ import json
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
-from protocol.errors import ProtocolError
+from protocol.errors import JsonError, ProtocolError
+from protocol.jsondoc import MAX_JSON_BYTES, parse_json_object
 
 CAMERA_MODEL_PATH = "/camera.json"
 CAMERA_MODEL_FILE = "camera.json"
@@ -76,18 +77,19 @@ def build_camera_model(model: StereoHeadModel) -> str:
     return json.dumps(model.model_dump(mode="json"), indent=1, allow_nan=False) + "\n"
 
 
-def parse_camera_model(data: bytes | str) -> StereoHeadModel:
-    """Read a ``camera.json`` document; :class:`CameraModelError` names what is wrong."""
+def parse_camera_model(
+    data: bytes | str, what: str = "camera model", max_bytes: int = MAX_JSON_BYTES
+) -> StereoHeadModel:
+    """Read a ``camera.json`` document (bounded: :func:`protocol.jsondoc.parse_json`);
+    :class:`CameraModelError` names ``what`` and what is wrong."""
     try:
-        document = json.loads(data)
-    except (json.JSONDecodeError, UnicodeDecodeError) as err:
-        raise CameraModelError(f"camera model is not JSON: {err}") from err
-    if not isinstance(document, dict):
-        raise CameraModelError(f"camera model must be a JSON object, got {type(document).__name__}")
+        document = parse_json_object(data, what, max_bytes=max_bytes)
+    except JsonError as err:
+        raise CameraModelError(str(err)) from err
     try:
         return StereoHeadModel.model_validate(document)
     except ValidationError as err:
         problems = "; ".join(
             f"{'.'.join(str(p) for p in e['loc']) or 'document'}: {e['msg']}" for e in err.errors()
         )
-        raise CameraModelError(f"camera model: {problems}") from err
+        raise CameraModelError(f"{what}: {problems}") from err

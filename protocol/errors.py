@@ -31,3 +31,16 @@ class StatusError(ReplyError):
 
 class TelegramError(ProtocolError):
     """A SICK LMS200 serial telegram that cannot be built or decoded."""
+
+
+class JsonError(ProtocolError):
+    """A JSON document (``/camera.json``, ``/status.json``...) that cannot be used: not JSON,
+    nested too deep, a number too long or not finite (:mod:`protocol.jsondoc`)."""
+
+
+class JsonSizeError(JsonError):
+    """A JSON document over its byte limit, announced or received."""
+
+    def __init__(self, message: str, limit: int) -> None:
+        super().__init__(message)
+        self.limit = limit

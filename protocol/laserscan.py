@@ -38,6 +38,7 @@ import numpy.typing as npt
 
 from protocol.errors import ProtocolError
 from protocol.headers import BEYOND_MAX, LASER_SAMPLES, NO_RETURN, LaserData
+from protocol.jsondoc import json_kind, parse_json
 
 READ_ERROR = 8186
 """LMS200 code "read error": what an invalid (``NaN``) range becomes in the Morduc form."""
@@ -300,9 +301,9 @@ def to_json(scan: LaserScan, *, header: ScanHeader | None = None, indent: int | 
 
 
 def from_json(text: str | bytes) -> LaserScan:
-    """Parse :func:`to_json` output (bare ``Infinity``/``NaN`` tokens accepted too)."""
-    try:
-        data = json.loads(text)
-    except (ValueError, UnicodeDecodeError) as err:  # ValueError: numbers past 4,300 digits
-        raise ProtocolError(f"laser scan is not JSON: {err}") from err
+    """Parse :func:`to_json` output (bare ``Infinity``/``NaN`` tokens accepted too), bounded
+    as every JSON document is (:func:`protocol.jsondoc.parse_json`)."""
+    data = parse_json(text, "laser scan", allow_non_finite=True)
+    if not isinstance(data, dict):
+        raise ProtocolError(f"laser scan must be a JSON object, got {json_kind(data)}")
     return LaserScan.from_dict(data)

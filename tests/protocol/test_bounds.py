@@ -47,7 +47,7 @@ def test_a_huge_content_length_is_a_reply_error() -> None:
 
 
 def test_a_huge_number_in_a_laser_scan_is_a_protocol_error() -> None:
-    with pytest.raises(ProtocolError, match="not JSON"):
+    with pytest.raises(ProtocolError, match="laser scan: a number of 5000 characters"):
         from_json('{"ranges": [' + HUGE + "]}")
 
 

@@ -168,7 +168,7 @@ def test_strict_json() -> None:
         ("{", "not JSON"),
         ("[]", "JSON object"),
         ('{"angle_min": 0}', "lacks"),
-        (b"\xff", "not JSON"),
+        (b"\xff", "not UTF-8"),
     ],
 )
 def test_bad_json(text: str | bytes, message: str) -> None:
