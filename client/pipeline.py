@@ -16,14 +16,13 @@ from client.fusion import Eye, FusionOptions
 from client.fusion.frame import fuse_frame
 from protocol.camera import StereoHeadModel
 from protocol.errors import ProtocolError, ReplyError
-from protocol.image import ImageError, encode_jpeg, split_stereo
+from protocol.image import MAX_IMAGE_PIXELS, ImageError, ImageSizeError, encode_jpeg, split_stereo
 from protocol.image import decode_jpeg as decode_image
-from protocol.jpeg import jpeg_size
 from protocol.reply import MorducReply
 from protocol.resources import Resource, Service
 
 DEFAULT_JPEG_QUALITY = 85
-MAX_FRAME_PIXELS = 4 * 1280 * 960
+MAX_FRAME_PIXELS = MAX_IMAGE_PIXELS
 """Frames declaring more pixels are refused before decoding: four 1280x960 stereo frames."""
 
 
@@ -45,18 +44,11 @@ def decode_jpeg(
     """Decode a JPEG body to BGR; :class:`ReplyError` if it does not decode or declares
     more than ``max_pixels`` (read from its frame header, before decoding)."""
     try:
-        width, height = jpeg_size(body)
-    except ReplyError as err:
-        raise ReplyError(f"{what}: {err}") from err
-    if width * height > max_pixels:
-        raise ReplyError(
-            f"{what}: JPEG of {width}x{height} pixels is over the limit of {max_pixels} "
-            "(--max-pixels)"
-        )
-    try:
-        return decode_image(body)
+        return decode_image(body, max_pixels)
+    except ImageSizeError as err:
+        raise ReplyError(f"{what}: {err} (--max-pixels)") from err
     except ImageError as err:
-        raise ReplyError(f"{what}: JPEG of {width}x{height}: {err}") from err
+        raise ReplyError(f"{what}: {err}") from err
 
 
 def process_reply(

@@ -29,7 +29,14 @@ from protocol.camera import EyeSide, StereoHeadModel
 from protocol.closing import Closing
 from protocol.errors import ProtocolError
 from protocol.headers import TICK_WRAP, LaserData, Odometry
-from protocol.image import ImageError, decode_jpeg, encode_jpeg, split_stereo
+from protocol.image import (
+    MAX_IMAGE_PIXELS,
+    ImageError,
+    check_jpeg_pixels,
+    decode_jpeg,
+    encode_jpeg,
+    split_stereo,
+)
 from protocol.laserscan import LaserScan
 from protocol.names import MOTION_HEADER
 from protocol.reply import MorducReply
@@ -143,11 +150,15 @@ def _quaternion_z(theta_deg: float) -> tuple[float, float, float, float]:
 class DriveBag(Closing):
     """Writes one drive as a ROS 2 bag (MCAP) at ``path``, a folder that must not exist yet."""
 
-    def __init__(self, path: Path, camera: StereoHeadModel | None = None) -> None:
+    def __init__(
+        self, path: Path, camera: StereoHeadModel | None = None, max_pixels: int = MAX_IMAGE_PIXELS
+    ) -> None:
         if not HAVE_ROSBAGS:
             raise BagError("writing a ROS 2 bag needs rosbags: pip install 'morduc[ros]'")
         self.path = path
         self.camera = camera
+        self.max_pixels = max_pixels
+        """A reply whose JPEG declares more pixels is refused before any of it is written."""
         self.messages = 0
         self._store = get_typestore(Stores.ROS2_HUMBLE)
         self._types: dict[str, Any] = self._store.types
@@ -181,8 +192,11 @@ class DriveBag(Closing):
 
         ``received_wall_s`` (``time.time()`` when it arrived) anchors the stamps at the first
         reply and stamps a reply without TickCount (``laser.txt``); without it such a reply
-        takes the previous stamp. Raises :class:`ProtocolError` for malformed headers.
+        takes the previous stamp. Raises :class:`ProtocolError` for malformed headers and, before
+        writing anything, for an image that is not a JPEG or declares over ``max_pixels``.
         """
+        if reply.image is not None:
+            check_jpeg_pixels(reply.image, self.max_pixels)
         odometry = reply.odometry
         laser = reply.laser
         stereo_laser = reply.stereo_laser
@@ -270,7 +284,7 @@ class DriveBag(Closing):
     def _camera_frame(self, jpeg: bytes, stamp_ns: int) -> None:
         self._write("stereo", stamp_ns, self._compressed(jpeg, "camera_left", stamp_ns))
         try:
-            image = decode_jpeg(jpeg)
+            image = decode_jpeg(jpeg, self.max_pixels)
         except ImageError as err:
             raise ProtocolError(f"the reply's JPEG body does not decode: {err}") from err
         if image.shape[1] % 2:

@@ -14,7 +14,14 @@ import numpy as np
 import numpy.typing as npt
 import simplejpeg
 
+from protocol.errors import ReplyError
+from protocol.jpeg import jpeg_size
+
 Image = npt.NDArray[np.uint8]
+
+MAX_IMAGE_PIXELS = 4 * 1280 * 960
+"""A JPEG declaring more pixels is refused before decoding: four 1280x960 stereo frames
+(a decoder allocates what the frame header declares, up to 65535 x 65535 x 3 bytes)."""
 
 
 class ImageError(ValueError):
@@ -23,6 +30,34 @@ class ImageError(ValueError):
 
 class ImageTypeError(ImageError, TypeError):
     """Not a ``uint8`` numpy array at all (a ``TypeError`` as well as an :class:`ImageError`)."""
+
+
+class ImageSizeError(ImageError, ReplyError):
+    """A JPEG that declares more pixels than allowed, refused before it is decoded (a reply
+    to skip: a :class:`~protocol.errors.ReplyError` as well as an :class:`ImageError`)."""
+
+    def __init__(self, width: int, height: int, limit: int) -> None:
+        super().__init__(f"JPEG of {width}x{height} pixels is over the limit of {limit}")
+        self.width = width
+        self.height = height
+        self.limit = limit
+
+
+def check_jpeg_pixels(data: bytes, max_pixels: int = MAX_IMAGE_PIXELS) -> tuple[int, int]:
+    """The ``(width, height)`` the JPEG ``data`` declares, read from its frame header.
+
+    Raises :class:`ImageSizeError` when that is more than ``max_pixels``, and
+    :class:`~protocol.errors.ReplyError` when ``data`` is not a JPEG with a frame header.
+
+    >>> check_jpeg_pixels(encode_jpeg(np.zeros((8, 16, 3), np.uint8)), max_pixels=100)
+    Traceback (most recent call last):
+    ...
+    protocol.image.ImageSizeError: JPEG of 16x8 pixels is over the limit of 100
+    """
+    width, height = jpeg_size(data)
+    if width * height > max_pixels:
+        raise ImageSizeError(width, height, max_pixels)
+    return width, height
 
 
 def check_image(image: object, name: str, channels: int | None = 3) -> Image:
@@ -69,9 +104,10 @@ def split_stereo(stereo_pair: npt.NDArray[Any], name: str = "stereo_pair") -> tu
     return pair[:, :width], pair[:, width:]
 
 
-def decode_jpeg(data: bytes) -> Image:
+def decode_jpeg(data: bytes, max_pixels: int = MAX_IMAGE_PIXELS) -> Image:
     """The BGR image ``(H, W, 3)`` of a JPEG (colour, grey or CMYK); :class:`ImageError`
-    with libjpeg-turbo's reason if it does not decode.
+    with libjpeg-turbo's reason if it does not decode, :class:`ImageSizeError` (before any
+    decoding) if it declares more than ``max_pixels``.
 
     libjpeg-turbo through ``simplejpeg``: the same pixels as OpenCV's ``imdecode`` in 0.8 of
     its time here, half where freed buffers are not kept (OpenCV fills a buffer of its own
@@ -83,17 +119,22 @@ def decode_jpeg(data: bytes) -> Image:
     (8, 16, 3)
     """
     try:
+        width, height = check_jpeg_pixels(data, max_pixels)
+    except ImageSizeError:
+        raise
+    except ReplyError as err:
+        raise ImageError(f"{len(data)} bytes do not decode as a JPEG: {err}") from err
+    try:
         image: Image = simplejpeg.decode_jpeg(data, colorspace="BGR")
     except ValueError as err:
         reason = str(err).strip() or "libjpeg-turbo refused it"
     else:
         return image
-    recovered = None
-    if data.startswith(b"\xff\xd8"):  # a JPEG's start: OpenCV would decode a PNG too
-        with contextlib.suppress(cv2.error):
-            recovered = cv2.imdecode(np.frombuffer(data, dtype=np.uint8), cv2.IMREAD_COLOR)
+    recovered = None  # a JPEG for sure (its frame header was read): OpenCV would take a PNG too
+    with contextlib.suppress(cv2.error):
+        recovered = cv2.imdecode(np.frombuffer(data, dtype=np.uint8), cv2.IMREAD_COLOR)
     if recovered is None:
-        raise ImageError(f"{len(data)} bytes do not decode as a JPEG: {reason}")
+        raise ImageError(f"{len(data)} bytes of a {width}x{height} JPEG do not decode: {reason}")
     return np.asarray(recovered, dtype=np.uint8)
 
 

@@ -10,8 +10,15 @@ import numpy as np
 import pytest
 import simplejpeg
 
-from protocol.errors import ProtocolError
-from protocol.image import ImageError, decode_jpeg, encode_jpeg
+from protocol.errors import ProtocolError, ReplyError
+from protocol.image import (
+    MAX_IMAGE_PIXELS,
+    ImageError,
+    ImageSizeError,
+    check_jpeg_pixels,
+    decode_jpeg,
+    encode_jpeg,
+)
 from protocol.reply import parse_reply
 
 REPLIES = Path(__file__).resolve().parents[2] / "fixtures" / "replies"
@@ -101,3 +108,34 @@ def test_a_truncated_frame_says_why() -> None:
     data = encode_jpeg(np.random.default_rng(1).integers(0, 256, (64, 64, 3), dtype=np.uint8))
     with pytest.raises(ImageError, match="Premature end of JPEG file"):
         decode_jpeg(data[: len(data) // 2])
+
+
+def declaring(width: int, height: int) -> bytes:
+    """A small JPEG whose frame header claims ``width`` x ``height``: a decompression bomb."""
+    data = encode_jpeg(np.full((8, 16, 3), 90, np.uint8))
+    at = data.find(b"\xff\xc0")
+    return data[: at + 5] + height.to_bytes(2, "big") + width.to_bytes(2, "big") + data[at + 9 :]
+
+
+def test_a_jpeg_declaring_more_than_the_limit_is_refused_before_decoding(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    def never(*args: object, **kwargs: object) -> None:
+        raise AssertionError("decoded")
+
+    monkeypatch.setattr(simplejpeg, "decode_jpeg", never)
+    with pytest.raises(
+        ImageSizeError, match="JPEG of 32000x32000 pixels is over the limit of 4915200"
+    ):
+        decode_jpeg(declaring(32000, 32000))
+    with pytest.raises(ImageSizeError, match="16x8 pixels is over the limit of 127") as info:
+        decode_jpeg(declaring(16, 8), max_pixels=127)
+    assert (info.value.width, info.value.height, info.value.limit) == (16, 8, 127)
+    assert MAX_IMAGE_PIXELS == 4 * 1280 * 960
+
+
+def test_the_size_refusal_is_both_an_image_error_and_a_reply_to_skip() -> None:
+    assert issubclass(ImageSizeError, ImageError) and issubclass(ImageSizeError, ReplyError)
+    assert check_jpeg_pixels(declaring(16, 8), max_pixels=128) == (16, 8)
+    with pytest.raises(ReplyError, match="not a JPEG"):
+        check_jpeg_pixels(b"\x89PNG")
