@@ -16,6 +16,7 @@ from client.config import UsageError
 from client.fusion import FusionOptions
 from client.fusion.frame import effective_registration
 from client.fusion.options import Registration
+from client.inputs import read_regular_file
 from protocol.camera import (
     CAMERA_MODEL_FILE,
     CameraModelError,
@@ -23,6 +24,7 @@ from protocol.camera import (
     build_camera_model,
     parse_camera_model,
 )
+from protocol.jsondoc import MAX_JSON_BYTES
 
 
 @dataclass(frozen=True, slots=True)
@@ -31,31 +33,51 @@ class KnownCamera:
 
     model: StereoHeadModel | None
     source: str
+    problem: CameraModelError | None = None
+    """Why a document that was there is not a model, naming it (the command counts it)."""
 
 
-def read_camera_model(path: Path) -> StereoHeadModel:
-    """A ``camera.json`` file; :class:`UsageError` naming the file when it cannot be used."""
+def _load_camera_model(path: Path, max_json_bytes: int) -> StereoHeadModel:
+    """A ``camera.json`` file, a regular one no longer than ``max_json_bytes``."""
+    return parse_camera_model(read_regular_file(path, max_json_bytes), str(path), max_json_bytes)
+
+
+def read_camera_model(path: Path, max_json_bytes: int = MAX_JSON_BYTES) -> StereoHeadModel:
+    """``--camera-model FILE``; :class:`UsageError` naming the file when it cannot be used."""
     try:
-        return parse_camera_model(path.read_bytes())
+        return _load_camera_model(path, max_json_bytes)
     except OSError as err:
         raise UsageError(f"cannot read camera model {path}: {err.strerror or err}") from err
     except CameraModelError as err:
-        raise UsageError(f"{path}: {err}") from err
+        raise UsageError(str(err)) from err
 
 
-def recorded_camera_models(files: Sequence[Path], given: Path | None) -> dict[Path, KnownCamera]:
-    """Per folder of ``files``: ``--camera-model FILE``, else the folder's ``camera.json``."""
+def recorded_camera_models(
+    files: Sequence[Path], given: Path | None, max_json_bytes: int = MAX_JSON_BYTES
+) -> dict[Path, KnownCamera]:
+    """Per folder of ``files``: ``--camera-model FILE``, else the folder's ``camera.json``.
+
+    A recording's ``camera.json`` that cannot be used gives no model, with the reason as the
+    :attr:`KnownCamera.problem` (the replies are still replayed, by the thesis's method).
+    """
     if given is not None:
-        known = KnownCamera(read_camera_model(given), f"camera model from {given}")
+        known = KnownCamera(read_camera_model(given, max_json_bytes), f"camera model from {given}")
         return {path.parent: known for path in files}
     models: dict[Path, KnownCamera] = {}
     for folder in dict.fromkeys(path.parent for path in files):
         path = folder / CAMERA_MODEL_FILE
-        models[folder] = (
-            KnownCamera(read_camera_model(path), f"camera model from {path}")
-            if path.is_file()
-            else KnownCamera(None, f"no {CAMERA_MODEL_FILE} beside the replies")
-        )
+        if not path.exists():
+            models[folder] = KnownCamera(None, f"no {CAMERA_MODEL_FILE} beside the replies")
+            continue
+        try:
+            model = _load_camera_model(path, max_json_bytes)
+        except OSError as err:
+            problem = CameraModelError(f"{path}: {err.strerror or err}")
+            models[folder] = KnownCamera(None, f"{path} is not a camera model", problem)
+        except CameraModelError as err:
+            models[folder] = KnownCamera(None, f"{path} is not a camera model", err)
+        else:
+            models[folder] = KnownCamera(model, f"camera model from {path}")
     return models
 
 

@@ -80,8 +80,25 @@ def _add_common(parser: argparse.ArgumentParser, out: bool = True) -> None:
         "--max-errors",
         type=int,
         metavar="N",
-        help="bad replies (malformed, or refused with a 4xx/5xx) tolerated before giving up"
-        + _default("max_errors"),
+        help="bad replies and documents (malformed, or refused with a 4xx/5xx) tolerated "
+        "before giving up" + _default("max_errors"),
+    )
+    parser.add_argument(
+        "--max-json-bytes",
+        type=int,
+        metavar="N",
+        help="refuse a JSON document (/camera.json, a recording's camera.json, a record.jsonl "
+        "line) longer than N bytes, reading no further" + _default("max_json_bytes"),
+    )
+
+
+def _add_max_pixels(parser: argparse.ArgumentParser | argparse._ArgumentGroup) -> None:
+    parser.add_argument(
+        "--max-pixels",
+        type=int,
+        metavar="N",
+        help="refuse a camera frame that declares more pixels, before decoding it "
+        f"(default {MAX_FRAME_PIXELS}: four 1280x960 stereo frames)",
     )
 
 
@@ -160,13 +177,7 @@ def _add_fusion(parser: argparse.ArgumentParser) -> None:
         metavar="Q",
         help="quality of the augmented JPEGs, 1-100" + _default("jpeg_quality"),
     )
-    frames.add_argument(
-        "--max-pixels",
-        type=int,
-        metavar="N",
-        help="refuse a camera frame that declares more pixels, before decoding it "
-        f"(default {MAX_FRAME_PIXELS}: four 1280x960 stereo frames)",
-    )
+    _add_max_pixels(frames)
     group = parser.add_argument_group("fusion options (thesis chapter 5)")
     group.add_argument(
         "--camera-model",
@@ -261,6 +272,7 @@ def add_parsers(subparsers: argparse._SubParsersAction[argparse.ArgumentParser])
     )
     _add_common(record)
     _add_rosbag(record)
+    _add_max_pixels(record)
     record.set_defaults(func=_command("record", "client.record:run_record"))
 
     teleguide = subparsers.add_parser(
@@ -295,6 +307,7 @@ def add_parsers(subparsers: argparse._SubParsersAction[argparse.ArgumentParser])
     )
     _add_rosbag(convert, required=True)
     _add_common(convert, out=False)
+    _add_max_pixels(convert)
     convert.set_defaults(
         func=_command(
             "convert", "client.convert:run_convert", operands=lambda a: (a.inputs, a.rosbag)

@@ -16,11 +16,17 @@ from typing import Any, TypeVar
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
 
 from client.fusion import FusionOptions
+from client.inputs import read_text_file
 from client.pipeline import DEFAULT_JPEG_QUALITY, MAX_FRAME_PIXELS
 from client.plan import RetryPolicy, parse_moves, read_moves_file
 from protocol.errors import ProtocolError
+from protocol.jsondoc import MAX_JSON_BYTES
 from protocol.resources import Move, Resource, Service, parse_resource
 
+MAX_PIXELS_LIMIT = 1 << 30
+"""``--max-pixels`` at most: OpenCV's own limit for an image (a 3 GB frame)."""
+MAX_JSON_BYTES_LIMIT = 1 << 30
+"""``--max-json-bytes`` at most 1 GiB."""
 IMAGE_SERVICES = (Service.DATILASERANDIMG, Service.STEREO, Service.LASERIMG, Service.LASER)
 """The services ``run`` can turn into frames (``datilaserandimg`` is the fused one)."""
 
@@ -43,7 +49,7 @@ class GiveUpError(RuntimeError):
 class ClientConfig(BaseModel):
     """Everything a client command can be told, from ``--config`` and the flags."""
 
-    model_config = ConfigDict(extra="forbid", frozen=True)
+    model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
 
     url: str | None = Field(None, description="the Morduc server, http://host:port")
     service: Service = Field(Service.DATILASERANDIMG, description="the service to request")
@@ -59,7 +65,17 @@ class ClientConfig(BaseModel):
     rosbag: Path | None = Field(None, description="a new folder for a ROS 2 bag (MCAP) as well")
     jpeg_quality: int = Field(DEFAULT_JPEG_QUALITY, ge=1, le=100, description="JPEG quality")
     max_pixels: int = Field(
-        MAX_FRAME_PIXELS, gt=0, description="frames declaring more pixels are refused"
+        MAX_FRAME_PIXELS,
+        gt=0,
+        le=MAX_PIXELS_LIMIT,
+        description="frames declaring more pixels are refused",
+    )
+    max_json_bytes: int = Field(
+        MAX_JSON_BYTES,
+        gt=0,
+        le=MAX_JSON_BYTES_LIMIT,
+        description="JSON documents (/camera.json, camera.json, record.jsonl lines) longer "
+        "than this are refused",
     )
     mjpeg_port: int | None = Field(None, ge=0, le=65535, description="MJPEG re-server port")
     mjpeg_host: str = Field("127.0.0.1", description="MJPEG re-server address")
@@ -128,6 +144,10 @@ COMMAND_TABLES = ("teleguide",)
 ConfigT = TypeVar("ConfigT", bound=ClientConfig)
 
 
+def _first_line(err: BaseException) -> str:
+    return (str(err) or type(err).__name__).splitlines()[0][:200]
+
+
 def validation_message(err: ValidationError) -> str:
     problems = []
     for error in err.errors():
@@ -149,11 +169,11 @@ def load_config(
     data: dict[str, Any] = {}
     if args.config is not None:
         try:
-            data = tomllib.loads(Path(args.config).read_text(encoding="utf-8"))
+            data = tomllib.loads(read_text_file(Path(args.config)))
         except OSError as err:
             raise UsageError(f"cannot read config {args.config}: {err.strerror}") from err
-        except (tomllib.TOMLDecodeError, UnicodeDecodeError) as err:
-            raise UsageError(f"config {args.config} is not TOML: {err}") from err
+        except (ValueError, RecursionError) as err:  # ValueError: also an int past 4,300 digits
+            raise UsageError(f"config {args.config} is not TOML: {_first_line(err)}") from err
     fusion = dict(data.pop("fusion", None) or {})
     tables = {name: data.pop(name, None) for name in COMMAND_TABLES}
     if table is not None and isinstance(tables[table], dict):

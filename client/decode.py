@@ -9,9 +9,10 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from client.inputs import read_reply_file
 from protocol.errors import ProtocolError
 from protocol.names import RESOURCE_HEADER
-from protocol.reply import MorducReply, parse_reply
+from protocol.reply import MorducReply
 from protocol.resources import Resource, parse_resource
 
 _NAME_RESOURCE = re.compile(r"(?P<resource>[A-Za-z]+(?:\.[A-Za-z]+)?\.(?:jpg|txt))", re.I)
@@ -89,8 +90,7 @@ def run_decode(args: argparse.Namespace) -> int:
     for name in args.files:
         path = Path(name)
         try:
-            data = path.read_bytes()
-            reply = parse_reply(data)
+            reply = read_reply_file(path)
             resource = override if override is not None else resource_of(reply, path)
             info = describe(reply, resource)
         except (OSError, ProtocolError) as err:

@@ -27,7 +27,8 @@ from client.fusion.options import Registration
 from client.pacing import retry_after_s
 from client.plan import FetchError, RetryPolicy, parse_server_url
 from protocol.camera import CAMERA_MODEL_PATH, CameraModelError, parse_camera_model
-from protocol.errors import ProtocolError, ReplyError
+from protocol.errors import JsonSizeError, ProtocolError, ReplyError
+from protocol.jsondoc import MAX_JSON_BYTES, JsonBody
 from protocol.names import TOKEN_HEADER
 from protocol.reply import MAX_BODY_BYTES, MorducReply, ReplyReader
 from protocol.resources import Resource, build_resource
@@ -182,6 +183,37 @@ def _one_line(text: str) -> str:
     return " ".join(line for line in lines if line and set(line) != {"^"})
 
 
+def client_session() -> aiohttp.ClientSession:
+    """A session sending the thesis's request headers and nothing else.
+
+    No ``Accept-Encoding``, and bodies taken as they come (a compressed body is not
+    inflated): every cap on a body is a cap on the bytes received.
+    """
+    return aiohttp.ClientSession(
+        headers={"User-agent": USER_AGENT},
+        skip_auto_headers=("Accept", "Accept-Encoding", "User-Agent"),
+        auto_decompress=False,
+    )
+
+
+async def read_json_body(
+    response: aiohttp.ClientResponse, what: str, max_bytes: int = MAX_JSON_BYTES
+) -> JsonBody:
+    """The bytes of a JSON reply, read no further than ``max_bytes`` (``--max-json-bytes``).
+
+    Raises :class:`~protocol.errors.JsonSizeError` for a ``Content-Length`` over the limit
+    before reading the body, and the moment an unannounced body passes it; call
+    ``.document()`` on the result for the value (:func:`protocol.jsondoc.parse_json`).
+    """
+    try:
+        body = JsonBody(what, max_bytes, response.content_length)
+        async for chunk in response.content.iter_chunked(_READ_CHUNK):
+            body.feed(chunk)
+    except JsonSizeError as err:
+        raise JsonSizeError(f"{err} (--max-json-bytes)", err.limit) from err
+    return body
+
+
 class HttpFetcher(Fetcher):
     """Fetch with an aiohttp client session, sending the thesis's request headers."""
 
@@ -192,11 +224,7 @@ class HttpFetcher(Fetcher):
         self._session: aiohttp.ClientSession | None = None
 
     async def __aenter__(self) -> Self:
-        self._session = aiohttp.ClientSession(
-            headers={"User-agent": USER_AGENT},
-            skip_auto_headers=("Accept", "Accept-Encoding", "User-Agent"),
-            auto_decompress=False,
-        )
+        self._session = client_session()
         return self
 
     async def close(self) -> None:
@@ -315,37 +343,59 @@ def _closes(reply: MorducReply) -> bool:
     return reply.http_version == "1.0" or "close" in connection
 
 
-async def fetch_camera_model(base_url: URL, policy: RetryPolicy) -> KnownCamera:
-    """``GET /camera.json`` once; a server without one (or unreachable) gives no model."""
+async def fetch_camera_model(
+    base_url: URL, policy: RetryPolicy, max_json_bytes: int = MAX_JSON_BYTES
+) -> KnownCamera:
+    """``GET /camera.json`` once; a server without one (or unreachable) gives no model.
+
+    A document that is not a camera model (too long, not JSON, out of bounds) gives none
+    either, with the :class:`~protocol.camera.CameraModelError` naming what was wrong as
+    its ``problem``, for the command to count and say.
+    """
     url = base_url.with_path(base_url.path.rstrip("/") + CAMERA_MODEL_PATH, encoded=False)
     try:
         async with (
-            aiohttp.ClientSession(headers={"User-agent": USER_AGENT}) as session,
+            client_session() as session,
             asyncio.timeout(policy.timeout_s),
             session.get(url, allow_redirects=False) as response,
         ):
-            body = await response.read()
             status = response.status
+            body = (
+                await read_json_body(response, CAMERA_MODEL_PATH, max_json_bytes)
+                if status == 200
+                else None
+            )
+    except JsonSizeError as err:
+        return _not_a_model(url, CameraModelError(str(err)))
     except (OSError, TimeoutError, aiohttp.ClientError) as err:
         return KnownCamera(None, f"{url} did not answer: {str(err) or type(err).__name__}")
-    if status != 200:
+    if body is None:
         return KnownCamera(None, f"the server has no {CAMERA_MODEL_PATH} (status {status})")
     try:
-        return KnownCamera(parse_camera_model(body), f"camera model from {url}")
+        model = parse_camera_model(body.data, CAMERA_MODEL_PATH, max_json_bytes)
     except CameraModelError as err:
-        logger.warning("%s: %s", url, err)
-        return KnownCamera(None, f"{url} is not a camera model")
+        return _not_a_model(url, err)
+    return KnownCamera(model, f"camera model from {url}")
+
+
+def _not_a_model(url: URL, problem: CameraModelError) -> KnownCamera:
+    return KnownCamera(None, f"{url} is not a camera model", problem)
 
 
 async def camera_for(
-    options: FusionOptions, given: Path | None, base_url: URL, policy: RetryPolicy
+    options: FusionOptions,
+    given: Path | None,
+    base_url: URL,
+    policy: RetryPolicy,
+    max_json_bytes: int = MAX_JSON_BYTES,
 ) -> KnownCamera:
     """The model a live command uses: ``--camera-model FILE``, else the server's.
 
     Nothing is fetched when the thesis's method was asked for.
     """
     if given is not None:
-        return KnownCamera(read_camera_model(given), f"camera model from {given}")
+        model = read_camera_model(given, max_json_bytes)
+        return KnownCamera(model, f"camera model from {given}")
     if options.registration is Registration.THESIS:
         return KnownCamera(None, "asked for")
-    return await fetch_camera_model(base_url, policy)
+    return await fetch_camera_model(base_url, policy, max_json_bytes)

@@ -13,6 +13,7 @@ from pathlib import Path
 
 from yarl import URL
 
+from client.inputs import read_text_file
 from protocol.errors import ProtocolError
 from protocol.resources import Extension, Move, Resource, Service
 
@@ -56,8 +57,9 @@ def parse_moves(text: str) -> list[Move | None]:
 
 
 def read_moves_file(path: Path) -> list[Move | None]:
-    """The moves of a moves file; ``ValueError``/``OSError`` on a bad one."""
-    return parse_moves(path.read_text(encoding="utf-8"))
+    """The moves of a moves file (a regular file of at most 1 MiB); ``ValueError`` or
+    ``OSError`` on a bad one."""
+    return parse_moves(read_text_file(path))
 
 
 def drive_plan(

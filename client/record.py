@@ -16,6 +16,7 @@ from client.pacing import Pacer, RepeatFilter
 from client.plan import parse_server_url
 from client.rosbag import DriveBag
 from client.session import (
+    count_camera_problem,
     count_malformed,
     exit_code,
     fetch_plan,
@@ -54,7 +55,10 @@ class _Recorder:
                     fetch_plan(fetcher, plan, config, stats, self.pacer)
                 ) as replies,
             ):
-                known = await fetch_camera_model(fetcher.base_url, config.retry_policy)
+                known = await fetch_camera_model(
+                    fetcher.base_url, config.retry_policy, config.max_json_bytes
+                )
+                count_camera_problem(stats, config, known)
                 saved = save_camera_model(known, self.out)
                 if self.bag is not None:
                     self.bag.camera = known.model
@@ -120,7 +124,7 @@ def run_record(config: ClientConfig) -> int:
     except OSError as err:
         raise UsageError(f"cannot write to --out {out}: {err.strerror or err}") from err
     stats = RunStats()
-    bag = open_bag(config.rosbag)
+    bag = open_bag(config.rosbag, max_pixels=config.max_pixels)
     try:
         code = run_session("record", _Recorder(config, out, stats, bag).main(), stats)
     finally:

@@ -16,12 +16,13 @@ from client.config import (
     UsageError,
 )
 from client.decode import resource_of
+from client.inputs import read_reply_file
 from client.output import Progress, RunStats
 from client.pipeline import process_reply
 from client.session import frame_writer, gives_up_on, require_out
 from protocol.errors import ProtocolError
 from protocol.names import DATA_HEADER
-from protocol.reply import MorducReply, parse_reply
+from protocol.reply import MorducReply
 from protocol.resources import Extension, Resource, Service
 
 logger = logging.getLogger(__name__)
@@ -30,14 +31,16 @@ logger = logging.getLogger(__name__)
 def replay_files(inputs: Sequence[str]) -> list[Path]:
     """The ``.http`` files named, directories expanded with their subdirectories (sorted).
 
-    Raises :class:`UsageError` if there are none.
+    Anything named that exists is listed, whatever it is: reading it
+    (:func:`client.inputs.read_reply_file`) refuses what is not a regular file, named and
+    counted. Raises :class:`UsageError` if there are none.
     """
     files: list[Path] = []
     for name in inputs:
         path = Path(name)
         if path.is_dir():
             files += sorted(path.rglob("*.http"))
-        elif path.is_file():
+        elif path.exists():
             files.append(path)
         else:
             raise UsageError(f"no such file or directory: {name}")
@@ -61,7 +64,7 @@ def run_replay(config: ClientConfig, inputs: Sequence[str], override: Resource |
     """``morduc-client replay``: the same fusion over recorded replies."""
     out = require_out(config)
     files = replay_files(inputs)
-    cameras = recorded_camera_models(files, config.camera_model)
+    cameras = recorded_camera_models(files, config.camera_model, config.max_json_bytes)
     chosen = {
         folder: choose_registration(config.fusion, known, "replay")
         for folder, known in cameras.items()
@@ -72,10 +75,16 @@ def run_replay(config: ClientConfig, inputs: Sequence[str], override: Resource |
     with frame_writer(out) as writer:
         for said in dict.fromkeys(line for _, line in chosen.values()):
             print(said, file=sys.stderr)
+        for known in cameras.values():
+            if known.problem is not None and gives_up_on(
+                stats, config, "replay", "camera model", known.problem
+            ):
+                code, files = EXIT_FAILED, []
+                break
         try:
             for path in files:
                 try:
-                    reply = parse_reply(path.read_bytes())
+                    reply = read_reply_file(path)
                     resource = _replayed_resource(reply, path, override)
                     if resource.extension is Extension.TXT:
                         # laser.txt has nothing to fuse: checked, counted, not written.

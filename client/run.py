@@ -20,6 +20,7 @@ from client.plan import parse_server_url
 from client.restream import MjpegServer
 from client.rosbag import DriveBag
 from client.session import (
+    count_camera_problem,
     count_malformed,
     exit_code,
     fetch_plan,
@@ -129,8 +130,13 @@ class _Run:
                 print(f"morduc-client: augmented stream on {self.mjpeg.url}", file=sys.stderr)
             config = self.config
             known = await camera_for(
-                config.fusion, config.camera_model, self.fetcher.base_url, config.retry_policy
+                config.fusion,
+                config.camera_model,
+                self.fetcher.base_url,
+                config.retry_policy,
+                config.max_json_bytes,
             )
+            count_camera_problem(self.stats, config, known)
             self.fusion, chosen = choose_registration(config.fusion, known, "run")
             self.camera = known.model
             if self.bag is not None:
@@ -167,7 +173,7 @@ def run_live(config: ClientConfig) -> int:
     out = require_out(config)
     plan, total = plan_of(config)
     stats = RunStats()
-    bag = open_bag(config.rosbag)
+    bag = open_bag(config.rosbag, max_pixels=config.max_pixels)
     try:
         with frame_writer(out) as writer:
             session = _Run(config, writer, stats, bag).main(plan, total)

@@ -26,9 +26,11 @@ from client.pacing import Pacer
 from client.plan import FetchError, drive_plan, parse_server_url
 from protocol.camera import StereoHeadModel
 from protocol.errors import ProtocolError, StatusError
+from protocol.image import MAX_IMAGE_PIXELS
 from protocol.resources import Resource
 
 if TYPE_CHECKING:  # the HTTP client and the bag writer load only where a command uses them
+    from client.camera import KnownCamera
     from client.fetch import Fetched, Fetcher
     from client.rosbag import DriveBag
 
@@ -117,16 +119,19 @@ def run_session(name: str, session: Coroutine[Any, Any, None], stats: RunStats) 
 
 
 def count_malformed(stats: RunStats, config: ClientConfig, what: str, err: object) -> None:
-    """Log and count one bad reply: an HTTP refusal (:class:`StatusError`) or a malformed one.
+    """Log and count one bad reply or document: an HTTP refusal (:class:`StatusError`) or a
+    malformed one, on one line naming ``what`` (once: not again when ``err`` names it).
 
     Both count against ``--max-errors``; past it, :class:`GiveUpError`.
     """
+    text = str(err)
+    line = text if text.startswith(f"{what}: ") else f"{what}: {text}"
     if isinstance(err, StatusError):
         stats.refused += 1
-        logger.warning("refused %s: %s", what, err)
+        logger.warning("refused %s", line)
     else:
         stats.malformed += 1
-        logger.warning("malformed %s: %s", what, err)
+        logger.warning("malformed %s", line)
     if stats.bad > config.max_errors:
         raise GiveUpError(
             f"giving up after {stats.bad} bad replies ({stats.malformed} malformed, "
@@ -134,14 +139,24 @@ def count_malformed(stats: RunStats, config: ClientConfig, what: str, err: objec
         )
 
 
-def open_bag(path: Path | None, camera: StereoHeadModel | None = None) -> DriveBag | None:
-    """The ROS 2 bag of ``--rosbag`` (``None`` without it); a bad folder is a usage error."""
+def count_camera_problem(stats: RunStats, config: ClientConfig, known: KnownCamera) -> None:
+    """Count a camera model document that was there but could not be used, like a bad reply
+    (:func:`count_malformed`); nothing when there was no such problem."""
+    if known.problem is not None:
+        count_malformed(stats, config, "camera model", known.problem)
+
+
+def open_bag(
+    path: Path | None, camera: StereoHeadModel | None = None, max_pixels: int = MAX_IMAGE_PIXELS
+) -> DriveBag | None:
+    """The ROS 2 bag of ``--rosbag`` (``None`` without it), refusing images over
+    ``max_pixels`` (``--max-pixels``) as the fusion does; a bad folder is a usage error."""
     if path is None:
         return None
     from client.rosbag import BagError, DriveBag
 
     try:
-        return DriveBag(path, camera)
+        return DriveBag(path, camera, max_pixels)
     except BagError as err:
         raise UsageError(str(err)) from err
 
@@ -160,12 +175,17 @@ def exit_code(stats: RunStats, code: int) -> int:
 
 
 def gives_up_on(
-    stats: RunStats, config: ClientConfig, command: str, path: Path, err: OSError | ProtocolError
+    stats: RunStats,
+    config: ClientConfig,
+    command: str,
+    what: Path | str,
+    err: OSError | ProtocolError,
 ) -> bool:
-    """Count one unreadable recorded reply; ``True``, said on stderr, past ``--max-errors``."""
+    """Count one unreadable recorded reply or document (``what``: its file, or what it is);
+    ``True``, said on stderr, past ``--max-errors``."""
     reason = err.strerror if isinstance(err, OSError) and err.strerror else err
     try:
-        count_malformed(stats, config, str(path), reason)
+        count_malformed(stats, config, str(what), reason)
     except GiveUpError as gave_up:
         print(f"morduc-client {command}: {gave_up}", file=sys.stderr)
         return True

@@ -175,6 +175,11 @@ class JsonBody:
         """The bytes fed so far."""
         return len(self._buffer)
 
+    @property
+    def data(self) -> bytes:
+        """The bytes fed so far, for a reader of its own (a pydantic model's)."""
+        return bytes(self._buffer)
+
     def feed(self, chunk: bytes) -> None:
         """Append received bytes; :class:`~protocol.errors.JsonSizeError` past the limit."""
         if len(self._buffer) + len(chunk) > self.max_bytes:

@@ -134,3 +134,49 @@ def test_help_names_every_option_once_with_its_default(
         assert action.help.count("default") <= 1, action.help
         assert ") (" not in action.help, action.help  # no doubled parentheses
     assert sub.description, f"{command} has no description"
+
+
+@pytest.mark.parametrize("option", ["--config", "--moves-file"])
+def test_a_config_or_moves_file_that_is_not_a_regular_file_is_one_line(
+    option: str, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    link = tmp_path / "endless"
+    link.symlink_to("/dev/zero")
+    args = ["run", "--url", "http://127.0.0.1:9", "--out", str(tmp_path / "out"), option, str(link)]
+    assert main(args) == 2
+    err = capsys.readouterr().err.strip()
+    what = "config" if option == "--config" else "moves file"
+    assert err == (
+        f"morduc-client run: cannot read {what} {link}: not a regular file: a character device"
+    )
+
+
+@pytest.mark.parametrize(
+    ("text", "message"),
+    [
+        ("a = " + "[" * 200_000, "is not TOML"),
+        ("a = " + "9" * 5000, "is not TOML"),
+        ("timeout = inf", "timeout: Input should be a finite number"),
+        ("backoff = nan", "backoff: Input should be a finite number"),
+        ("max_json_bytes = 0", "max_json_bytes: Input should be greater than 0"),
+        ("max_pixels = 4294967296", "max_pixels: Input should be less than or equal to"),
+    ],
+)
+def test_a_hostile_config_is_one_line(
+    text: str, message: str, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    config = tmp_path / "client.toml"
+    config.write_text(text + "\n")
+    recorded = tmp_path / "one.http"
+    recorded.write_bytes(fakes.morduc_reply("/datilaserandimg.jpg"))
+    assert main(["replay", str(recorded), "--out", str(tmp_path), "--config", str(config)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and message in err, err
+    assert err.startswith(f"morduc-client replay: config {config}"), err
+
+
+def test_a_non_finite_flag_is_one_line(capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["run", "--url", "http://127.0.0.1:9", "--out", "X", "--timeout", "inf"]) == 2
+    assert capsys.readouterr().err.strip() == (
+        "morduc-client run: timeout: Input should be a finite number"
+    )

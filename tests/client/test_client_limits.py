@@ -49,10 +49,11 @@ def test_a_frame_over_the_pixel_limit_is_refused_before_decoding() -> None:
     assert MAX_FRAME_PIXELS == 4 * 1280 * 960
 
 
-def test_an_opencv_error_is_a_reply_error() -> None:
-    body = declaring(fakes.stereo_jpeg(), 60000, 60000)
-    with pytest.raises(ReplyError, match="60000x60000"):
-        decode_jpeg(body, "stereo.jpg", max_pixels=60000 * 60000)
+def test_a_jpeg_neither_decoder_reads_is_a_reply_error_naming_its_size() -> None:
+    data = fakes.stereo_jpeg()
+    cut = data[: data.find(b"\xff\xda") + 20]  # the frame header, then the scan cut short
+    with pytest.raises(ReplyError, match=r"stereo.jpg: \d+ bytes of a 320x120 JPEG do not decode"):
+        decode_jpeg(cut, "stereo.jpg")
 
 
 @pytest.mark.parametrize("command", ["run", "replay"])
@@ -115,6 +116,11 @@ async def _huge_length(reader: asyncio.StreamReader, writer: asyncio.StreamWrite
         writer.close()
 
 
+CAMERA_FAULTS = {
+    "endless": "more than 1048576 bytes, the limit for a JSON document (--max-json-bytes)",
+    "huge length": "10737418240 bytes announced (Content-Length), over the limit of 1048576 "
+    "bytes for a JSON document (--max-json-bytes)",
+}
 FAULTS = {
     "endless": (_endless, "exceeds 1048576 bytes"),
     "huge length": (_huge_length, "Content-Length 10737418240 exceeds"),
@@ -135,5 +141,8 @@ def test_a_body_past_the_cap_is_refused_in_either_framing(
     with servers.RawTcpServer(handler) as server:
         code = main([command, "--url", server.url, "--frames", "1", "--out", str(tmp_path), *FAST])
     assert code == 1  # nothing usable came
-    assert "1 malformed replies skipped" in capsys.readouterr().out
+    # the camera model's request met the same server: refused at the JSON cap, and counted
+    assert "2 malformed replies skipped" in capsys.readouterr().out
     assert any(message in r.getMessage() for r in caplog.records), caplog.records
+    camera = [r.getMessage() for r in caplog.records if "camera model" in r.getMessage()]
+    assert camera == [f"malformed camera model: /camera.json: {CAMERA_FAULTS[fault]}"]
