@@ -123,11 +123,11 @@ def parse_json_object(
     >>> parse_json_object(b"[]", "/camera.json")
     Traceback (most recent call last):
     ...
-    protocol.errors.JsonError: /camera.json: a JSON object expected, got an array
+    protocol.errors.JsonError: /camera.json: must be a JSON object, got an array
     """
     value = parse_json(data, what, max_bytes=max_bytes, allow_non_finite=allow_non_finite)
     if not isinstance(value, dict):
-        raise JsonError(f"{what}: a JSON object expected, got {json_kind(value)}")
+        raise JsonError(f"{what}: must be a JSON object, got {json_kind(value)}")
     return value
 
 

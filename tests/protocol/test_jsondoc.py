@@ -180,7 +180,7 @@ def test_a_malformed_document_names_what_is_wrong(data: bytes, message: str) -> 
 
 def test_an_object_is_asked_for_and_the_error_says_what_came() -> None:
     assert parse_json_object(b'{"a": 1}') == {"a": 1}
-    with pytest.raises(JsonError, match="a JSON object expected, got a string"):
+    with pytest.raises(JsonError, match="must be a JSON object, got a string"):
         parse_json_object(b'"a"')
 
 
