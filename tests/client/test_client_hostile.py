@@ -14,6 +14,7 @@ from typing import Any
 
 import pytest
 
+from client.cli import main
 from protocol.camera import build_camera_model, parse_camera_model
 from protocol.image import ImageSizeError
 from protocol.reply import MAX_BODY_BYTES, MAX_HEADER_BYTES, parse_reply
@@ -325,3 +326,19 @@ def test_the_bag_writes_nothing_of_a_reply_whose_jpeg_is_a_bomb(tmp_path: Path) 
         assert bag.messages == 0
         bag.add_reply(parse_reply(hostile.good_reply()), hostile.STILL)
         assert bag.messages > 0
+
+
+@pytest.mark.parametrize("command", ["run", "record"])
+def test_max_json_bytes_is_the_limit_of_the_servers_camera_model(
+    command: str, tmp_path: Path, caplog: pytest.LogCaptureFixture
+) -> None:
+    size = len(MODEL_JSON.encode())
+    with hostile.fakes.ScriptedServer([], camera_json=MODEL_JSON) as server:
+        args = [command, "--url", server.url, "--frames", "1", "--out", str(tmp_path / "out")]
+        assert main([*args, "--max-json-bytes", str(size)]) == 0
+        assert not caplog.records
+        assert main([*args, "--max-json-bytes", str(size - 1)]) == 0
+    assert [r.getMessage() for r in caplog.records] == [
+        f"malformed camera model: /camera.json: {size} bytes announced (Content-Length), over "
+        f"the limit of {size - 1} bytes for a JSON document (--max-json-bytes)"
+    ]
