@@ -12,9 +12,10 @@ from typing import Any
 
 import numpy as np
 
-from client.fusion import Eye, FusionOptions
+from client.fusion import FusionOptions
 from client.fusion.frame import fuse_frame
-from protocol.camera import StereoHeadModel
+from client.fusion.stereo import show_eyes
+from protocol.camera import EyeSide, StereoHeadModel
 from protocol.errors import ProtocolError, ReplyError
 from protocol.image import MAX_IMAGE_PIXELS, ImageError, ImageSizeError, encode_jpeg, split_stereo
 from protocol.image import decode_jpeg as decode_image
@@ -64,8 +65,9 @@ def process_reply(
     """Fuse one reply into an augmented JPEG.
 
     A ``datilaserandimg`` reply is fused; a ``stereo`` reply (no laser) gives the chosen
-    eye as it is; other image services are passed on as decoded. ``camera`` is the head's
-    camera model for ``camera`` registration (without one, the thesis's method). Raises
+    eyes as they are, composed as ``options.eye`` says; other image services are passed on
+    as decoded. ``camera`` is the head's camera model for ``camera`` registration (without
+    one, the thesis's method). Raises
     :class:`ProtocolError` (a :class:`ReplyError`) for a reply to count and skip.
     """
     name = resource.name
@@ -92,7 +94,7 @@ def process_reply(
                     hidden.append({"eye": eye_index, **eye.out_of_view.to_dict()})
         elif resource.service is Service.STEREO:
             left, right = split_stereo(image)
-            output = {Eye.LEFT: left, Eye.RIGHT: right, Eye.BOTH: image}[options.eye]
+            output = show_eyes(options.eye, {EyeSide.LEFT: left, EyeSide.RIGHT: right})
         else:
             output = image
     except ValueError as err:

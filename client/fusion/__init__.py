@@ -18,6 +18,7 @@ from client.fusion.overlay import (
     ObstacleLine,
     fuse_eye,
 )
+from client.fusion.stereo import anaglyph, show_eyes, side_by_side
 from protocol.image import split_stereo
 
 __all__ = [
@@ -29,6 +30,7 @@ __all__ = [
     "Mode",
     "ObstacleGroup",
     "ObstacleLine",
+    "anaglyph",
     "detect_edges",
     "distance_to_red",
     "fuse_eye",
@@ -37,5 +39,7 @@ __all__ = [
     "red_to_distance",
     "red_to_green",
     "render_colour_map",
+    "show_eyes",
+    "side_by_side",
     "split_stereo",
 ]

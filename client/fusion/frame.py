@@ -9,11 +9,10 @@ from __future__ import annotations
 from collections.abc import Callable
 from typing import Any
 
-import numpy as np
-
-from client.fusion.options import Eye, FusionOptions, Registration
+from client.fusion.options import FusionOptions, Registration
 from client.fusion.overlay import FusedEye, FusedFrame, fuse_eye
 from client.fusion.registered import EyeGeometry, fuse_registered_eye
+from client.fusion.stereo import EYE_VIEWS
 from protocol.camera import EyeSide, StereoHeadModel
 from protocol.image import Image, split_stereo
 
@@ -55,11 +54,6 @@ EYE_FUSIONS: dict[Registration, EyeFusion] = {
     Registration.THESIS: _thesis,
     Registration.CAMERA: _camera,
 }
-EYE_SIDES: dict[Eye, tuple[EyeSide, ...]] = {
-    Eye.LEFT: (EyeSide.LEFT,),
-    Eye.RIGHT: (EyeSide.RIGHT,),
-    Eye.BOTH: (EyeSide.LEFT, EyeSide.RIGHT),
-}
 
 
 def effective_registration(options: FusionOptions, camera: StereoHeadModel | None) -> Registration:
@@ -75,7 +69,8 @@ def fuse_frame(
     options: FusionOptions,
     camera: StereoHeadModel | None = None,
 ) -> FusedFrame:
-    """Split a stereo frame and fuse the laser onto the eye(s) ``options.eye`` chooses.
+    """Split a stereo frame, fuse the laser onto the eye(s) ``options.eye`` chooses and
+    compose them as it says (:data:`~client.fusion.stereo.EYE_VIEWS`).
 
     Parameters
     ----------
@@ -91,17 +86,15 @@ def fuse_frame(
     Returns
     -------
     FusedFrame
-        (H, W, 3) for one eye, (H, 2W, 3) with both eyes side by side for ``Eye.BOTH``.
+        (H, W, 3) for one eye and the anaglyph, (H, 2W, 3) with both eyes side by side
+        (``both``, ``side-by-side``); ``eyes`` in the order of the view's sides.
     """
     left, right = split_stereo(stereo_pair)
     images = {EyeSide.LEFT: left, EyeSide.RIGHT: right}
     fuse = EYE_FUSIONS[effective_registration(options, camera)]
-    fused = tuple(
-        fuse(images, side, laser_scan, options, camera) for side in EYE_SIDES[options.eye]
-    )
-    if len(fused) == 1:
-        return FusedFrame(fused[0].image, fused)
-    return FusedFrame(np.hstack([eye.image for eye in fused]), fused)
+    view = EYE_VIEWS[options.eye]
+    fused = tuple(fuse(images, side, laser_scan, options, camera) for side in view.sides)
+    return FusedFrame(view.compose(*(eye.image for eye in fused)), fused)
 
 
 def fuse_stereo(stereo_pair: Image, laser_scan: Any, options: FusionOptions) -> FusedFrame:

@@ -39,11 +39,15 @@ class Registration(enum.StrEnum):
 
 
 class Eye(enum.StrEnum):
-    """Which camera of the stereo head is augmented (thesis 4.2: one eye, or both)."""
+    """Which eyes of the stereo head are augmented and how they are shown (thesis 4.2: one eye,
+    or both): one eye, both side by side for a screen, or a stereoscopic view of both (a
+    red/cyan anaglyph, or full-width side by side for a headset), each eye registered."""
 
     LEFT = "left"
     RIGHT = "right"
     BOTH = "both"
+    ANAGLYPH = "anaglyph"
+    SIDE_BY_SIDE = "side-by-side"
 
 
 class FusionOptions(BaseModel):
@@ -132,7 +136,11 @@ class FusionOptions(BaseModel):
 
     # Teleguiding Modes (thesis 5.8) and the eye (thesis 4.2).
     mode: Mode = Field(Mode.COLORS_AND_LINES, description="colors+lines, lines or colors")
-    eye: Eye = Field(Eye.LEFT, description="the eye augmented: left, right or both")
+    eye: Eye = Field(
+        Eye.LEFT,
+        description="the eyes augmented: left, right, both (side by side for a screen), "
+        "anaglyph (red/cyan glasses) or side-by-side (full width, for a headset)",
+    )
 
     @model_validator(mode="after")
     def _check_ranges(self) -> Self:

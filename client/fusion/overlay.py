@@ -94,7 +94,8 @@ class FusedEye:
 
 @dataclass(frozen=True, slots=True)
 class FusedFrame:
-    """The augmented frame: one eye, or both side by side (``--eye both``)."""
+    """The augmented frame as ``--eye`` shows it (one eye, both side by side, an anaglyph) and
+    each eye fused for it."""
 
     image: Image
     eyes: tuple[FusedEye, ...]

@@ -15,6 +15,7 @@ from client.fusion import (
     Eye,
     FusionOptions,
     Mode,
+    anaglyph,
     detect_edges,
     distance_to_red,
     fuse_eye,
@@ -440,14 +441,15 @@ def test_eye_selects_the_augmented_camera(eye: Eye) -> None:
     frame = fuse_stereo(pair, samples, options)
     expected_left = fuse_eye(left_image, samples, options).image
     expected_right = fuse_eye(right_image, samples, options).image
-    if eye is Eye.LEFT:
-        assert np.array_equal(frame.image, expected_left)
-    elif eye is Eye.RIGHT:
-        assert np.array_equal(frame.image, expected_right)
-    else:
-        assert frame.image.shape == (HEIGHT, 2 * WIDTH, 3)
-        assert np.array_equal(frame.image, np.hstack([expected_left, expected_right]))
-        assert len(frame.eyes) == 2
+    expected = {
+        Eye.LEFT: expected_left,
+        Eye.RIGHT: expected_right,
+        Eye.BOTH: np.hstack([expected_left, expected_right]),
+        Eye.ANAGLYPH: anaglyph(expected_left, expected_right),
+        Eye.SIDE_BY_SIDE: np.hstack([expected_left, expected_right]),
+    }
+    assert np.array_equal(frame.image, expected[eye])
+    assert len(frame.eyes) == (1 if eye in (Eye.LEFT, Eye.RIGHT) else 2)
 
 
 def test_inputs_are_never_modified() -> None:
@@ -456,7 +458,8 @@ def test_inputs_are_never_modified() -> None:
     samples = np.array(scan(5))
     samples_before = samples.copy()
     for mode in Mode:
-        fuse_stereo(pair, samples, FusionOptions(mode=mode, eye=Eye.BOTH))
+        for eye in Eye:
+            fuse_stereo(pair, samples, FusionOptions(mode=mode, eye=eye))
     assert np.array_equal(pair, before)
     assert np.array_equal(samples, samples_before)
 
