@@ -5,8 +5,11 @@ of the obstacle that column sees. Edge pixels take the colour map's colour at th
 added (saturating, scaled by alpha) to the red and green of the original pixels; the
 obstacle's surface is filled from its base up to the set height. Lines run from the robot's
 centre (the bottom middle of the image) to the base of each strip's obstacle, coloured like
-it, grouped into objects where neighbouring distances differ by less than the threshold; each
-group is labelled with its distance recovered from the colour by the inverse formula.
+it, grouped into objects where neighbouring laser distances differ by less than the threshold;
+each group is labelled with its nearest laser distance. The thesis read the label back from the
+colour by the inverse formula; that is the laser's distance only within the colour scale (and
+within half a step of RED), so an obstacle beyond ``max_laser_dist_mm`` would read as being at
+it: ``max_laser_dist_mm`` caps the colour scale, never the distance shown.
 """
 
 from __future__ import annotations
@@ -37,7 +40,8 @@ class ObstacleLine:
     """One line from the robot's centre to the base of the obstacle seen in one strip.
 
     ``column``/``row`` is the end pixel; ``red``/``green`` the strip's colour; ``laser_mm``
-    the raw sample and ``distance_mm`` the distance recovered from ``red``.
+    the raw sample (what the label says) and ``distance_mm`` the distance the colour stands for
+    (recovered from ``red``: capped to the colour scale).
     """
 
     strip: int
@@ -56,7 +60,7 @@ class ObstacleGroup:
 
     lines: tuple[ObstacleLine, ...]
     distance_mm: float
-    """The nearest distance of the group, recovered from its reddest line's colour."""
+    """The nearest laser distance of the group (its label), mm."""
     label: str
     label_origin: tuple[int, int]
     """Bottom-left corner of the label text, (x, y) pixels."""
@@ -261,7 +265,8 @@ def obstacle_lines(
     colour_map: LaserColourMap,
     options: FusionOptions,
 ) -> list[ObstacleLine]:
-    """One line per strip whose obstacle is within ``max_line_dist_mm``, left to right.
+    """One line per strip whose obstacle's laser distance is within ``max_line_dist_mm``, left
+    to right.
 
     A strip's line ends at its lowest base edge pixel (the leftmost one on a tie); strips
     without a return or without an edge get none.
@@ -275,7 +280,8 @@ def obstacle_lines(
     best = np.maximum.reduceat(key, starts)
     red = colour_map.red[starts]
     distance = red_to_distance(red, options.min_laser_dist_mm, options.max_laser_dist_mm)
-    chosen = np.flatnonzero((best >= 0) & (distance <= options.max_line_dist_mm))
+    laser_mm = colour_map.distance_mm[starts]
+    chosen = np.flatnonzero((best >= 0) & (laser_mm <= options.max_line_dist_mm))
     columns = width - 1 - best[chosen] % width
     # one conversion per array, not per line
     rows_of = zip(
@@ -297,9 +303,9 @@ def group_lines(
 ) -> tuple[ObstacleGroup, ...]:
     """Group lines of neighbouring strips into objects and place each group's label.
 
-    Two neighbouring lines belong to the same object when their distances differ by less
-    than ``object_threshold_mm``; a strip without a line separates objects. The label is
-    the group's nearest distance, at the end of its middle line.
+    Two neighbouring lines belong to the same object when their laser distances differ by
+    less than ``object_threshold_mm``; a strip without a line separates objects. The label is
+    the group's nearest laser distance, at the end of its middle line.
     """
     height, width = image_shape
     groups: list[ObstacleGroup] = []
@@ -307,7 +313,7 @@ def group_lines(
     for line in lines:
         if run and (
             line.strip != run[-1].strip + 1
-            or abs(line.distance_mm - run[-1].distance_mm) >= options.object_threshold_mm
+            or abs(line.laser_mm - run[-1].laser_mm) >= options.object_threshold_mm
         ):
             groups.append(_group(run, height, width))
             run = []
@@ -323,7 +329,7 @@ def distance_label(distance_mm: float) -> str:
 
 
 def _group(run: list[ObstacleLine], height: int, width: int) -> ObstacleGroup:
-    distance = min(line.distance_mm for line in run)
+    distance = float(min(line.laser_mm for line in run))
     label = distance_label(distance)
     (text_w, text_h), _ = cv2.getTextSize(label, LABEL_FONT, LABEL_SCALE, 1)
     end = run[len(run) // 2]

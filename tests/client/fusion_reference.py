@@ -120,8 +120,10 @@ def reference_fuse(
         if best is None:
             continue
         _, bearing, _, red, green = colour_map[base[best]][best]
+        # The distance the colour stands for (the thesis's inverse formula); the line, the
+        # grouping and the label go by the laser's own distance, which the scale only caps.
         distance = o.max_laser_dist_mm - red * (o.max_laser_dist_mm - o.min_laser_dist_mm) / 255.0
-        if distance > o.max_line_dist_mm:
+        if int(laser[bearing]) > o.max_line_dist_mm:
             continue
         lines.append(
             RefLine(k, bearing, best, base[best], red, green, int(laser[bearing]), distance)
@@ -133,7 +135,7 @@ def reference_fuse(
     for line in lines:
         if current and (
             line.strip != current[-1].strip + 1
-            or abs(line.distance_mm - current[-1].distance_mm) >= o.object_threshold_mm
+            or abs(line.laser_mm - current[-1].laser_mm) >= o.object_threshold_mm
         ):
             groups.append(_ref_group(current, height, width))
             current = []
@@ -181,8 +183,8 @@ def reference_fuse(
 
 
 def _ref_group(lines: list[RefLine], height: int, width: int) -> RefGroup:
-    distance = min(line.distance_mm for line in lines)
-    label = f"{math.floor(distance + 0.5)} mm"
+    distance = min(line.laser_mm for line in lines)
+    label = f"{distance} mm"
     (tw, th), _ = cv2.getTextSize(label, FONT, SCALE, 1)
     end = lines[len(lines) // 2]
     x = min(max(end.column - tw // 2, 0), max(width - tw, 0))

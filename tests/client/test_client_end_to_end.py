@@ -79,7 +79,8 @@ def test_run_fuses_the_simulated_robot_s_frames(
     assert any(r["obstacles"] for r in records)
     for record in records:
         for obstacle in record["obstacles"]:
-            assert abs(obstacle["distance_mm"] - obstacle["laser_min_mm"]) <= 3800 / 510 + 0.5
+            assert obstacle["distance_mm"] == obstacle["laser_min_mm"]  # the laser's, unquantised
+            assert obstacle["label"] == f"{obstacle['laser_min_mm']} mm"
 
 
 def test_record_then_replay_gives_the_same_frames(

@@ -124,7 +124,7 @@ def test_inverse_formula_recovers_the_distance_within_quantisation(
     assert abs(recovered - clipped) <= span / 510 + 1e-9
 
 
-def test_the_label_equals_the_laser_value_within_quantisation() -> None:
+def test_the_label_is_the_laser_distance_and_the_colour_within_quantisation() -> None:
     options = FusionOptions(max_line_dist_mm=4000)
     for distance in range(options.min_laser_dist_mm, options.max_laser_dist_mm + 1, 7):
         red = distance_to_red(distance, options.min_laser_dist_mm, options.max_laser_dist_mm)
@@ -132,8 +132,35 @@ def test_the_label_equals_the_laser_value_within_quantisation() -> None:
             red_to_distance(red, options.min_laser_dist_mm, options.max_laser_dist_mm)
         )
         assert abs(recovered - distance) <= quantisation_mm(options) + 1e-9
-        label = int(distance_label(recovered).removesuffix(" mm"))
-        assert abs(label - distance) <= quantisation_mm(options) + 0.5
+        assert distance_label(distance) == f"{distance} mm"
+
+
+@pytest.mark.parametrize("distance", [1499, 1500, 1501, 2180, 3999])
+def test_an_obstacle_beyond_the_colour_scale_is_labelled_with_its_laser_distance(
+    distance: int,
+) -> None:
+    """``max_laser_dist_mm`` caps the colour (pure green beyond it), never the label."""
+    image, edges, samples, capped = box_case(
+        distance=distance, max_line_dist_mm=4000, max_laser_dist_mm=1500
+    )
+    fused = fuse_eye(image, samples, capped, edges=edges)
+    assert [group.label for group in fused.groups] == [f"{distance} mm"]
+    assert fused.groups[0].distance_mm == distance
+    assert fused.groups[0].to_dict()["laser_min_mm"] == distance
+    if distance >= 1500:
+        assert {line.red for line in fused.groups[0].lines} == {0}  # the scale's far end
+
+
+def test_far_objects_beyond_the_scale_stay_apart_by_their_laser_distances() -> None:
+    image, edges, samples, capped = box_case(
+        object_threshold_mm=300, max_line_dist_mm=5000, max_laser_dist_mm=1500
+    )
+    for bearing in range(0, 91):
+        samples[bearing] = 3000
+    for bearing in range(91, 181):
+        samples[bearing] = 2000
+    fused = fuse_eye(image, samples, capped, edges=edges)
+    assert [group.label for group in fused.groups] == ["2000 mm", "3000 mm"]
 
 
 # The colour map: bearings, strips, no-return codes.
@@ -309,9 +336,8 @@ def test_groups_split_objects_by_the_distance_threshold_and_label_them() -> None
     labels = [group.label for group in fused.groups]
     assert len(fused.groups) == 2, labels
     near, far = fused.groups
-    assert abs(near.distance_mm - 800) <= quantisation_mm(options)
-    assert abs(far.distance_mm - 1700) <= quantisation_mm(options)
-    assert near.label == f"{round(near.distance_mm)} mm"
+    assert (near.distance_mm, far.distance_mm) == (800, 1710)  # the right box's own returns
+    assert (near.label, far.label) == ("800 mm", "1710 mm")
     assert all(line.row == 80 for line in near.lines)
     assert all(line.row == 100 for line in far.lines)
     assert near.bearings[0] > near.bearings[1] > far.bearings[0] > far.bearings[1]
@@ -325,10 +351,7 @@ def test_a_gap_in_distance_within_one_box_makes_two_objects() -> None:
     for bearing in range(0, 91):
         samples[bearing] = 1500
     fused = fuse_eye(image, samples, options, edges=edges)
-    assert [group.label for group in fused.groups] == [
-        f"{round(float(red_to_distance(distance_to_red(d, 200, 4000), 200, 4000)))} mm"
-        for d in (1000, 1500)
-    ]
+    assert [group.label for group in fused.groups] == ["1000 mm", "1500 mm"]
 
 
 # The whole algorithm against the per-pixel reference.

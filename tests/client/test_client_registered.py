@@ -11,18 +11,20 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from client.fusion import FusionOptions, distance_to_red, red_to_distance
+from client.fusion import FusionOptions
 from client.fusion.frame import effective_registration, fuse_frame
 from client.fusion.options import Mode, Registration
-from client.fusion.overlay import distance_label
 from client.fusion.registered import (
     EyeGeometry,
     bearing_view,
     fuse_registered_eye,
     obstacle_bands,
 )
+from client.pipeline import process_reply
 from protocol.camera import EyeIntrinsics, EyeSide, StereoHeadModel
-from protocol.headers import LASER_SAMPLES, NO_RETURN
+from protocol.headers import LASER_SAMPLES, NO_RETURN, LaserData, Odometry
+from protocol.reply import build_morduc_reply, parse_reply
+from protocol.resources import Extension, Resource, Service
 from server.sim.robot import SimRobot
 from server.sim.scene import Pose
 
@@ -135,11 +137,7 @@ def test_colours_only_inside_the_bands_nearer_stronger() -> None:
 def test_one_label_per_group_and_lines_end_at_the_floor_contact() -> None:
     samples = scan_with(dict.fromkeys(range(96, 104), 1000) | dict.fromkeys(range(78, 85), 2000))
     fused = fuse_registered_eye(grey_eye(), samples, OPTIONS, LEFT)
-    expected = [
-        distance_label(float(red_to_distance(distance_to_red(mm, 200, 4000), 200, 4000)))
-        for mm in (1000, 2000)
-    ]
-    assert [group.label for group in fused.groups] == expected
+    assert [group.label for group in fused.groups] == ["1000 mm", "2000 mm"]
     origins = {group.label_origin for group in fused.groups}
     assert len(origins) == 2
     for group in fused.groups:
@@ -151,6 +149,40 @@ def test_one_label_per_group_and_lines_end_at_the_floor_contact() -> None:
             )
             assert line.row == round(float(row))
             assert line.row == round(LEFT.cy + LEFT.fy * LEFT.height_mm / float(depth))
+
+
+@pytest.mark.parametrize("distance", [1501, 2180, 3999])
+def test_an_obstacle_beyond_the_colour_scale_is_labelled_with_its_laser_distance(
+    distance: int,
+) -> None:
+    """``max_laser_dist_mm`` caps the colour scale (no band beyond it), never the label."""
+    samples = scan_with(dict.fromkeys(range(84, 97), distance) | dict.fromkeys(range(60, 70), 900))
+    options = OPTIONS.model_copy(update={"max_laser_dist_mm": 1500, "max_line_dist_mm": 4000})
+    fused = fuse_registered_eye(grey_eye(), samples, options, LEFT)
+    assert [group.label for group in fused.groups] == [f"{distance} mm", "900 mm"]
+    assert [group.distance_mm for group in fused.groups] == [distance, 900]
+
+
+@pytest.mark.parametrize("registration", list(Registration))
+def test_the_frame_record_labels_the_laser_distance_beyond_the_scale(
+    registration: Registration,
+) -> None:
+    """The record ``run``, ``replay`` and the console share, for a drawn box 2180 mm away."""
+    image = grey_eye(40)
+    image[200:330, 260:380] = 200
+    stereo = np.hstack([image, image])
+    samples = scan_with(dict.fromkeys(range(80, 101), 2180), default=8000)
+    body = cv2.imencode(".jpg", stereo, [cv2.IMWRITE_JPEG_QUALITY, 95])[1].tobytes()
+    resource = Resource(Service.DATILASERANDIMG, None, Extension.JPG)
+    odometry = Odometry(1, 0.0, 0.0, 0.0, 0, 2180)
+    reply = build_morduc_reply(resource, body, odometry, LaserData(tuple(samples.tolist())))
+    options = FusionOptions(
+        registration=registration, max_laser_dist_mm=1500, max_line_dist_mm=4000, canny_blur_px=0
+    )
+    record = process_reply(parse_reply(reply), resource, options, camera=MODEL).record
+    assert record["obstacles"], record
+    assert {obstacle["label"] for obstacle in record["obstacles"]} == {"2180 mm"}
+    assert {obstacle["laser_min_mm"] for obstacle in record["obstacles"]} == {2180}
 
 
 @settings(max_examples=40, deadline=None)
