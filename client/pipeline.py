@@ -88,10 +88,8 @@ def process_reply(
         if laser is not None:
             fused = fuse_frame(image, laser.samples, options, camera)
             output = fused.image
-            for eye_index, eye in enumerate(fused.eyes):
-                groups += [{"eye": eye_index, **group.to_dict()} for group in eye.groups]
-                if eye.out_of_view is not None:
-                    hidden.append({"eye": eye_index, **eye.out_of_view.to_dict()})
+            groups = [obstacle.to_dict() for obstacle in fused.obstacles]
+            hidden = [arrow.to_dict() for arrow in fused.out_of_view]
         elif resource.service is Service.STEREO:
             left, right = split_stereo(image)
             output = show_eyes(options.eye, {EyeSide.LEFT: left, EyeSide.RIGHT: right})

@@ -9,11 +9,10 @@ from client.fusion.colormap import (
     render_colour_map,
 )
 from client.fusion.edges import detect_edges
-from client.fusion.frame import fuse_stereo
+from client.fusion.frame import FusedFrame, fuse_stereo
 from client.fusion.options import Eye, FusionOptions, Mode
 from client.fusion.overlay import (
     FusedEye,
-    FusedFrame,
     ObstacleGroup,
     ObstacleLine,
     fuse_eye,

@@ -7,18 +7,33 @@ used (:func:`effective_registration` is the one place that decides).
 from __future__ import annotations
 
 from collections.abc import Callable
+from dataclasses import dataclass
 from typing import Any
 
 from client.fusion.options import FusionOptions, Registration
-from client.fusion.overlay import FusedEye, FusedFrame, fuse_eye
+from client.fusion.overlay import FusedEye, fuse_eye
 from client.fusion.registered import EyeGeometry, fuse_registered_eye
 from client.fusion.stereo import EYE_VIEWS
+from client.fusion.summary import FrameObstacle, HiddenReturn, frame_obstacles, frame_out_of_view
 from protocol.camera import EyeSide, StereoHeadModel
 from protocol.image import Image, split_stereo
 
 Eyes = dict[EyeSide, Image]
 EyeFusion = Callable[[Eyes, EyeSide, Any, FusionOptions, StereoHeadModel | None], FusedEye]
 OTHER_SIDE = {EyeSide.LEFT: EyeSide.RIGHT, EyeSide.RIGHT: EyeSide.LEFT}
+
+
+@dataclass(frozen=True, slots=True)
+class FusedFrame:
+    """The augmented frame as ``--eye`` shows it (one eye, both side by side, an anaglyph),
+    each eye fused for it (``sides`` says which), and what the frame found: each obstacle
+    once, and the returns out of view of every eye shown."""
+
+    image: Image
+    eyes: tuple[FusedEye, ...]
+    sides: tuple[EyeSide, ...]
+    obstacles: tuple[FrameObstacle, ...]
+    out_of_view: tuple[HiddenReturn, ...]
 
 
 def _thesis(
@@ -87,14 +102,23 @@ def fuse_frame(
     -------
     FusedFrame
         (H, W, 3) for one eye and the anaglyph, (H, 2W, 3) with both eyes side by side
-        (``both``, ``side-by-side``); ``eyes`` in the order of the view's sides.
+        (``both``, ``side-by-side``); ``eyes`` in the order of the view's sides; the
+        obstacles each listed once (:mod:`client.fusion.summary`).
     """
     left, right = split_stereo(stereo_pair)
     images = {EyeSide.LEFT: left, EyeSide.RIGHT: right}
     fuse = EYE_FUSIONS[effective_registration(options, camera)]
     view = EYE_VIEWS[options.eye]
     fused = tuple(fuse(images, side, laser_scan, options, camera) for side in view.sides)
-    return FusedFrame(view.compose(*(eye.image for eye in fused)), fused)
+    shown = tuple(zip(view.sides, fused, strict=True))
+    obstacles = frame_obstacles(shown, options)
+    return FusedFrame(
+        view.compose(*(eye.image for eye in fused)),
+        fused,
+        view.sides,
+        obstacles,
+        frame_out_of_view(shown, obstacles),
+    )
 
 
 def fuse_stereo(stereo_pair: Image, laser_scan: Any, options: FusionOptions) -> FusedFrame:

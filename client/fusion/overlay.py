@@ -96,15 +96,6 @@ class FusedEye:
     """The registered method's nearest return outside the eye's view (the thesis has none)."""
 
 
-@dataclass(frozen=True, slots=True)
-class FusedFrame:
-    """The augmented frame as ``--eye`` shows it (one eye, both side by side, an anaglyph) and
-    each eye fused for it."""
-
-    image: Image
-    eyes: tuple[FusedEye, ...]
-
-
 def robot_centre(height: int, width: int) -> tuple[int, int]:
     """Where the robot is in the image: the bottom middle pixel, (x, y)."""
     return width // 2, height - 1

@@ -3,6 +3,7 @@ simulator's frames with its camera model, and the pure compositions on their own
 
 from __future__ import annotations
 
+import itertools
 import json
 import shutil
 from pathlib import Path
@@ -12,12 +13,13 @@ import pytest
 
 from client.cli import main
 from client.fusion import Eye, FusionOptions, anaglyph, show_eyes, side_by_side
-from client.fusion.frame import fuse_frame
+from client.fusion.frame import FusedFrame, fuse_frame
 from client.fusion.options import Mode, Registration
 from client.fusion.registered import EyeGeometry, bearing_view, obstacle_bands, stereo_trim
 from client.fusion.stereo import EYE_VIEWS
 from client.output import INDEX_NAME
-from protocol.camera import EyeSide, StereoHeadModel
+from protocol.camera import EyeIntrinsics, EyeSide, StereoHeadModel
+from protocol.headers import LASER_SAMPLES, NO_RETURN
 from protocol.image import ImageError, split_stereo
 from server.config import load_settings
 from server.head import published_camera_model
@@ -185,3 +187,69 @@ def test_replay_shows_the_new_choices(
     records = [json.loads(line) for line in (out / INDEX_NAME).read_text().splitlines()]
     assert [record["size"] for record in records] == [size, size]
     capsys.readouterr()
+
+
+def _spans(frame: FusedFrame) -> list[tuple[int, int]]:
+    return [(min(o.bearings), max(o.bearings)) for o in frame.obstacles]
+
+
+@pytest.mark.parametrize("eye", [Eye.BOTH, Eye.ANAGLYPH, Eye.SIDE_BY_SIDE])
+@pytest.mark.parametrize("registration", list(Registration))
+def test_two_eyes_list_each_obstacle_once(
+    sim_frame: SimFrame, eye: Eye, registration: Registration
+) -> None:
+    stereo, samples, model, _ = sim_frame
+    options = FusionOptions(eye=eye, registration=registration, max_line_dist_mm=4000)
+    frame = fuse_frame(stereo, samples, options, model)
+    per_eye = [group for fused in frame.eyes for group in fused.groups]
+    assert len(frame.obstacles) < len(per_eye)  # both eyes see the lab's obstacles
+    spans = sorted(_spans(frame))
+    assert all(a[1] < b[0] for a, b in itertools.pairwise(spans)), spans
+    for side, fused in zip(frame.sides, frame.eyes, strict=True):
+        for group in fused.groups:
+            bearings = {line.bearing for line in group.lines}
+            holding = [
+                o
+                for o, (low, high) in zip(frame.obstacles, _spans(frame), strict=True)
+                if all(low <= b <= high for b in bearings)
+            ]
+            assert len(holding) == 1 and side in holding[0].eyes, (side, group.bearings)
+    for obstacle in frame.obstacles:
+        low, high = min(obstacle.bearings), max(obstacle.bearings)
+        assert obstacle.lines == high - low + 1  # a group's bearings have lines, side by side
+        assert obstacle.label == f"{int(samples[low : high + 1].min())} mm"
+    single = fuse_frame(stereo, samples, options.model_copy(update={"eye": Eye.LEFT}), model)
+    assert [o.to_dict() for o in single.obstacles] == [
+        {"eyes": ["left"], **group.to_dict()} for group in single.eyes[0].groups
+    ]
+
+
+FX = 384.384
+HEAD = StereoHeadModel(
+    left=EyeIntrinsics(width=640, height=480, fx=FX, fy=FX, cx=319.5, cy=239.5),
+    right=EyeIntrinsics(width=640, height=480, fx=FX, fy=FX, cx=319.5, cy=239.5),
+    baseline_mm=120.0,
+    head_forward_mm=100.0,
+    head_height_mm=1000.0,
+    laser_height_mm=300.0,
+)
+
+
+def test_a_return_one_eye_sees_is_not_out_of_view_of_the_frame() -> None:
+    """Bearing 55 at 600 mm lies right of the left eye's view but inside the right eye's."""
+    samples = np.full(LASER_SAMPLES, NO_RETURN, dtype=np.int64)
+    samples[55] = 600
+    samples[100:104] = 1500
+    grey = np.full((480, 640, 3), 90, dtype=np.uint8)
+    stereo = np.hstack([grey, grey])
+    options = FusionOptions(registration=Registration.CAMERA)
+    left = fuse_frame(stereo, samples, options, HEAD)
+    assert [arrow.hidden.bearing for arrow in left.out_of_view] == [55]
+    assert [arrow.eyes for arrow in left.out_of_view] == [(EyeSide.LEFT,)]
+    both = fuse_frame(stereo, samples, options.model_copy(update={"eye": Eye.BOTH}), HEAD)
+    assert both.eyes[0].out_of_view is not None and both.eyes[0].out_of_view.bearing == 55
+    assert both.out_of_view == ()
+    assert [(o.label, o.eyes) for o in both.obstacles] == [
+        ("1500 mm", (EyeSide.LEFT, EyeSide.RIGHT)),
+        ("600 mm", (EyeSide.RIGHT,)),
+    ]
