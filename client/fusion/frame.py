@@ -6,20 +6,37 @@ used (:func:`effective_registration` is the one place that decides).
 
 from __future__ import annotations
 
-from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, Protocol
 
 from client.fusion.options import FusionOptions, Registration
 from client.fusion.overlay import FusedEye, fuse_eye
-from client.fusion.registered import EyeGeometry, fuse_registered_eye
+from client.fusion.registered import EyeGeometry, StereoPartner, fuse_registered_eye
 from client.fusion.stereo import EYE_VIEWS
 from client.fusion.summary import FrameObstacle, HiddenReturn, frame_obstacles, frame_out_of_view
 from protocol.camera import EyeSide, StereoHeadModel
 from protocol.image import Image, split_stereo
 
 Eyes = dict[EyeSide, Image]
-EyeFusion = Callable[[Eyes, EyeSide, Any, FusionOptions, StereoHeadModel | None], FusedEye]
+
+
+class EyeFusion(Protocol):
+    """Fuse one eye. In a stereoscopic view (``stereoscopic``) both eyes are seen at once:
+    ``lead`` is the other eye once fused, whose labels this eye's follow (else ``None``)."""
+
+    def __call__(
+        self,
+        eyes: Eyes,
+        side: EyeSide,
+        laser_scan: Any,
+        options: FusionOptions,
+        *,
+        camera: StereoHeadModel | None,
+        stereoscopic: bool,
+        lead: FusedEye | None,
+    ) -> FusedEye: ...
+
+
 OTHER_SIDE = {EyeSide.LEFT: EyeSide.RIGHT, EyeSide.RIGHT: EyeSide.LEFT}
 
 
@@ -41,8 +58,13 @@ def _thesis(
     side: EyeSide,
     laser_scan: Any,
     options: FusionOptions,
+    *,
     camera: StereoHeadModel | None,
+    stereoscopic: bool,
+    lead: FusedEye | None,
 ) -> FusedEye:
+    # The thesis's strips lie on the same columns in both eyes (no disparity): each eye's
+    # labels stand where its own edges put them.
     return fuse_eye(eyes[side], laser_scan, options)
 
 
@@ -51,17 +73,22 @@ def _camera(
     side: EyeSide,
     laser_scan: Any,
     options: FusionOptions,
+    *,
     camera: StereoHeadModel | None,
+    stereoscopic: bool,
+    lead: FusedEye | None,
 ) -> FusedEye:
     if camera is None:
         raise ValueError("registration camera needs a camera model")
     other = OTHER_SIDE[side]
+    partner = StereoPartner(EyeGeometry.of(camera, other), lead) if stereoscopic else None
     return fuse_registered_eye(
         eyes[side],
         laser_scan,
         options,
         EyeGeometry.of(camera, side),
         (eyes[other], camera.eye(other).cx, camera.baseline_mm),
+        partner=partner,
     )
 
 
@@ -102,19 +129,35 @@ def fuse_frame(
     -------
     FusedFrame
         (H, W, 3) for one eye and the anaglyph, (H, 2W, 3) with both eyes side by side
-        (``both``, ``side-by-side``); ``eyes`` in the order of the view's sides; the
-        obstacles each listed once (:mod:`client.fusion.summary`).
+        (``both``, ``side-by-side``); ``eyes`` in the order of the view's sides (in a
+        stereoscopic view the second eye's labels follow the first's, on the same rows
+        shifted by their obstacle's disparity); the obstacles each listed once
+        (:mod:`client.fusion.summary`).
     """
     left, right = split_stereo(stereo_pair)
     images = {EyeSide.LEFT: left, EyeSide.RIGHT: right}
     fuse = EYE_FUSIONS[effective_registration(options, camera)]
     view = EYE_VIEWS[options.eye]
-    fused = tuple(fuse(images, side, laser_scan, options, camera) for side in view.sides)
+    fused: list[FusedEye] = []
+    for side in view.sides:
+        lead = fused[0] if view.stereoscopic and fused else None
+        stereoscopic = view.stereoscopic
+        fused.append(
+            fuse(
+                images,
+                side,
+                laser_scan,
+                options,
+                camera=camera,
+                stereoscopic=stereoscopic,
+                lead=lead,
+            )
+        )
     shown = tuple(zip(view.sides, fused, strict=True))
     obstacles = frame_obstacles(shown, options)
     return FusedFrame(
         view.compose(*(eye.image for eye in fused)),
-        fused,
+        tuple(fused),
         view.sides,
         obstacles,
         frame_out_of_view(shown, obstacles),

@@ -578,15 +578,17 @@ def out_of_view(
     eye: EyeGeometry,
     options: FusionOptions,
     groups: tuple[ObstacleGroup, ...] = (),
+    *,
+    seen_elsewhere: npt.NDArray[np.bool_] | None = None,
 ) -> OutOfView | None:
-    """The nearest return outside the eye's view within ``max_laser_dist_mm``, if any.
+    """The nearest return outside the eye's view within ``max_laser_dist_mm``, if any (and
+    outside ``seen_elsewhere``, the (181,) bearings another eye shown sees).
 
     Its arrow goes on the first row of ``ARROW_ROW_SHARES`` whose label is clear of the
     ``groups``' labels.
     """
-    hidden = np.flatnonzero(
-        view.returned & ~view.in_view & (view.samples <= options.max_laser_dist_mm)
-    )
+    outside = ~view.in_view if seen_elsewhere is None else ~(view.in_view | seen_elsewhere)
+    hidden = np.flatnonzero(view.returned & outside & (view.samples <= options.max_laser_dist_mm))
     if hidden.size == 0:
         return None
     bearing = int(hidden[np.argmin(view.samples[hidden])])
@@ -615,12 +617,67 @@ def draw_out_of_view(out: Image, hidden: OutOfView, options: FusionOptions) -> N
     draw_label(out, hidden.label, origin, colour)
 
 
+@dataclass(frozen=True, slots=True)
+class StereoPartner:
+    """In a stereoscopic view, the other eye of the pair: a return it sees is not out of view
+    (both eyes point at the same hidden return), and once it is fused (``lead``) this eye's
+    labels and arrow follow its own (:func:`follow_labels`)."""
+
+    eye: EyeGeometry
+    lead: FusedEye | None = None
+
+
+def _bearings(group: ObstacleGroup) -> set[int]:
+    return {line.bearing for line in group.lines}
+
+
+def follow_labels(
+    groups: tuple[ObstacleGroup, ...],
+    lead: tuple[ObstacleGroup, ...],
+    lead_eye: EyeGeometry,
+    laser_scan: Any,
+    eye: EyeGeometry,
+) -> tuple[ObstacleGroup, ...]:
+    """Move each label to where the lead eye put its obstacle's label: the same rows, shifted
+    only by the disparity of the lead's anchor bearing (its middle line), so that the two eyes'
+    labels fuse at the obstacle's depth; kept wholly inside the frame.
+
+    A group is its lead's when they share bearings (the most, if several); a group the lead
+    eye does not show keeps its own place.
+    """
+    lead_columns = bearing_view(laser_scan, lead_eye).column
+    own_columns = bearing_view(laser_scan, eye).column
+    followed = []
+    for group in groups:
+        bearings = _bearings(group)
+        shared, match = max(
+            ((len(bearings & _bearings(g)), g) for g in lead),
+            key=lambda pair: pair[0],
+            default=(0, None),
+        )
+        if match is None or not shared:
+            followed.append(group)
+            continue
+        anchor = match.lines[len(match.lines) // 2].bearing
+        shift = lead_columns[anchor] - own_columns[anchor]
+        if not math.isfinite(shift):
+            followed.append(group)
+            continue
+        box_w, _, _ = _label_box(group.label)
+        highest = max(eye.width - box_w, 0) + LABEL_PAD_PX
+        x = min(max(match.label_origin[0] - round(shift), LABEL_PAD_PX), highest)
+        followed.append(replace(group, label_origin=(x, match.label_origin[1])))
+    return tuple(followed)
+
+
 def fuse_registered_eye(
     eye_image: Image,
     laser_scan: Any,
     options: FusionOptions,
     eye: EyeGeometry,
     other: tuple[Image, float, float] | None = None,
+    *,
+    partner: StereoPartner | None = None,
 ) -> FusedEye:
     """Fuse a laser scan onto one camera image through the eye's camera model.
 
@@ -639,6 +696,10 @@ def fuse_registered_eye(
         The other eye's image, its principal point column and the baseline: with it each
         band ends where the obstacle does (:func:`stereo_trim`); without, at
         ``band_height_mm``.
+    partner : StereoPartner, optional
+        In a stereoscopic view, the other eye: the arrow points at a return neither eye
+        sees; once the other eye is fused, each label follows its (:func:`follow_labels`)
+        and the arrow takes its row.
 
     Returns
     -------
@@ -678,7 +739,14 @@ def fuse_registered_eye(
         edges = np.zeros((height, width), np.uint8)
     lines, segments = registered_lines(view, eye, options)
     groups = place_labels(group_lines(lines, (height, width), options), bands, height, width)
-    hidden = out_of_view(view, eye, options, groups)
+    lead = partner.lead if partner is not None else None
+    if partner is not None and lead is not None:
+        groups = follow_labels(groups, lead.groups, partner.eye, laser_scan, eye)
+    seen = bearing_view(laser_scan, partner.eye).in_view if partner is not None else None
+    hidden = out_of_view(view, eye, options, groups, seen_elsewhere=seen)
+    if hidden is not None and lead is not None and lead.out_of_view is not None:
+        if lead.out_of_view.bearing == hidden.bearing:
+            hidden = replace(hidden, tip=(hidden.tip[0], lead.out_of_view.tip[1]))
     if options.mode.lines:
         for line, segment in zip(lines, segments, strict=True):
             if segment is not None:

@@ -8,14 +8,25 @@ import json
 import shutil
 from pathlib import Path
 
+import cv2
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from client.cli import main
 from client.fusion import Eye, FusionOptions, anaglyph, show_eyes, side_by_side
 from client.fusion.frame import FusedFrame, fuse_frame
 from client.fusion.options import Mode, Registration
-from client.fusion.registered import EyeGeometry, bearing_view, obstacle_bands, stereo_trim
+from client.fusion.overlay import ObstacleGroup
+from client.fusion.registered import (
+    LABEL_PAD_PX,
+    EyeGeometry,
+    _label_box,
+    bearing_view,
+    obstacle_bands,
+    stereo_trim,
+)
 from client.fusion.stereo import EYE_VIEWS
 from client.output import INDEX_NAME
 from protocol.camera import EyeIntrinsics, EyeSide, StereoHeadModel
@@ -253,3 +264,85 @@ def test_a_return_one_eye_sees_is_not_out_of_view_of_the_frame() -> None:
         ("1500 mm", (EyeSide.LEFT, EyeSide.RIGHT)),
         ("600 mm", (EyeSide.RIGHT,)),
     ]
+
+
+def _matched_labels(frame: FusedFrame) -> list[tuple[ObstacleGroup, ObstacleGroup]]:
+    left, right = frame.eyes
+    pairs = []
+    for group in right.groups:
+        bearings = {line.bearing for line in group.lines}
+        shared = [(len(bearings & {ln.bearing for ln in g.lines}), g) for g in left.groups]
+        count, lead = max(shared, key=lambda pair: pair[0], default=(0, None))
+        if lead is not None and count:
+            pairs.append((lead, group))
+    return pairs
+
+
+@pytest.mark.parametrize("eye", [Eye.ANAGLYPH, Eye.SIDE_BY_SIDE])
+def test_stereoscopic_labels_stand_on_the_same_rows_shifted_by_the_disparity(
+    sim_frame: SimFrame, eye: Eye
+) -> None:
+    """So that the two eyes' labels fuse at the obstacle's depth: a label one row off between
+    the eyes cannot be fused."""
+    stereo, samples, model, _ = sim_frame
+    options = FusionOptions(eye=eye, registration=Registration.CAMERA, max_line_dist_mm=4000)
+    frame = fuse_frame(stereo, samples, options, model)
+    pairs = _matched_labels(frame)
+    assert len(pairs) >= 2
+    lead_eye = EyeGeometry.of(model, EyeSide.LEFT)
+    own_eye = EyeGeometry.of(model, EyeSide.RIGHT)
+    lead_columns = bearing_view(samples, lead_eye).column
+    own_columns = bearing_view(samples, own_eye).column
+    for lead, group in pairs:
+        assert group.label_origin[1] == lead.label_origin[1], (lead, group)
+        anchor = lead.lines[len(lead.lines) // 2].bearing
+        disparity = round(lead_columns[anchor] - own_columns[anchor])
+        assert disparity > 0
+        x = group.label_origin[0]
+        if 3 < x < 600:  # not held inside the frame's edge
+            assert lead.label_origin[0] - x == disparity
+    # Drawn there: each label's box (black, white text) stands at its origin in both eyes.
+    for fused in frame.eyes:
+        for group in fused.groups:
+            box_w, box_h, baseline = _label_box(group.label)
+            x = group.label_origin[0] - LABEL_PAD_PX
+            y = group.label_origin[1] + baseline + LABEL_PAD_PX - box_h
+            inside = fused.image[y + 1 : y + box_h - 1, x + 1 : x + box_w - 1].astype(int)
+            ink = (inside.max(axis=2) < 50) | (inside.min(axis=2) > 150)  # the box and text
+            assert ink.mean() > 0.85, group
+
+
+@settings(max_examples=25, deadline=None)
+@given(st.lists(st.integers(300, 6000), min_size=LASER_SAMPLES, max_size=LASER_SAMPLES))
+def test_followed_labels_stay_inside_the_frame_on_the_lead_rows(ranges: list[int]) -> None:
+    samples = np.array(ranges, dtype=np.int64)
+    grey = np.full((480, 640, 3), 90, dtype=np.uint8)
+    options = FusionOptions(
+        eye=Eye.SIDE_BY_SIDE, registration=Registration.CAMERA, object_threshold_mm=150
+    )
+    frame = fuse_frame(np.hstack([grey, grey]), samples, options, HEAD)
+    for group in frame.eyes[1].groups:
+        (text_w, text_h), baseline = cv2.getTextSize(group.label, cv2.FONT_HERSHEY_SIMPLEX, 0.5, 1)
+        x, y = group.label_origin
+        assert 0 <= x and x + text_w <= 640, group
+        assert 0 <= y - text_h and y + baseline <= 480, group
+    for lead, group in _matched_labels(frame):
+        assert group.label_origin[1] == lead.label_origin[1]
+
+
+def test_a_stereoscopic_view_points_both_eyes_at_the_return_neither_sees() -> None:
+    """Bearing 55 at 600 mm only the right eye sees; bearing 20 at 800 mm neither does."""
+    samples = np.full(LASER_SAMPLES, NO_RETURN, dtype=np.int64)
+    samples[55], samples[20] = 600, 800
+    grey = np.full((480, 640, 3), 90, dtype=np.uint8)
+    stereo = np.hstack([grey, grey])
+    for eye in (Eye.ANAGLYPH, Eye.SIDE_BY_SIDE):
+        options = FusionOptions(registration=Registration.CAMERA, eye=eye)
+        frame = fuse_frame(stereo, samples, options, HEAD)
+        arrows = [fused.out_of_view for fused in frame.eyes]
+        assert [(a.bearing, a.tip[1]) for a in arrows if a] == [(20, arrows[0].tip[1])] * 2
+        assert [(r.hidden.bearing, r.eyes) for r in frame.out_of_view] == [
+            (20, (EyeSide.LEFT, EyeSide.RIGHT))
+        ]
+    both = fuse_frame(stereo, samples, options.model_copy(update={"eye": Eye.BOTH}), HEAD)
+    assert [fused.out_of_view.bearing for fused in both.eyes if fused.out_of_view] == [55, 20]
