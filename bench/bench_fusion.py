@@ -44,8 +44,9 @@ from types import ModuleType
 import cv2
 import numpy as np
 from _load import load_file
+from _results import write
 
-from client.fusion import FusionOptions, fuse_eye, split_stereo
+from client.fusion import Eye, FusionOptions, fuse_eye, split_stereo
 from client.fusion.edges import fusion_edges
 from client.fusion.frame import fuse_frame
 from client.fusion.options import Registration
@@ -216,39 +217,62 @@ def replay_args(frames: Path, out: Path, *extra: str) -> list[str]:
 
 
 def whole_processes(rounds: int = 3) -> dict[str, float]:
-    """Median CPU s of replaying 150 recorded frames (camera, thesis) and of the bare process,
-    alternated."""
+    """Median CPU s of replaying 150 recorded frames (camera, thesis) and of the bare processes,
+    alternated; ``<name>-1`` the same process over the first frame alone (its start-up and
+    one frame)."""
     sources = sorted(
         p
         for scene in ("lab", "desk_2m_a")
         for p in (ROOT / "fixtures" / "replies" / scene).glob("*_datilaserandimg*.http")
     )
-    runs: dict[str, list[float]] = {"camera": [], "thesis": [], "bare": [], "bare-codec": []}
+    runs: dict[str, list[float]] = {}
     with tempfile.TemporaryDirectory(prefix="morduc-bench-fusion-") as tmp:
-        frames = Path(tmp) / "recorded"
-        frames.mkdir()
-        shutil.copy(ROOT / "fixtures" / "replies" / "lab" / "camera.json", frames)
-        for index in range(REPLAYED_FRAMES):
-            shutil.copy(
-                sources[index % len(sources)], frames / f"{index + 1:06d}_datilaserandimg.jpg.http"
-            )
+        folders = {"": Path(tmp) / "recorded", "-1": Path(tmp) / "one"}
+        for count, frames in zip((REPLAYED_FRAMES, 1), folders.values(), strict=True):
+            frames.mkdir()
+            shutil.copy(ROOT / "fixtures" / "replies" / "lab" / "camera.json", frames)
+            for index in range(count):
+                name = f"{index + 1:06d}_datilaserandimg.jpg.http"
+                shutil.copy(sources[index % len(sources)], frames / name)
         bytecode = Path(tmp) / "bytecode"
         for turn in range(-1, rounds):  # turn -1 compiles every module once, unmeasured
-            out = Path(tmp) / f"out{turn}"
-            out.mkdir()
-            bare = [sys.executable, "-c", BARE_REPLAY, str(frames), str(out)]
-            cpu = {
-                "camera": child_cpu_s(replay_args(frames, out / "camera"), bytecode),
-                "thesis": child_cpu_s(
-                    replay_args(frames, out / "thesis", "--registration", "thesis"), bytecode
-                ),
-                "bare": child_cpu_s([*bare, "opencv"], bytecode),
-                "bare-codec": child_cpu_s([*bare, "client-codec"], bytecode),
-            }
-            if turn >= 0:
-                for name, seconds in cpu.items():
-                    runs[name].append(seconds)
+            for suffix, frames in folders.items():
+                out = Path(tmp) / f"out{turn}{suffix}"
+                out.mkdir()
+                bare = [sys.executable, "-c", BARE_REPLAY, str(frames), str(out)]
+                cpu = {
+                    "camera": child_cpu_s(replay_args(frames, out / "camera"), bytecode),
+                    "thesis": child_cpu_s(
+                        replay_args(frames, out / "thesis", "--registration", "thesis"), bytecode
+                    ),
+                    "bare": child_cpu_s([*bare, "opencv"], bytecode),
+                    "bare-codec": child_cpu_s([*bare, "client-codec"], bytecode),
+                }
+                if turn >= 0:
+                    for name, seconds in cpu.items():
+                        runs.setdefault(name + suffix, []).append(seconds)
     return {name: statistics.median(values) for name, values in runs.items()}
+
+
+def per_frame_and_start(cpu: dict[str, float], name: str) -> tuple[float, float]:
+    """A process's CPU ms per frame and its start-up s, from its 150-frame and 1-frame runs."""
+    per_frame = (cpu[name] - cpu[name + "-1"]) / (REPLAYED_FRAMES - 1)
+    return per_frame * 1000.0, cpu[name + "-1"] - per_frame
+
+
+def eye_frame(
+    jpeg: bytes,
+    laser: list[int],
+    options: FusionOptions,
+    model: StereoHeadModel | None,
+    times: list[float],
+) -> None:
+    """Decode, fusion and encode of one frame as one eye choice shows it."""
+    t0 = time.thread_time()
+    fused = fuse_frame(decode_jpeg(jpeg), laser, options, model)
+    ok, _ = cv2.imencode(".jpg", fused.image, [cv2.IMWRITE_JPEG_QUALITY, 85])
+    times.append((time.thread_time() - t0) * 1000.0)
+    assert ok
 
 
 def reference_frame(
@@ -407,6 +431,29 @@ def main() -> int:
         f"{TARGET_RATIO:g}x {verdict(ratio >= TARGET_RATIO)}; {stage_ratio:.0f}x on the "
         "edges+fusion stages alone (the JPEG codec is common to both)"
     )
+    eye_ms = eye_choices(inputs, camera_options if model is not None else options, model)
+    left_ms = eye_ms[Eye.LEFT]
+    print(
+        f"eye choices ({'camera' if model is not None else 'thesis'}; decode + fusion + "
+        "encode, ms): "
+        + ", ".join(f"{eye.value} {ms:.2f} ({ms / left_ms:.2f}x)" for eye, ms in eye_ms.items())
+    )
+    figures: dict[str, object] = {
+        "thesis_frame_ms": round(fast_median, 2),
+        "camera_frame_ms": round(statistics.median(camera_stages["frame"]), 2)
+        if camera_stages
+        else None,
+        "decode_ms": round(decode_median, 2),
+        "opencv_decode_ms": round(opencv_median, 2),
+        "reference_speedup": round(ratio, 1),
+        **{f"eye_{eye.value}_frame_ms": round(ms, 2) for eye, ms in eye_ms.items()},
+    }
+    baselines: dict[str, object] = {"bare_frame_ms": round(bare_median, 2)}
+    met = fast_median <= TARGET_MS and ratio >= TARGET_RATIO
+    figure = f"thesis {fast_median:.2f} ms a frame, {ratio:.0f}x the per-pixel reference"
+    baseline = f"bare decode + encode {bare_median:.2f} ms a frame"
+    notes = "Whole processes skipped (--no-processes): the replay target is not judged."
+    judged: bool | None = None
     if args.processes:
         cpu = whole_processes()
         print(
@@ -416,18 +463,90 @@ def main() -> int:
             f"{cpu['camera']:.2f} s, --registration thesis {cpu['thesis']:.2f} s; against a "
             "bare decode + encode + write of the same files"
         )
+        ratios = {}
         for name, what in (
             ("bare", "with OpenCV and the C library's defaults (as the issue measured)"),
             ("bare-codec", "with the client's decoder, kept buffers and one BLAS thread"),
         ):
             bare_s = cpu[name]
             camera_x, thesis_x = cpu["camera"] / bare_s, cpu["thesis"] / bare_s
+            ratios[name] = (camera_x, thesis_x)
             print(
                 f"  {what}: {bare_s:.2f} s; camera {camera_x:.2f}x "
                 f"{verdict(camera_x <= TARGET_OF_BARE)}, thesis {thesis_x:.2f}x "
                 f"{verdict(thesis_x <= TARGET_OF_BARE)}"
             )
+        split = {name: per_frame_and_start(cpu, name) for name in cpu if not name.endswith("-1")}
+        print(
+            "  per frame (ms) and start-up (s), from the 150-frame and 1-frame runs: "
+            + ", ".join(
+                f"{name} {ms:.2f} ms + {start:.2f} s" for name, (ms, start) in split.items()
+            )
+        )
+        camera_x, thesis_x = ratios["bare"]
+        judged = camera_x <= TARGET_OF_BARE and thesis_x <= TARGET_OF_BARE
+        met = met and judged
+        figure = (
+            f"replay of {REPLAYED_FRAMES} recorded frames {cpu['camera']:.2f} s CPU (camera), "
+            f"{cpu['thesis']:.2f} s (thesis): {camera_x:.2f}x / {thesis_x:.2f}x the bare process; "
+            + figure
+        )
+        codec_camera, codec_thesis = ratios["bare-codec"]
+        baseline = (
+            f"bare decode + encode + write of the same files {cpu['bare']:.2f} s (OpenCV's "
+            f"defaults); with the client's codec and settings {cpu['bare-codec']:.2f} s "
+            f"({codec_camera:.2f}x / {codec_thesis:.2f}x); " + baseline
+        )
+        figures |= {f"replay_{name}_cpu_s": round(cpu[name], 3) for name in ("camera", "thesis")}
+        figures |= {
+            f"replay_{name}_x": round(x, 3)
+            for name, x in zip(("camera", "thesis"), ratios["bare"], strict=True)
+        }
+        figures |= {
+            f"replay_{name}_x_same_codec": round(x, 3)
+            for name, x in zip(("camera", "thesis"), ratios["bare-codec"], strict=True)
+        }
+        figures |= {f"{name}_ms_per_frame": round(ms, 2) for name, (ms, _) in split.items()} | {
+            f"{name}_start_s": round(start, 3) for name, (_, start) in split.items()
+        }
+        baselines |= {
+            "bare_cpu_s": round(cpu["bare"], 3),
+            "bare_codec_cpu_s": round(cpu["bare-codec"], 3),
+        }
+        notes = (
+            "The replay target is judged against the bare process with OpenCV's and the C "
+            "library's defaults, as the issue measured it; against the bare process with the "
+            "client's own codec and settings the ratio is higher (the _same_codec figures). "
+            "docs/fusion.md says where the difference goes."
+        )
+    write(
+        "bench_fusion",
+        figure=figure,
+        baseline=baseline,
+        target=f"replay <= {TARGET_OF_BARE:g}x the bare process; a thesis frame <= "
+        f"{TARGET_MS:g} ms; >= {TARGET_RATIO:g}x the per-pixel reference",
+        met=met if judged is not None else None,
+        figures=figures,
+        baselines=baselines,
+        notes=notes,
+    )
     return 0
+
+
+def eye_choices(
+    inputs: list[tuple[bytes, list[int]]], options: FusionOptions, model: StereoHeadModel | None
+) -> dict[Eye, float]:
+    """Median ms of a frame's decode, fusion and encode as each eye choice shows it,
+    alternated frame by frame."""
+    chosen = (Eye.LEFT, Eye.BOTH, Eye.ANAGLYPH, Eye.SIDE_BY_SIDE)
+    times: dict[Eye, list[float]] = {eye: [] for eye in chosen}
+    for round_ in range(6):
+        for jpeg, laser in inputs:
+            for eye in chosen:
+                eye_frame(jpeg, laser, options.model_copy(update={"eye": eye}), model, times[eye])
+        if round_ == 0:
+            times = {eye: [] for eye in chosen}  # the first round warms up
+    return {eye: statistics.median(values) for eye, values in times.items()}
 
 
 def stage_line(stages: dict[str, list[float]], bare_ms: float) -> str:
