@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import json
 import subprocess
 import sys
@@ -81,6 +82,26 @@ def test_run_fuses_the_simulated_robot_s_frames(
         for obstacle in record["obstacles"]:
             assert obstacle["distance_mm"] == obstacle["laser_min_mm"]  # the laser's, unquantised
             assert obstacle["label"] == f"{obstacle['laser_min_mm']} mm"
+
+
+@pytest.mark.parametrize(("eye", "width"), [("anaglyph", 640), ("side-by-side", 1280)])
+def test_run_shows_the_stereoscopic_choices(
+    simulated_server: SimulatedServer,
+    tmp_path: Path,
+    capsys: pytest.CaptureFixture[str],
+    eye: str,
+    width: int,
+) -> None:
+    out = tmp_path / eye
+    args = ["run", "--url", simulated_server.url, "--moves", "none,lft", "--rate", "5"]
+    assert main([*args, "--out", str(out), "--eye", eye]) == 0
+    records = [json.loads(line) for line in (out / INDEX_NAME).read_text().splitlines()]
+    assert records and all(record["size"] == [width, 480] for record in records)
+    for record in records:
+        spans = sorted(sorted(o["bearings_deg"]) for o in record["obstacles"])
+        assert all(a[1] < b[0] for a, b in itertools.pairwise(spans)), spans
+        assert all(set(o["eyes"]) <= {"left", "right"} and o["eyes"] for o in record["obstacles"])
+    capsys.readouterr()
 
 
 def test_record_then_replay_gives_the_same_frames(

@@ -346,3 +346,15 @@ def test_a_stereoscopic_view_points_both_eyes_at_the_return_neither_sees() -> No
         ]
     both = fuse_frame(stereo, samples, options.model_copy(update={"eye": Eye.BOTH}), HEAD)
     assert [fused.out_of_view.bearing for fused in both.eyes if fused.out_of_view] == [55, 20]
+
+
+def test_the_console_form_offers_every_choice() -> None:
+    """The console's options panel is built from the same field: it offers the new choices and
+    takes them (the page itself is the console's)."""
+    from client.teleguide.options import TeleguideConfig, apply_changes, form_fields
+
+    config = TeleguideConfig()
+    field = next(f for f in form_fields(config) if f["name"] == "fusion.eye")
+    assert field["choices"] == [eye.value for eye in Eye]
+    for eye in (Eye.ANAGLYPH, Eye.SIDE_BY_SIDE):
+        assert apply_changes(config, {"fusion.eye": eye.value}).fusion.eye is eye
