@@ -519,6 +519,7 @@ def main() -> int:
             "client's own codec and settings the ratio is higher (the _same_codec figures). "
             "docs/fusion.md says where the difference goes."
         )
+    figures["load_average_1min"] = round(os.getloadavg()[0], 1)  # the machine is shared
     write(
         "bench_fusion",
         figure=figure,
