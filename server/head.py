@@ -1,6 +1,7 @@
-"""The camera model the server publishes as ``/camera.json``: the simulator's, or a real head's.
+"""The camera model the server publishes as ``/camera.json``: the camera's own, or a real head's.
 
-A simulated camera knows its intrinsics and where the simulator mounted it. A real head
+A camera that knows its intrinsics and mounting says so (the simulated one:
+:meth:`~server.sources.base.CameraSource.head_model`). A real head
 needs ``--calib`` (its rectified intrinsics and baseline) plus ``--head-forward-mm``,
 ``--head-height-mm`` and ``--laser-height-mm`` (where it sits relative to the laser); without
 all four no model is published and ``/camera.json`` says which are missing.
@@ -10,11 +11,15 @@ from __future__ import annotations
 
 import logging
 from dataclasses import replace
-from typing import Any
+from typing import TYPE_CHECKING
 
 from protocol.camera import EyeIntrinsics, StereoHeadModel
 from server.config import ServerSettings
 from server.sources.base import CameraSource
+
+if TYPE_CHECKING:
+    from server.sim.laser import LaserSpec
+    from server.sim.render import CameraSpec
 
 log = logging.getLogger(__name__)
 
@@ -59,28 +64,8 @@ def _from_calibration(settings: ServerSettings) -> StereoHeadModel | None:
     )
 
 
-def _from_simulator(camera: CameraSource) -> StereoHeadModel | None:
-    from server.sim.sources import SimCamera
-
-    if not isinstance(camera, SimCamera):
-        return None
-    robot = camera.robot
-    model = robot.camera_model
-    eye = EyeIntrinsics(
-        width=model.width, height=model.height, fx=model.fx, fy=model.fy, cx=model.cx, cy=model.cy
-    )
-    return StereoHeadModel(
-        left=eye,
-        right=eye,
-        baseline_mm=model.baseline_mm,
-        head_forward_mm=robot.renderer.spec.forward_mm - robot.scanner.spec.forward_mm,
-        head_height_mm=robot.camera_height_mm,
-        laser_height_mm=robot.laser_height_mm,
-    )
-
-
-def sim_mounting(settings: ServerSettings) -> dict[str, Any]:
-    """``open_sim``'s ``camera``/``laser`` specs moved where the mounting flags say, if given."""
+def sim_mounting(settings: ServerSettings) -> tuple[CameraSpec, LaserSpec]:
+    """The simulated head's and laser's specs moved where the mounting flags say, if given."""
     from server.sim.laser import LaserSpec
     from server.sim.render import CameraSpec
 
@@ -88,7 +73,7 @@ def sim_mounting(settings: ServerSettings) -> dict[str, Any]:
     camera = CameraSpec(height_mm=settings.head_height_mm)
     if settings.head_forward_mm is not None:
         camera = replace(camera, forward_mm=laser.forward_mm + settings.head_forward_mm)
-    return {"camera": camera, "laser": laser}
+    return camera, laser
 
 
 def published_camera_model(
@@ -97,7 +82,7 @@ def published_camera_model(
     """The model to publish, ``None`` when the server does not know one (blocking IO)."""
     if settings.calib is not None:
         return _from_calibration(settings)
-    return _from_simulator(camera)
+    return camera.head_model()
 
 
 def no_model_reason(settings: ServerSettings) -> str:

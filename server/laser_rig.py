@@ -11,14 +11,14 @@ from __future__ import annotations
 import logging
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any, Literal
+from typing import Literal, Protocol
 
 from protocol.headers import LaserData
 from protocol.laserscan import LaserScan
 from server.counters import Counters
 from server.errors import DeviceError
 from server.safety import RangeScan
-from server.sources.base import LaserSource, StereoFrame, close_each
+from server.sources.base import LaserReading, LaserSource, StereoFrame, close_each
 
 log = logging.getLogger(__name__)
 
@@ -30,6 +30,28 @@ RANGE_SENSORS: dict[LaserMode, tuple[str, ...]] = {
     "fused": ("primary", "stereo"),
 }
 """Which range sensors each laser mode has: the safety stop reads every one."""
+
+
+class StereoRanging(Protocol):
+    """What the rig needs of the stereo-derived scan (:class:`server.stereo.source.StereoLaser`):
+    fed each camera frame, it gives the scan as a ``LaserScan``, in the Morduc form and as the
+    safety stop reads it."""
+
+    @property
+    def min_range_mm(self) -> float:
+        """Nearer than this nothing can be measured (mm from the camera)."""
+
+    def update(self, frame: StereoFrame) -> LaserReading:
+        """Scan one frame (blocking); it becomes the latest scan."""
+
+    def latest_scan(self) -> LaserScan | None:
+        """The latest scan's REP 117 ranges, ``None`` before the first frame."""
+
+    def range_scan(self) -> RangeScan | None:
+        """The latest scan on the laser's 181 bearings for the safety stop."""
+
+    def close(self) -> None:
+        """Forget the latest scan; harmless twice."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -67,8 +89,8 @@ class LaserRig:
 
     mode: LaserMode
     primary: LaserSource | None
-    stereo: Any = None
-    """A :class:`server.stereo.source.StereoLaser` where the mode needs one."""
+    stereo: StereoRanging | None = None
+    """The stereo scan where the mode needs one."""
     fuse: Callable[[LaserData, LaserData], LaserData] | None = None
 
     @property
@@ -113,7 +135,9 @@ class LaserRig:
                 stereo_reading = self.stereo.update(frame)
                 scan = self.stereo.latest_scan()
                 stereo = stereo_reading.laser
-                ranging["stereo"] = self.stereo.range_scan()
+                stereo_range = self.stereo.range_scan()
+                if stereo_range is not None:
+                    ranging["stereo"] = stereo_range
                 counters.count("stereo_scans")
             except (DeviceError, ValueError) as err:
                 counters.count("stereo_errors")

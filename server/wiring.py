@@ -16,20 +16,23 @@ import asyncio
 import contextlib
 from collections.abc import Iterator
 from dataclasses import dataclass
-from typing import Any, Literal
+from typing import TYPE_CHECKING, Literal
 
 from protocol.camera import StereoHeadModel
 from server.clock import StepClock
 from server.config import ServerSettings
 from server.errors import SourceSetupError, SourceSpecError
 from server.head import published_camera_model
-from server.laser_rig import LaserMode, LaserRig
+from server.laser_rig import LaserMode, LaserRig, StereoRanging
 from server.robot import Robot
 from server.sources import registry
 from server.sources.base import CameraModel, CameraSource, DriveSource
 from server.sources.options import Given, settings_with
 from server.sources.registry import LASER_FORMS, STEREO_OPTIONS, World, takes_argument
 from server.sources.spec import SCHEME, SourceSpec, parse_pair, parse_spec
+
+if TYPE_CHECKING:
+    from server.sim.sources import SimRig
 
 PAIRED: tuple[Literal["both", "fused"], ...] = ("both", "fused")
 """The laser modes pairing the stereo scan with a measuring laser (``sim`` when not named)."""
@@ -108,7 +111,7 @@ class Sources:
     camera: CameraSource
     drive: DriveSource
     laser: LaserRig
-    sim: Any = None
+    sim: SimRig | None = None
     """The simulator rig where any source is simulated."""
 
 
@@ -126,20 +129,20 @@ def backend_errors() -> Iterator[None]:
         raise SourceSetupError(str(err)) from err
 
 
-def _stereo_offset(plan: Plan, world: World) -> tuple[float, float]:
-    """Where the left eye sits from the laser (ahead, left), mm: the scan is moved there."""
+def _stereo_offset(plan: Plan, camera: CameraSource) -> tuple[float, float]:
+    """Where the left eye sits from the laser (ahead, left), mm: the scan is moved there.
+    ``--stereo-offset-mm``, else where the camera says its head sits, else the laser's place."""
     settings = plan.settings
     if settings.stereo_offset_mm is not None:
         ahead, left = (float(p) for p in settings.stereo_offset_mm.split(","))
         return ahead, left
-    if world.rig is not None and plan.camera.scheme == "sim":
-        robot = world.rig.robot
-        camera, laser = robot.renderer.spec, robot.scanner.spec
-        return camera.forward_mm - laser.forward_mm, camera.baseline_mm / 2.0
+    head = camera.head_model()
+    if head is not None:
+        return head.head_forward_mm, head.baseline_mm / 2.0
     return 0.0, 0.0
 
 
-def open_stereo(plan: Plan, camera: CameraSource, world: World) -> Any:
+def open_stereo(plan: Plan, camera: CameraSource) -> StereoRanging:
     """The stereo-derived scan for ``camera``: its own model, or ``--calib``."""
     from server.stereo.scan import ScanConfig
     from server.stereo.source import StereoLaser
@@ -150,7 +153,7 @@ def open_stereo(plan: Plan, camera: CameraSource, world: World) -> Any:
         method=settings.scan_method,
         num_disparities=settings.stereo_disparities,
     )
-    offset = _stereo_offset(plan, world)
+    offset = _stereo_offset(plan, camera)
     model: CameraModel | None = camera.model
     if settings.calib is not None:
         return StereoLaser.from_calibration_file(settings.calib, config, offset)
@@ -171,7 +174,8 @@ def open_laser(plan: Plan, camera: CameraSource, world: World) -> LaserRig:
         primary = stack.enter_context(registry.open_primary_laser(laser.primary, settings, world))
     if laser.mode == "primary":
         return LaserRig("primary", primary)
-    stereo = stack.enter_context(open_stereo(plan, camera, world))
+    stereo = open_stereo(plan, camera)
+    stack.callback(stereo.close)
     if laser.mode == "stereo":
         return LaserRig("stereo", None, stereo)
     from server.stereo.source import fuse_nearest
@@ -208,6 +212,7 @@ async def open_robot(settings: ServerSettings) -> Robot:
     sources = await asyncio.to_thread(open_sources, settings)
     clock = None
     if settings.clock == "steps":
+        assert sources.sim is not None  # plan() let only a simulated robot step its clock
         drive = sources.sim.drive
         clock = StepClock(lambda: drive.steps, 1000.0 / settings.fps)
     return Robot(

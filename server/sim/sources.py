@@ -21,6 +21,7 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
+from protocol.camera import EyeIntrinsics, StereoHeadModel
 from protocol.closing import Closing
 from protocol.resources import Move
 from server.errors import DeviceError
@@ -96,6 +97,28 @@ class SimCamera(_Closable, CameraSource):
     def model(self) -> CameraModel:
         """Intrinsics of one eye and the baseline."""
         return self.robot.camera_model
+
+    def head_model(self) -> StereoHeadModel:
+        """The simulated head as ``/camera.json`` publishes it: its eyes, and where the
+        simulator mounted it (ahead of the laser, above the floor, the laser's plane)."""
+        robot = self.robot
+        model = robot.camera_model
+        eye = EyeIntrinsics(
+            width=model.width,
+            height=model.height,
+            fx=model.fx,
+            fy=model.fy,
+            cx=model.cx,
+            cy=model.cy,
+        )
+        return StereoHeadModel(
+            left=eye,
+            right=eye,
+            baseline_mm=model.baseline_mm,
+            head_forward_mm=robot.renderer.spec.forward_mm - robot.scanner.spec.forward_mm,
+            head_height_mm=robot.camera_height_mm,
+            laser_height_mm=robot.laser_height_mm,
+        )
 
     def capture(self) -> StereoFrame:
         """The frame now, without pacing: rendered anew only if the pose changed (or the

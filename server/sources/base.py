@@ -3,6 +3,9 @@
 A backend is context-managed and its ``close()`` is idempotent. ``read``/``step`` may block:
 the robot calls them from a worker thread, never on the event loop. To add a real base or
 sensor, subclass one of these and register a scheme in :mod:`server.sources.registry`.
+What a source may or may not be able to do is declared here with a default (a camera's
+counters, its intrinsics and where it sits, a laser's counters), so the server asks every
+source the same way.
 """
 
 from __future__ import annotations
@@ -11,16 +14,20 @@ import abc
 import logging
 from collections.abc import Iterable
 from dataclasses import dataclass
-from typing import Any
+from typing import Protocol
 
 import numpy as np
 import numpy.typing as npt
 
+from protocol.camera import StereoHeadModel
 from protocol.closing import Closing
 from protocol.headers import BUMPER_MASK, LaserData, normalise_degrees
 from protocol.resources import Move
 
 log = logging.getLogger(__name__)
+
+Stats = dict[str, object]
+"""A source's own counters for ``/status.json`` (JSON values by name)."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -115,13 +122,19 @@ class CameraSource(Source):
     def read(self) -> StereoFrame:
         """Capture the next side-by-side frame."""
 
-    def stats(self) -> dict[str, Any]:
+    def stats(self) -> Stats:
         """The camera's own counters for ``/status.json`` (none by default)."""
         return {}
 
     @property
     def model(self) -> CameraModel | None:
         """The camera's intrinsics and baseline where known."""
+        return None
+
+    def head_model(self) -> StereoHeadModel | None:
+        """The head's published camera model (``/camera.json``): intrinsics and where it sits
+        from the laser and the floor, where the camera knows them itself (a simulated head
+        does; a real one needs ``--calib`` and the mounting flags)."""
         return None
 
 
@@ -135,6 +148,10 @@ class LaserSource(Source):
     @abc.abstractmethod
     def read(self) -> LaserReading | None:
         """The latest scan, or ``None`` when none has arrived yet."""
+
+    def stats(self) -> Stats:
+        """The laser's own counters for ``/status.json`` (none by default)."""
+        return {}
 
 
 class DriveSource(Source):
@@ -154,7 +171,14 @@ class DriveSource(Source):
         """The base's own hull radius, step length and bumper positions."""
 
 
-def close_each(sources: Iterable[Any]) -> None:
+class Closable(Protocol):
+    """Anything with a ``close()`` (a source, the stereo scan)."""
+
+    def close(self) -> None:
+        """Release what is held; calling it twice is harmless."""
+
+
+def close_each(sources: Iterable[Closable | None]) -> None:
     """Close every source given (``None`` skipped, each object once), going on past one
     that fails to close (logged)."""
     closed: set[int] = set()

@@ -18,7 +18,7 @@ from __future__ import annotations
 import contextlib
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any, Generic, Literal, TypeVar
+from typing import TYPE_CHECKING, Any, Generic, Literal, TypeVar
 
 from server.config import ServerSettings
 from server.errors import SourceSpecError
@@ -26,6 +26,9 @@ from server.lms200.config import OPTION_KEYS
 from server.sources.base import CameraSource, DriveSource, LaserSource, Source
 from server.sources.options import NO_OPTIONS, Given, Options
 from server.sources.spec import SCHEME, SourceSpec, malformed_options, parse_spec
+
+if TYPE_CHECKING:
+    from server.sim.sources import SimRig
 
 CAMERA_FORMS = "sim, v4l2:N, v4l2:N,M or file:PATH"
 LASER_FORMS = "sim, lms200:<pyserial URL>, stereo, both[:PRIMARY] or fused[:PRIMARY]"
@@ -64,15 +67,16 @@ class World:
 
     def __init__(self, stack: contextlib.ExitStack) -> None:
         self.stack = stack
-        self.rig: Any = None
-        """The :class:`server.sim.sources.SimRig` once opened."""
+        self.rig: SimRig | None = None
+        """The simulator once opened."""
 
-    def sim(self, settings: ServerSettings) -> Any:
+    def sim(self, settings: ServerSettings) -> SimRig:
         """The simulator rig of ``settings``, opened on first use."""
         if self.rig is None:
             from server.head import sim_mounting
             from server.sim.sources import open_sim
 
+            camera, laser = sim_mounting(settings)
             self.rig = self.stack.enter_context(
                 open_sim(
                     scene=settings.scene,
@@ -83,7 +87,8 @@ class World:
                     baseline_mm=settings.baseline_mm,
                     step_mm=settings.step_mm,
                     step_deg=settings.step_deg,
-                    **sim_mounting(settings),
+                    camera=camera,
+                    laser=laser,
                     noise_per_pose=settings.clock == "steps",
                 )
             )
