@@ -13,13 +13,10 @@ from __future__ import annotations
 import asyncio
 import functools
 import html
-import json
 import logging
-import math
 import time
 from collections.abc import AsyncIterator, Awaitable, Callable, Mapping
 from dataclasses import dataclass, field
-from typing import Any
 
 from aiohttp import web
 from multidict import CIMultiDict, CIMultiDictProxy
@@ -54,6 +51,8 @@ from server.head import no_model_reason
 from server.listen import CONNECTIONS
 from server.robot import Robot, RobotStoppedError, Snapshot, UnavailableError
 from server.safety import MotionGate, MotionVerdict
+from server.status import status_document
+from server.status import to_json as status_to_json
 from server.views import SERVICE_VIEWS, VIEW_NAMES, View
 
 log = logging.getLogger(__name__)
@@ -384,33 +383,23 @@ async def camera_json(request: web.Request, state: ServerState) -> web.Response:
 
 
 async def status_json(request: web.Request, state: ServerState) -> web.Response:
-    """``/status.json``: sources, frame rate, laser age, counters."""
-    body = {
-        "uptime_s": round(time.monotonic() - state.started, 1),
-        "robot": state.robot.status(),
-        "http": state.counters.values(),
-        "streams": len(state.streams),
-        "connections": guard.stats() if (guard := request.app.get(CONNECTIONS)) else None,
-        "settings": state.settings.model_dump(mode="json", exclude={"move_token"}),
-        "camera_model": (
-            state.camera_model.model_dump(mode="json") if state.camera_model else None
-        ),
-    }
-    return web.Response(
-        text=json.dumps(body, allow_nan=False, default=_json_default),
-        content_type="application/json",
+    """``/status.json``: sources, frame rate, laser age, counters (:mod:`server.status`)."""
+    guard = request.app.get(CONNECTIONS)
+    document = status_document(
+        state.robot,
+        state.settings,
+        uptime_s=time.monotonic() - state.started,
+        http=state.counters.values(),
+        streams=len(state.streams),
+        connections=guard.stats() if guard is not None else None,
+        camera_model=state.camera_model,
     )
+    return web.Response(text=status_to_json(document), content_type="application/json")
 
 
 def wall_time_ns(monotonic_s: float) -> int:
     """The wall-clock time (ns since the epoch) of a ``time.monotonic()`` instant."""
     return time.time_ns() - round((time.monotonic() - monotonic_s) * 1e9)
-
-
-def _json_default(value: object) -> Any:
-    if isinstance(value, float) and not math.isfinite(value):
-        return None
-    return str(value)
 
 
 INDEX_TEMPLATE = """<!doctype html>

@@ -187,13 +187,13 @@ async def test_capture_waits_while_encodes_pile_up_instead_of_queueing_more() ->
     camera = FreshCamera()
     robot = Robot(camera, CountingDrive(), LaserRig("primary", ScriptedLaser()))
     release = threading.Event()
-    encode = robot._render_view
+    encode = robot.encoder.render
 
     def blocked(snapshot: Snapshot, view: View) -> bytes:
         release.wait(10.0)
         return encode(snapshot, view)
 
-    robot._render_view = blocked  # type: ignore[method-assign]
+    robot.encoder.render = blocked  # type: ignore[method-assign]
     await robot.start()
     try:
         pending: list[asyncio.Task[bytes]] = []
