@@ -313,13 +313,102 @@ def add_parsers(subparsers: argparse._SubParsersAction[argparse.ArgumentParser])
             "convert", "client.convert:run_convert", operands=lambda a: (a.inputs, a.rosbag)
         )
     )
+    _add_foxglove(subparsers)
+
+
+def _add_foxglove(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
+    """``foxglove``: the robot live in Foxglove (this block and the bag's are stream bags')."""
+    from client.foxglove.options import DEFAULT_FOXGLOVE_PORT, FoxgloveConfig
+    from client.ros.topics import PICKS
+
+    foxglove = subparsers.add_parser(
+        "foxglove",
+        help="the robot live in Foxglove: its topics over the Foxglove WebSocket protocol, "
+        "teleop on /cmd_vel",
+        description="Serve the robot's topics as a ROS 2 bag holds them (same names, ros2msg "
+        "schemas, CDR, stamps) plus /diagnostics over the Foxglove WebSocket protocol, and "
+        "turn each geometry_msgs/msg/Twist a client publishes on /cmd_vel (json or cdr) into "
+        "one step of the robot, its verdict on /motion. Ctrl-C stops.",
+    )
+    foxglove.add_argument(
+        "--url", metavar="URL", help="the Morduc server, e.g. http://127.0.0.1:8080"
+    )
+    foxglove.add_argument(
+        "--port",
+        type=int,
+        metavar="P",
+        help=f"port of the Foxglove WebSocket server (default {DEFAULT_FOXGLOVE_PORT}; 0: any)",
+    )
+    foxglove.add_argument(
+        "--host", metavar="ADDR", help="address it listens on (default 127.0.0.1)"
+    )
+    foxglove.add_argument(
+        "--token", metavar="T", help="the server's --move-token, sent with each step"
+    )
+    foxglove.add_argument(
+        "--rate",
+        type=float,
+        metavar="HZ",
+        help="at most HZ frames a second (default: the robot's frame rate)",
+    )
+    foxglove.add_argument(
+        "--timeout",
+        type=float,
+        metavar="S",
+        help="seconds to wait for a reply" + _default("timeout"),
+    )
+    foxglove.add_argument(
+        "--config", type=Path, metavar="FILE.toml", help="options file (flags win over it)"
+    )
+    foxglove.add_argument(
+        "--max-pixels",
+        type=int,
+        metavar="N",
+        help=f"refuse a camera frame that declares more pixels (default {MAX_FRAME_PIXELS})",
+    )
+    group = foxglove.add_argument_group("topics")
+    _add_topic_flags(group, ", ".join(PICKS))
+    foxglove.set_defaults(
+        func=_command("foxglove", "client.foxglove.command:run_foxglove", FoxgloveConfig)
+    )
 
 
 def _add_rosbag(parser: argparse.ArgumentParser, required: bool = False) -> None:
-    parser.add_argument(
+    """The bag's flags, together: ``--rosbag [DIR]``, ``--topics``, ``--max-rate``."""
+    from client.ros.topics import PICKS
+
+    bag = parser.add_argument_group("ROS 2 bag (docs/bags.md)")
+    bag.add_argument(
         "--rosbag",
         type=Path,
         metavar="DIR",
+        nargs="?",
+        const=_bag_name(),
         required=required,
-        help="write a ROS 2 bag (MCAP) into this new folder" + ("" if required else " as well"),
+        help="write a ROS 2 bag (MCAP) into this new folder"
+        + ("" if required else " as well")
+        + " (without DIR: morduc_<date>-<time>; a name ending in .bag is read as ROS 1 by "
+        "rosbags)",
     )
+    _add_topic_flags(bag, ", ".join(PICKS))
+
+
+def _add_topic_flags(group: argparse._ArgumentGroup, picks: str) -> None:
+    group.add_argument(
+        "--topics",
+        metavar="T,T,...",
+        help=f"the topics to write: {picks}, or all (default: every one but stereo; "
+        "each image's camera_info goes with it, /tf_static always)",
+    )
+    group.add_argument(
+        "--max-rate",
+        type=float,
+        metavar="HZ",
+        help="at most HZ messages a second on each sensor topic (default: every one)",
+    )
+
+
+def _bag_name() -> Path:
+    from client.session import default_bag_name
+
+    return default_bag_name()

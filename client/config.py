@@ -19,6 +19,7 @@ from client.fusion import FusionOptions
 from client.inputs import read_text_file
 from client.pipeline import DEFAULT_JPEG_QUALITY, MAX_FRAME_PIXELS
 from client.plan import RetryPolicy, parse_moves, read_moves_file
+from client.ros.topics import DEFAULT_PICKS, TopicError, parse_topics
 from protocol.errors import ProtocolError
 from protocol.jsondoc import MAX_JSON_BYTES
 from protocol.resources import Move, Resource, Service, parse_resource
@@ -63,6 +64,12 @@ class ClientConfig(BaseModel):
     rate: float | None = Field(None, gt=0, description="at most this many requests a second")
     out: Path | None = Field(None, description="output directory")
     rosbag: Path | None = Field(None, description="a new folder for a ROS 2 bag (MCAP) as well")
+    topics: str | list[str] | None = Field(
+        None, description="the bag's topics, e.g. scan,odom,tf,left (default: docs/bags.md)"
+    )
+    max_rate: float | None = Field(
+        None, gt=0, allow_inf_nan=False, description="at most this many messages a second per topic"
+    )
     jpeg_quality: int = Field(DEFAULT_JPEG_QUALITY, ge=1, le=100, description="JPEG quality")
     max_pixels: int = Field(
         MAX_FRAME_PIXELS,
@@ -104,6 +111,15 @@ class ClientConfig(BaseModel):
     def retry_policy(self) -> RetryPolicy:
         """The fetchers' retry policy."""
         return RetryPolicy(retries=self.retries, backoff_s=self.backoff, timeout_s=self.timeout)
+
+    def topic_picks(self) -> frozenset[str]:
+        """The bag's (or the live bridge's) topics: ``topics``, else the default set."""
+        if self.topics is None:
+            return DEFAULT_PICKS
+        try:
+            return parse_topics(self.topics)
+        except TopicError as err:
+            raise UsageError(str(err)) from err
 
     def move_list(self) -> list[Move | None]:
         """The moves of ``moves`` or ``moves_file``; :class:`UsageError` on a bad one."""

@@ -21,6 +21,7 @@ from client.decode import resource_of
 from client.inputs import read_lines, read_reply_file
 from client.output import RunStats
 from client.replay import replay_files
+from client.ros.feeds import recorded_drive_model, recorded_stereo_scans
 from client.session import gives_up_on, open_bag
 from protocol.errors import JsonError, ProtocolError, ReplyError
 from protocol.jsondoc import parse_json_object
@@ -104,7 +105,9 @@ def _arrived(path: Path, walls: dict[str, float]) -> float:
 def run_convert(config: ClientConfig, inputs: Sequence[str], rosbag: Path) -> int:
     """Write the replies of ``inputs`` to a bag at ``rosbag``; returns the exit code.
 
-    The eyes are placed by ``--camera-model FILE``, else by the first folder's ``camera.json``.
+    The eyes are placed by ``--camera-model FILE``, else by the first folder's ``camera.json``;
+    the odometry's covariance comes from its ``drive.json``, ``/stereo_scan`` from its
+    ``stereo_scan.jsonl`` (each scan after the replies recorded before it).
     """
     files = replay_files(inputs)
     folder = files[0].parent
@@ -115,27 +118,39 @@ def run_convert(config: ClientConfig, inputs: Sequence[str], rosbag: Path) -> in
     walls: dict[str, float] = {}
     if known.problem is not None and converter.gives_up("camera model", known.problem):
         files, code = [], EXIT_FAILED
-    for each in dict.fromkeys(path.parent for path in files):
+    folders = list(dict.fromkeys(path.parent for path in files))
+    for each in folders:
         times = converter.wall_times(each)
         if times is None:
             files, code = [], EXIT_FAILED
             break
         walls.update(times)
-    bag = open_bag(rosbag, known.model, config.max_pixels)
+    scans = sorted(
+        (entry for each in folders for entry in recorded_stereo_scans(each, config.max_json_bytes)),
+        key=lambda entry: entry[0],
+    )
+    bag = open_bag(rosbag, known.model, config)
     assert bag is not None
+    bag.drive = recorded_drive_model(folder, config.max_json_bytes)
     with bag:
+        next_scan = 0
         for path in files:
             try:
                 reply = read_reply_file(path)
-                bag.add_reply(
-                    reply, resource_of(reply, path), received_wall_s=_arrived(path, walls)
-                )
+                received = _arrived(path, walls)
+                bag.add_reply(reply, resource_of(reply, path), received_wall_s=received)
             except (OSError, ProtocolError) as err:
                 if converter.gives_up(path, err):
                     code = EXIT_FAILED
                     break
                 continue
             stats.frames += 1
+            while next_scan < len(scans) and scans[next_scan][0] <= received:
+                scan = scans[next_scan][1]
+                bag.add_stereo_scan(scan.header, scan.scan, scan.etag)
+                next_scan += 1
+        for _, scan in scans[next_scan:]:
+            bag.add_stereo_scan(scan.header, scan.scan, scan.etag)
     print(
         f"morduc-client convert: {stats.frames} replies, {bag.messages} messages "
         f"-> {rosbag} ({stats.malformed} malformed replies skipped)"

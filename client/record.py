@@ -14,6 +14,7 @@ from client.fetch import Fetched, RawFetcher, fetch_camera_model
 from client.output import Progress, RunStats
 from client.pacing import Pacer, RepeatFilter
 from client.plan import parse_server_url
+from client.ros.feeds import DriveExtras
 from client.rosbag import DriveBag
 from client.session import (
     count_camera_problem,
@@ -40,6 +41,9 @@ class _Recorder:
         self.out = out
         self.stats = stats
         self.bag = bag
+        self.bag_folder = out if bag is not None else None
+        """With a bag, ``drive.json`` and ``stereo_scan.jsonl`` are kept here too (``convert``
+        then writes the same bag); without one, only the replies are asked for."""
         self.pacer = Pacer(config.rate)
         self.repeats = RepeatFilter()
 
@@ -54,6 +58,13 @@ class _Recorder:
                 contextlib.aclosing(
                     fetch_plan(fetcher, plan, config, stats, self.pacer)
                 ) as replies,
+                DriveExtras(
+                    fetcher.base_url,
+                    config.timeout,
+                    self.bag,
+                    self.bag_folder,
+                    config.max_json_bytes,
+                ) as extras,
             ):
                 known = await fetch_camera_model(
                     fetcher.base_url, config.retry_policy, config.max_json_bytes
@@ -70,6 +81,8 @@ class _Recorder:
                         if line is not None:
                             index.write(json.dumps(line) + "\n")
                             index.flush()
+                            if line["problem"] is None:
+                                await extras.after_reply()
                         progress.update(stats)
         finally:
             progress.close()
@@ -124,7 +137,7 @@ def run_record(config: ClientConfig) -> int:
     except OSError as err:
         raise UsageError(f"cannot write to --out {out}: {err.strerror or err}") from err
     stats = RunStats()
-    bag = open_bag(config.rosbag, max_pixels=config.max_pixels)
+    bag = open_bag(config.rosbag, None, config)
     try:
         code = run_session("record", _Recorder(config, out, stats, bag).main(), stats)
     finally:

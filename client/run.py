@@ -18,6 +18,7 @@ from client.pacing import Pacer, RepeatFilter
 from client.pipeline import process_reply
 from client.plan import parse_server_url
 from client.restream import MjpegServer
+from client.ros.feeds import DriveExtras
 from client.rosbag import DriveBag
 from client.session import (
     count_camera_problem,
@@ -60,6 +61,7 @@ class _Run:
         self.mjpeg: MjpegServer | None = None
         self.fusion = config.fusion
         self.camera: StereoHeadModel | None = None
+        self.extras: DriveExtras | None = None
 
     def malformed(self, what: str, err: Exception) -> None:
         """Log, count and maybe give up on a malformed reply."""
@@ -109,7 +111,10 @@ class _Run:
                     fetched.resource,
                     received_wall_s=time.time(),
                     augmented_jpeg=frame.jpeg,
+                    augmented_eye=self.fusion.eye.value,
                 )
+                if self.extras is not None:
+                    await self.extras.after_reply()
             self.stats.frames += 1
             progress.update(self.stats)
             if self.mjpeg is not None:
@@ -142,7 +147,12 @@ class _Run:
             if self.bag is not None:
                 self.bag.camera = known.model
             print(chosen, file=sys.stderr)
-            async with self.fetcher:
+            async with (
+                self.fetcher,
+                DriveExtras(
+                    self.fetcher.base_url, config.timeout, self.bag, None, config.max_json_bytes
+                ) as self.extras,
+            ):
                 producer = asyncio.create_task(self.produce(queue, plan))
                 try:
                     await self.consume(queue, progress)
@@ -173,7 +183,7 @@ def run_live(config: ClientConfig) -> int:
     out = require_out(config)
     plan, total = plan_of(config)
     stats = RunStats()
-    bag = open_bag(config.rosbag, max_pixels=config.max_pixels)
+    bag = open_bag(config.rosbag, None, config)
     try:
         with frame_writer(out) as writer:
             session = _Run(config, writer, stats, bag).main(plan, total)

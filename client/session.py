@@ -26,7 +26,6 @@ from client.pacing import Pacer
 from client.plan import FetchError, drive_plan, parse_server_url
 from protocol.camera import StereoHeadModel
 from protocol.errors import ProtocolError, StatusError
-from protocol.image import MAX_IMAGE_PIXELS
 from protocol.resources import Resource
 
 if TYPE_CHECKING:  # the HTTP client and the bag writer load only where a command uses them
@@ -146,17 +145,37 @@ def count_camera_problem(stats: RunStats, config: ClientConfig, known: KnownCame
         count_malformed(stats, config, "camera model", known.problem)
 
 
+def default_bag_name(now: float | None = None) -> Path:
+    """``morduc_YYYY_MM_DD-HH_MM_SS`` (local time), as ``ros2 bag record`` names its own; no
+    ``.bag`` suffix, which rosbags' ``AnyReader`` takes for a ROS 1 bag.
+
+    >>> name = default_bag_name()
+    >>> name.name.startswith("morduc_"), name.suffix
+    (True, '')
+    """
+    when = time.localtime(time.time() if now is None else now)
+    return Path(f"morduc_{time.strftime('%Y_%m_%d-%H_%M_%S', when)}")
+
+
 def open_bag(
-    path: Path | None, camera: StereoHeadModel | None = None, max_pixels: int = MAX_IMAGE_PIXELS
+    path: Path | None, camera: StereoHeadModel | None = None, config: ClientConfig | None = None
 ) -> DriveBag | None:
-    """The ROS 2 bag of ``--rosbag`` (``None`` without it), refusing images over
-    ``max_pixels`` (``--max-pixels``) as the fusion does; a bad folder is a usage error."""
+    """The ROS 2 bag of ``--rosbag`` (``None`` without it), with ``config``'s ``--topics``,
+    ``--max-rate`` and ``--max-pixels``; a bad folder is a usage error."""
     if path is None:
         return None
     from client.rosbag import BagError, DriveBag
 
+    if config is None:
+        config = ClientConfig()
     try:
-        return DriveBag(path, camera, max_pixels)
+        return DriveBag(
+            path,
+            camera,
+            picks=config.topic_picks(),
+            max_rate_hz=config.max_rate,
+            max_pixels=config.max_pixels,
+        )
     except BagError as err:
         raise UsageError(str(err)) from err
 

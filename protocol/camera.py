@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import enum
 import json
+from dataclasses import dataclass
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
@@ -70,6 +71,48 @@ class StereoHeadModel(BaseModel):
         """How far left of the laser's axis an eye's optical centre sits."""
         half = self.baseline_mm / 2.0
         return half if side is EyeSide.LEFT else -half
+
+
+@dataclass(frozen=True, slots=True)
+class CameraInfoFields:
+    """The fields of a ``sensor_msgs/CameraInfo`` for one image (row-major matrices).
+
+    The eyes are rectified, so ``d`` is zero (``plumb_bob``) and ``r`` the identity; ``p``
+    carries the stereo pair: ``p[3]`` is ``-fx * baseline`` in metres for the right eye, 0 for
+    the left. All zeros in ``k`` means uncalibrated (ROS's convention).
+    """
+
+    width: int
+    height: int
+    k: tuple[float, ...]
+    p: tuple[float, ...]
+    d: tuple[float, ...] = (0.0,) * 5
+    r: tuple[float, ...] = (1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0)
+    distortion_model: str = "plumb_bob"
+
+    @classmethod
+    def uncalibrated(cls, width: int, height: int) -> CameraInfoFields:
+        """An image of this size whose camera model is not known."""
+        return cls(width, height, (0.0,) * 9, (0.0,) * 12, d=(), r=(0.0,) * 9)
+
+
+def camera_info(
+    model: StereoHeadModel, side: EyeSide, width: int | None = None
+) -> CameraInfoFields:
+    """One eye's ``CameraInfo``; ``width`` widens the image (the side-by-side frame: the
+    left eye's model then places a point in its left half).
+
+    >>> eye = EyeIntrinsics(width=640, height=480, fx=400.0, fy=400.0, cx=319.5, cy=239.5)
+    >>> head = StereoHeadModel(left=eye, right=eye, baseline_mm=120.0, head_forward_mm=100.0,
+    ...                        head_height_mm=1000.0, laser_height_mm=300.0)
+    >>> camera_info(head, EyeSide.RIGHT).p[3]
+    -48.0
+    """
+    eye = model.eye(side)
+    tx = -eye.fx * model.baseline_mm / 1000.0 if side is EyeSide.RIGHT else 0.0
+    k = (eye.fx, 0.0, eye.cx, 0.0, eye.fy, eye.cy, 0.0, 0.0, 1.0)
+    p = (eye.fx, 0.0, eye.cx, tx, 0.0, eye.fy, eye.cy, 0.0, 0.0, 0.0, 1.0, 0.0)
+    return CameraInfoFields(eye.width if width is None else width, eye.height, k, p)
 
 
 def build_camera_model(model: StereoHeadModel) -> str:

@@ -8,8 +8,10 @@ target closer than ``range_min``, ``NaN`` an invalid (erroneous) measurement.
 Decisions of ours, binding for the server, client and tests:
 
 - **Morduc -> scan** (:meth:`LaserScan.from_laser_data`): the 181 samples become a scan from
-  -pi/2 to +pi/2 in steps of one degree; every LMS200 no-return code (8183..8191) becomes
-  ``+inf`` (docs/protocol.md section 3: every code is "no return").
+  -pi/2 to +pi/2 in steps of one degree. A no-return code becomes what :data:`CODE_RANGES`
+  says: ``+inf`` only for the two codes that mean nothing is there (8183 beyond the maximum,
+  8191 no echo); every other code (dazzle, read error, overflow, reserved) is ``NaN``, a
+  bearing the laser could not measure, never free space (docs/protocol.md section 3).
 - **Scan -> Morduc** (:func:`to_laser_data`): each one-degree bearing takes the *nearest* scan
   ray when that ray lies within half an increment of it (never an interpolation, which would
   invent phantom points across depth edges); bearings without such a ray, i.e. outside the
@@ -17,7 +19,8 @@ Decisions of ours, binding for the server, client and tests:
   error", still a no-return code, kept apart from "nothing there"), ``-inf`` -> ``range_min``
   in millimetres (an obstacle at most that near, never hidden as "no return"); finite ranges
   are rounded to millimetres and clipped to 8183 (beyond maximum), like
-  :meth:`protocol.headers.LaserData.from_ranges_mm`.
+  :meth:`protocol.headers.LaserData.from_ranges_mm`. The Morduc form has no window, so a
+  scan with one (the stereo scan's) travels whole as :class:`LaserScan` (``/scan.json``).
 - **JSON** (:func:`to_json`, :func:`from_json`): strict RFC 8259 JSON, so browsers and strict
   parsers read it. A non-finite range travels as one of the strings ``"Infinity"``,
   ``"-Infinity"``, ``"NaN"``; both ``float()`` in Python and ``Number()`` in JavaScript turn
@@ -37,7 +40,7 @@ import numpy as np
 import numpy.typing as npt
 
 from protocol.errors import ProtocolError
-from protocol.headers import BEYOND_MAX, LASER_SAMPLES, NO_RETURN, LaserData
+from protocol.headers import BEYOND_MAX, LASER_SAMPLES, NO_RETURN, NO_RETURN_CODES, LaserData
 from protocol.jsondoc import json_kind, parse_json
 
 READ_ERROR = 8186
@@ -48,6 +51,10 @@ MORDUC_ANGLE_INCREMENT = math.radians(1.0)
 """One degree between Morduc samples."""
 LMS200_RANGE_MAX = (BEYOND_MAX - 1) / 1000.0
 """The largest distance the Morduc form carries, in metres (8182 mm)."""
+
+CODE_RANGES: Mapping[int, float] = {BEYOND_MAX: math.inf, NO_RETURN: math.inf}
+"""REP 117 range of each no-return code that has one: ``+inf``, nothing there. The other
+codes 8183..8191 are unknown and become ``NaN``; one home for that decision."""
 
 # The paper's window (seed 000, section 2.2), in radians.
 PAPER_ANGLE_MIN = -0.83776
@@ -202,11 +209,15 @@ class LaserScan:
 
     @classmethod
     def from_laser_data(cls, laser: LaserData, *, scan_time: float = 0.0) -> LaserScan:
-        """The 181-sample Morduc form as a scan from -pi/2 to +pi/2; no-return codes -> +inf."""
-        ranges = laser.ranges_mm() / 1000.0
-        ranges[np.isnan(ranges)] = math.inf
+        """The 181-sample Morduc form as a scan from -pi/2 to +pi/2; each no-return code
+        becomes its :data:`CODE_RANGES` value, else ``NaN``.
+
+        >>> scan = LaserScan.from_laser_data(LaserData((8191, 8190, 8183, 1500) + (0,) * 177))
+        >>> scan.ranges[:4]
+        (inf, nan, inf, 1.5)
+        """
         return cls.from_ranges(
-            ranges,
+            rep117_ranges(laser),
             angle_min=MORDUC_ANGLE_MIN,
             angle_max=-MORDUC_ANGLE_MIN,
             angle_increment=MORDUC_ANGLE_INCREMENT,
@@ -250,6 +261,21 @@ class LaserScan:
             raise ProtocolError(f"laser scan ranges must be a list, got {ranges!r:.60}")
         kwargs = {name: data[name] for name in _FIELDS}
         return cls(**kwargs, ranges=tuple(_decode_range(i, v) for i, v in enumerate(ranges)))
+
+
+_CODE_TABLE = np.array(
+    [CODE_RANGES.get(code, math.nan) for code in NO_RETURN_CODES], dtype=np.float64
+)
+
+
+def rep117_ranges(laser: LaserData) -> npt.NDArray[np.float64]:
+    """The 181 samples in metres, shape (181,), each no-return code as :data:`CODE_RANGES`
+    says (``+inf`` nothing there, ``NaN`` unknown); values above 8191 are distances."""
+    raw = laser.array(copy=False)
+    coded = (raw >= NO_RETURN_CODES.start) & (raw < NO_RETURN_CODES.stop)
+    ranges = raw / 1000.0
+    ranges[coded] = _CODE_TABLE[raw[coded] - NO_RETURN_CODES.start]
+    return ranges
 
 
 def _encode_range(value: float) -> float | str:
@@ -303,7 +329,43 @@ def to_json(scan: LaserScan, *, header: ScanHeader | None = None, indent: int | 
 def from_json(text: str | bytes) -> LaserScan:
     """Parse :func:`to_json` output (bare ``Infinity``/``NaN`` tokens accepted too), bounded
     as every JSON document is (:func:`protocol.jsondoc.parse_json`)."""
-    data = parse_json(text, "laser scan", allow_non_finite=True)
+    return scan_from_document(_load(text))
+
+
+def _load(text: str | bytes) -> object:
+    return parse_json(text, "laser scan", allow_non_finite=True)
+
+
+def scan_from_document(data: object) -> LaserScan:
+    """The scan of a parsed ``/scan.json`` document (its ``header`` is not read)."""
     if not isinstance(data, dict):
-        raise ProtocolError(f"laser scan must be a JSON object, got {json_kind(data)}")
+        raise ProtocolError(f"laser scan must be a JSON object, got {json_kind(data)}")  # type: ignore[arg-type]
     return LaserScan.from_dict(data)
+
+
+def header_from_document(data: object) -> ScanHeader:
+    """The ``header`` of a parsed ``/scan.json`` document: its stamp and frame.
+
+    >>> header_from_document({"header": {"stamp": {"sec": 2, "nanosec": 5}, "frame_id": "a"}})
+    ScanHeader(stamp_ns=2000000005, frame_id='a')
+    """
+    header = data.get("header") if isinstance(data, Mapping) else None
+    stamp = header.get("stamp") if isinstance(header, Mapping) else None
+    if not isinstance(header, Mapping) or not isinstance(stamp, Mapping):
+        raise ProtocolError("laser scan has no header with a stamp")
+    sec, nanosec, frame_id = stamp.get("sec"), stamp.get("nanosec"), header.get("frame_id")
+    for name, value in (("sec", sec), ("nanosec", nanosec)):
+        if isinstance(value, bool) or not isinstance(value, int) or value < 0:
+            raise ProtocolError(f"laser scan header stamp {name} is {value!r}: not a count")
+    if not isinstance(frame_id, str) or not frame_id:
+        raise ProtocolError(f"laser scan header frame_id is {frame_id!r}: not a frame name")
+    assert isinstance(sec, int) and isinstance(nanosec, int)
+    if nanosec >= 1_000_000_000:
+        raise ProtocolError(f"laser scan header stamp nanosec is {nanosec}: not below 10**9")
+    return ScanHeader(sec * 1_000_000_000 + nanosec, frame_id)
+
+
+def from_json_document(text: str | bytes) -> tuple[ScanHeader, LaserScan]:
+    """A whole ``/scan.json`` reply: its header (stamp, frame) and its scan."""
+    data = _load(text)
+    return header_from_document(data), scan_from_document(data)

@@ -23,7 +23,9 @@ from multidict import CIMultiDict, CIMultiDictProxy
 
 from protocol import mjpeg
 from protocol.camera import CAMERA_MODEL_PATH, StereoHeadModel, build_camera_model
+from protocol.drive import DRIVE_MODEL_PATH, build_drive_model
 from protocol.errors import ResourceError
+from protocol.frames import LASER_FRAME, STEREO_SCAN_FRAME
 from protocol.headers import build_data_header
 from protocol.laserscan import LaserScan, ScanHeader, to_json
 from protocol.names import (
@@ -290,7 +292,9 @@ async def _build_reply(
 
 
 async def scan_json(request: web.Request, state: ServerState) -> web.Response:
-    """``/scan.json?source=laser|stereo``: sensor_msgs/LaserScan fields, metres and radians."""
+    """``/scan.json?source=laser|stereo``: sensor_msgs/LaserScan fields, metres and radians,
+    each source in its own frame: the laser's 181 samples in ``laser``, the stereo scan in
+    its own angle window in the left eye's ``camera_left`` (docs/protocol.md section 6)."""
     source = request.query.get("source", "laser")
     if source not in ("laser", "stereo"):
         return text(400, f"unknown scan source {source!r}; use source=laser or source=stereo")
@@ -300,6 +304,7 @@ async def scan_json(request: web.Request, state: ServerState) -> web.Response:
     if cached is None:
         scan: LaserScan | None
         measured = snapshot.taken  # the stereo scan is of its frame
+        frame_id = STEREO_SCAN_FRAME if source == "stereo" else LASER_FRAME
         if source == "stereo":
             scan = snapshot.stereo_scan
             if scan is None:
@@ -315,7 +320,7 @@ async def scan_json(request: web.Request, state: ServerState) -> web.Response:
                 )
             scan = LaserScan.from_laser_data(snapshot.laser)
             measured -= (snapshot.laser_age_ms or 0.0) / 1000.0
-        header = ScanHeader(wall_time_ns(measured))
+        header = ScanHeader(wall_time_ns(measured), frame_id)
         body = to_json(scan, header=header).encode("utf-8")
         cached = snapshot.replies[key] = kept_reply(body, frame_headers(snapshot))
     return web.Response(
@@ -382,6 +387,14 @@ async def camera_json(request: web.Request, state: ServerState) -> web.Response:
     )
 
 
+async def drive_json(request: web.Request, state: ServerState) -> web.Response:
+    """``/drive.json``: the base and its encoders (404 when the drive publishes none)."""
+    model = state.robot.drive.drive_model()
+    if model is None:
+        return text(404, f"the drive {state.robot.drive.name} publishes no drive model")
+    return web.Response(text=build_drive_model(model), content_type="application/json")
+
+
 async def status_json(request: web.Request, state: ServerState) -> web.Response:
     """``/status.json``: sources, frame rate, laser age, counters (:mod:`server.status`)."""
     guard = request.app.get(CONNECTIONS)
@@ -445,6 +458,7 @@ async def index(request: web.Request, state: ServerState) -> web.Response:
             "/scan.json?source=stereo",
             *(f"/stream.mjpg?view={v}" for v in VIEW_NAMES),
             CAMERA_MODEL_PATH,
+            DRIVE_MODEL_PATH,
             "/status.json",
         )
     )
@@ -478,6 +492,7 @@ ROUTES: tuple[tuple[str, Handler, AtOnce | None], ...] = (
     ("/scan.json", scan_json, None),
     ("/stream.mjpg", stream_mjpg, None),
     (CAMERA_MODEL_PATH, camera_json, None),
+    (DRIVE_MODEL_PATH, drive_json, None),
 )
 """The GET (and HEAD) routes, in the order aiohttp tries them, with their shortcuts."""
 

@@ -23,6 +23,7 @@ import numpy.typing as npt
 
 from protocol.camera import EyeIntrinsics, StereoHeadModel
 from protocol.closing import Closing
+from protocol.drive import DriveModel
 from protocol.resources import Move
 from server.errors import DeviceError
 from server.sim.laser import LaserSpec
@@ -207,6 +208,18 @@ class SimDrive(_Closable, DriveSource):
     def geometry(self) -> BaseGeometry:
         """The simulated base's radius, step and 16 bumpers."""
         return self.robot.spec.geometry
+
+    def drive_model(self) -> DriveModel:
+        """The simulated base's wheels, encoders and slip."""
+        spec = self.robot.spec
+        return DriveModel(
+            radius_mm=spec.radius_mm,
+            wheelbase_mm=spec.wheelbase_mm,
+            mm_per_pulse=spec.mm_per_pulse,
+            slip_sigma=spec.slip_sigma,
+            step_mm=spec.step_mm,
+            step_deg=spec.step_deg,
+        )
 
 
 @dataclass(slots=True)

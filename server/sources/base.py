@@ -21,6 +21,7 @@ import numpy.typing as npt
 
 from protocol.camera import StereoHeadModel
 from protocol.closing import Closing
+from protocol.drive import DriveModel
 from protocol.headers import BUMPER_MASK, LaserData, normalise_degrees
 from protocol.resources import Move
 
@@ -169,6 +170,10 @@ class DriveSource(Source):
     @abc.abstractmethod
     def geometry(self) -> BaseGeometry:
         """The base's own hull radius, step length and bumper positions."""
+
+    def drive_model(self) -> DriveModel | None:
+        """The base and its encoders as ``/drive.json`` publishes them (none by default)."""
+        return None
 
 
 class Closable(Protocol):

@@ -107,6 +107,8 @@ def test_bad_ranges_are_named() -> None:
 def test_from_laser_data_geometry_and_no_return() -> None:
     values = [1000] * LASER_SAMPLES
     values[0], values[90], values[180] = 8191, 2500, 8183
+    values[10], values[11], values[12] = 8190, 8186, 8185  # dazzle, read error, reserved
+    values[20] = 9000  # above 8191: a distance
     scan = LaserScan.from_laser_data(LaserData(tuple(values)))
     assert len(scan.ranges) == LASER_SAMPLES
     assert scan.angle_min == pytest.approx(-math.pi / 2)
@@ -116,6 +118,8 @@ def test_from_laser_data_geometry_and_no_return() -> None:
     assert scan.ranges[90] == 2.5  # straight ahead = angle 0
     assert scan.ranges[180] == math.inf
     assert scan.ranges[1] == 1.0
+    assert all(math.isnan(scan.ranges[i]) for i in (10, 11, 12))  # unknown, not free
+    assert scan.ranges[20] == 9.0
 
 
 def test_to_laser_data_paper_window_codes() -> None:
@@ -181,7 +185,12 @@ def test_laser_data_round_trip(laser: LaserData) -> None:
     scan = LaserScan.from_laser_data(laser)
     back = to_laser_data(scan).samples
     for original, result in zip(laser.samples, back, strict=True):
-        assert result == (NO_RETURN if original >= 8183 else original)
+        if original in (8183, 8191):
+            assert result == NO_RETURN  # REP 117 +inf: nothing there
+        elif 8183 < original < 8191:
+            assert result == READ_ERROR  # NaN: unknown, never free
+        else:
+            assert result == original
 
 
 @given(scans())
