@@ -24,6 +24,7 @@ mcap_reader = pytest.importorskip("mcap.reader", reason="mcap is not installed")
 from rosbags.highlevel import AnyReader  # noqa: E402
 
 from client.cli import main  # noqa: E402
+from client.ros.eyes import EyeCutter  # noqa: E402
 from client.rosbag import TOPICS, DriveBag, TickClock  # noqa: E402
 from client.teleguide.options import TeleguideConfig  # noqa: E402
 from client.teleguide.session import RobotSession  # noqa: E402
@@ -217,6 +218,8 @@ def test_camera_info_is_the_camera_json_with_the_right_eye_s_baseline_in_p(lab_b
 
 
 def test_each_eye_is_cut_from_the_served_jpeg_without_re_encoding(lab_bag: Path) -> None:
+    if not EyeCutter().can_cut:
+        pytest.skip("libturbojpeg is not installed (apt-get install libturbojpeg0)")
     served = [r.image for r in camera_replies(FIXTURES / "lab")]
     bag = read_bag(lab_bag)
     for eye_index, eye in enumerate(EYES):
