@@ -26,6 +26,8 @@ from protocol.closing import Closing
 
 logger = logging.getLogger(__name__)
 
+MAX_TWIST_BYTES = 4096
+"""A ``/cmd_vel`` message longer than this is refused unread (a Twist is 52 bytes of CDR)."""
 TwistHandler = Callable[[tuple[float, float] | TeleopError], None]
 """Called in the event loop with each ``/cmd_vel`` Twist, or why one could not be read."""
 
@@ -81,6 +83,8 @@ class _Listener(ServerListener):
             return
         result: tuple[float, float] | TeleopError
         try:
+            if len(data) > MAX_TWIST_BYTES:
+                raise TeleopError(f"{len(data)} bytes: a Twist is at most {MAX_TWIST_BYTES}")
             result = DECODERS[encoding](bytes(data))
         except TeleopError as err:
             result = err
