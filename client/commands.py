@@ -360,11 +360,13 @@ def _add_foxglove(subparsers: argparse._SubParsersAction[argparse.ArgumentParser
     foxglove.add_argument(
         "--config", type=Path, metavar="FILE.toml", help="options file (flags win over it)"
     )
+    _add_max_pixels(foxglove)
     foxglove.add_argument(
-        "--max-pixels",
+        "--max-json-bytes",
         type=int,
         metavar="N",
-        help=f"refuse a camera frame that declares more pixels (default {MAX_FRAME_PIXELS})",
+        help="refuse a JSON document (/camera.json, /drive.json, /status.json, /scan.json) "
+        "longer than N bytes, reading no further" + _default("max_json_bytes"),
     )
     group = foxglove.add_argument_group("topics")
     _add_topic_flags(group, ", ".join(PICKS))

@@ -18,7 +18,7 @@ import foxglove
 from foxglove import Capability, Channel, Context, Schema
 from foxglove.websocket import ChannelView, Client, ClientChannel, ServerListener, WebSocketServer
 
-from client.foxglove.teleop import CMD_VEL, DECODERS, TWIST_NAMES, TeleopError
+from client.foxglove.teleop import CMD_VEL, DECODERS, MAX_TWIST_BYTES, TWIST_NAMES, TeleopError
 from client.ros import messages
 from client.ros.drive import Outgoing
 from client.ros.topics import TOPICS, Topic
@@ -26,8 +26,6 @@ from protocol.closing import Closing
 
 logger = logging.getLogger(__name__)
 
-MAX_TWIST_BYTES = 4096
-"""A ``/cmd_vel`` message longer than this is refused unread (a Twist is 52 bytes of CDR)."""
 TwistHandler = Callable[[tuple[float, float] | TeleopError], None]
 """Called in the event loop with each ``/cmd_vel`` Twist, or why one could not be read."""
 

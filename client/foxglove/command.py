@@ -105,11 +105,13 @@ class LiveDrive:
             async with (
                 HttpFetcher(self.url, config.retry_policy) as frames,
                 HttpFetcher(self.url, no_retry, config.token) as mover,
-                RobotDocuments(self.url, config.timeout) as documents,
+                RobotDocuments(self.url, config.timeout, config.max_json_bytes) as documents,
             ):
                 thinning = Thinning(config.max_rate)
                 self.publisher = publisher = LivePublisher(bridge, drive, documents, thinning)
-                known = await fetch_camera_model(self.url, config.retry_policy)
+                known = await fetch_camera_model(
+                    self.url, config.retry_policy, config.max_json_bytes
+                )
                 await publisher.start(known.model)
                 shown = f"[{config.host}]" if ":" in config.host else config.host
                 _say(

@@ -10,8 +10,6 @@ from its own fetch loop (:mod:`client.foxglove.command`).
 from __future__ import annotations
 
 import asyncio
-import contextlib
-import json
 import logging
 import time
 
@@ -22,7 +20,8 @@ from client.ros.drive import Augmented, DriveMessages, Outgoing
 from client.ros.feeds import RobotDocuments, StereoScanFeed, fetch_drive_model
 from client.ros.topics import TOPICS, Thinning
 from protocol.camera import StereoHeadModel
-from protocol.errors import ProtocolError
+from protocol.errors import JsonError, ProtocolError
+from protocol.jsondoc import parse_json_object
 from protocol.reply import MorducReply
 from protocol.resources import Resource
 
@@ -121,8 +120,12 @@ class LivePublisher:
             document = await self.documents.get(STATUS_PATH)
             status: object = None
             if document is not None and document.status == 200:
-                with contextlib.suppress(ValueError, UnicodeDecodeError):
-                    status = json.loads(document.body)
+                try:
+                    status = parse_json_object(
+                        document.body, STATUS_PATH, max_bytes=self.documents.max_json_bytes
+                    )
+                except JsonError as err:
+                    logger.warning("%s", err)
             stamp = self._stamp_of(status)
             message = messages.diagnostics(statuses(status, self._hardware_id), stamp)
             self.bridge.publish(Outgoing(TOPICS["diagnostics"], stamp, message))

@@ -16,7 +16,8 @@ frames and stamps (docs/bags.md):
 - ``/tf_static``: the laser and the eyes from the camera model, again when the model changes.
 
 A reply is stamped by :class:`client.ros.clock.TickClock`. Raises :class:`ProtocolError`
-for a malformed reply.
+for a malformed reply, and (before anything is made of it) for an image that is not a JPEG
+or declares more than ``max_pixels`` (``--max-pixels``).
 """
 
 from __future__ import annotations
@@ -47,6 +48,7 @@ from protocol.frames import (
     yaw_quaternion,
 )
 from protocol.headers import LaserData, Odometry
+from protocol.image import check_jpeg_pixels
 from protocol.jpeg import jpeg_size
 from protocol.laserscan import LaserScan, ScanHeader
 from protocol.names import LASER_AGE_HEADER, MOTION_HEADER
@@ -161,6 +163,8 @@ class DriveMessages:
     ) -> list[Outgoing]:
         """The messages of one reply (to ``resource`` where known), ``/tf_static`` first
         where it is due; the reply's stamp is ``self.clock``'s last."""
+        if reply.image is not None:  # a JPEG bomb is refused before anything is made of it
+            check_jpeg_pixels(reply.image, self.eyes.max_pixels)
         odometry, laser = reply.odometry, reply.laser
         wall = received_wall_s if received_wall_s is not None else time.time()
         stamp = self.clock.stamp_ns(

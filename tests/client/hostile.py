@@ -88,10 +88,14 @@ CameraAnswer = Callable[[asyncio.StreamWriter], Awaitable[None]]
 Frames = Callable[[int], bytes]
 
 
+DOCUMENTS = (b"/drive.json", b"/status.json", b"/scan.json")
+"""The other documents a client may ask for beside the frames: 404 here."""
+
+
 class HostileRobot:
     """A raw TCP "robot": ``/camera.json`` answered by ``camera`` (a document's bytes, a
-    coroutine writing the answer, or ``None`` for a 404), every other request by
-    ``frames(index)``; keep-alive, as a Morduc server is."""
+    coroutine writing the answer, or ``None`` for a 404), :data:`DOCUMENTS` by a 404, every
+    other request by ``frames(index)``; keep-alive, as a Morduc server is."""
 
     def __init__(self, camera: CameraAnswer | bytes | None, frames: Frames = good_reply) -> None:
         self.camera = camera
@@ -118,6 +122,10 @@ class HostileRobot:
                 path = head.split(b" ", 2)[1]
                 if path == b"/camera.json":
                     await self._camera(writer)
+                    continue
+                if path.split(b"?")[0] in DOCUMENTS:  # a bag's /drive.json, stereo scan probe
+                    writer.write(b"HTTP/1.1 404 Not Found\r\nContent-Length: 0\r\n\r\n")
+                    await writer.drain()
                     continue
                 writer.write(self.frames(self.requests))
                 self.requests += 1

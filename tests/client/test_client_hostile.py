@@ -122,18 +122,18 @@ def test_a_jpeg_bomb_is_refused_before_decoding_and_the_next_frame_is_used(
     [line] = malformed(finished)
     assert "JPEG of 32000x32000 pixels is over the limit of 4915200" in line, line
     assert "1 malformed replies skipped" in finished.out
-    assert camera_topics(bag) == {"/camera/stereo/image_raw/compressed": 1}  # the bomb is not in it
+    assert camera_topics(bag) == {"/camera/left/image_raw/compressed": 1}  # the bomb is not in it
 
 
 def camera_topics(bag: Path) -> dict[str, int]:
-    """How many messages each camera topic of the bag holds."""
+    """How many messages the bag's left eye holds (cut from the frames it kept)."""
     from rosbags.rosbag2 import Reader
 
     with Reader(bag) as reader:
         return {
             connection.topic: connection.msgcount
             for connection in reader.connections
-            if connection.topic == "/camera/stereo/image_raw/compressed"
+            if connection.topic == "/camera/left/image_raw/compressed"
         }
 
 
@@ -157,7 +157,7 @@ def test_convert_refuses_a_630_byte_jpeg_declaring_32000x32000_and_converts_the_
         "over the limit of 4915200"
     ]
     assert "2 replies" in finished.out and "1 malformed replies skipped" in finished.out
-    assert camera_topics(bag) == {"/camera/stereo/image_raw/compressed": 2}
+    assert camera_topics(bag) == {"/camera/left/image_raw/compressed": 2}
 
 
 def test_convert_applies_max_pixels(tmp_path: Path) -> None:
