@@ -145,6 +145,8 @@ class FoxgloveBridge(Closing):
             return
         if outgoing.topic.latched:
             self._latched[outgoing.topic.name] = outgoing
+        if not channel.has_sinks():
+            return  # nobody subscribed: not even serialised
         channel.log(outgoing.cdr(), log_time=outgoing.stamp_ns)
         self.published += 1
 
