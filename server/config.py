@@ -16,6 +16,9 @@ from pydantic_settings import (
 
 ScanMethod = Literal["max", "min", "mean", "median"]
 Network = ipaddress.IPv4Network | ipaddress.IPv6Network
+MAX_SEED = 2**64 - 1
+"""The largest simulator seed (numpy's generators take any integer from 0 up; 64 bits is
+plenty, and a bound keeps a thousand-digit seed out)."""
 
 
 class ServerSettings(BaseSettings):
@@ -57,8 +60,11 @@ class ServerSettings(BaseSettings):
     scene: str = Field("lab", description="simulator scene: a built-in name or a .toml path")
     seed: int = Field(
         0,
-        description="simulator seed: the same seed gives the same laser noise and wheel slip; "
-        "with --clock wall, TickCount and which scan a reply carries still follow the clock",
+        ge=0,
+        le=MAX_SEED,
+        description="simulator seed, 0 to 2**64-1: the same seed gives the same laser noise "
+        "and wheel slip; with --clock wall, TickCount and which scan a reply carries still "
+        "follow the clock",
     )
     clock: Literal["wall", "steps"] = Field(
         "wall",

@@ -35,6 +35,8 @@ Built-in scenes live in ``server/sim/scenes/*.toml``; a scene file looks like::
 from __future__ import annotations
 
 import math
+import os
+import stat
 import tomllib
 import zlib
 from importlib import resources
@@ -44,6 +46,8 @@ from typing import Annotated
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
 SCENE_SUFFIX = ".toml"
+MAX_SCENE_BYTES = 1024 * 1024
+"""The largest scene file read (the built-in ones are a few KB)."""
 DEFAULT_SCENE = "lab"
 FLOOR_MARGIN_MM = 1000.0
 """How far the floor reaches past the scene's geometry when the scene gives no bounds."""
@@ -255,6 +259,33 @@ def parse_scene(text: str, source: str = "<string>") -> Scene:
         raise SceneError(f"scene {source}: {problems}") from err
 
 
+def read_scene_file(path: Path) -> str:
+    """The text of scene file ``path``: a regular file of at most :data:`MAX_SCENE_BYTES`,
+    UTF-8; :class:`SceneError` naming the file and the reason otherwise.
+
+    The file is opened without blocking (a FIFO waits for no writer) and looked at before it
+    is read, so a device such as ``/dev/zero`` is refused rather than read for ever.
+    """
+    try:
+        fd = os.open(path, os.O_RDONLY | os.O_NONBLOCK | os.O_CLOEXEC)
+    except OSError as err:
+        raise SceneError(f"cannot read scene file {path}: {err.strerror or err}") from err
+    try:
+        if not stat.S_ISREG(os.fstat(fd).st_mode):
+            raise SceneError(f"scene file {path} is not a regular file")
+        data = os.read(fd, MAX_SCENE_BYTES + 1)  # one read: a regular file gives it whole
+    except OSError as err:
+        raise SceneError(f"cannot read scene file {path}: {err.strerror or err}") from err
+    finally:
+        os.close(fd)
+    if len(data) > MAX_SCENE_BYTES:
+        raise SceneError(f"scene file {path} is over {MAX_SCENE_BYTES // 1024} KiB: not a scene")
+    try:
+        return data.decode("utf-8")
+    except UnicodeDecodeError as err:
+        raise SceneError(f"scene file {path} is not UTF-8 text (byte {err.start})") from err
+
+
 def load_scene(name_or_path: str | Path = DEFAULT_SCENE) -> Scene:
     """Load a built-in scene by name (``lab``, ``corridor``, ...) or a ``.toml`` file by path.
 
@@ -271,11 +302,7 @@ def load_scene(name_or_path: str | Path = DEFAULT_SCENE) -> Scene:
         entry = resources.files("server.sim") / "scenes" / f"{text_name}{SCENE_SUFFIX}"
         return parse_scene(entry.read_text(encoding="utf-8"), f"{text_name}{SCENE_SUFFIX}")
     if path.suffix == SCENE_SUFFIX or path.exists():
-        try:
-            text = path.read_text(encoding="utf-8")
-        except OSError as err:
-            raise SceneError(f"cannot read scene file {path}: {err.strerror or err}") from err
-        return parse_scene(text, str(path))
+        return parse_scene(read_scene_file(path), str(path))
     raise SceneError(
         f"unknown scene {text_name!r}: built-in scenes are {', '.join(builtins)}; "
         f"or give the path of a {SCENE_SUFFIX} file"

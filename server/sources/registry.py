@@ -118,14 +118,34 @@ def _sim_camera(spec: SourceSpec, settings: ServerSettings, world: World) -> Cam
     return camera
 
 
+V4L2_DEVICES = range(256)
+"""The numbers N of ``/dev/videoN`` (the kernel's video device minors are 0 to 255)."""
+
+
+def v4l2_devices(spec: SourceSpec) -> list[int]:
+    """The device numbers of a ``v4l2:N`` or ``v4l2:N,M`` spec: one or two different ones,
+    each of :data:`V4L2_DEVICES`; :class:`SourceSpecError` naming the spec otherwise."""
+    parts = [p.strip() for p in spec.argument.split(",")]
+    where = f"camera {spec.text!r}"
+    if len(parts) > 2 or not all(p.isascii() and p.isdigit() for p in parts):
+        raise SourceSpecError(f"{where}: expected v4l2:N or v4l2:N,M with device numbers N, M")
+    for part in parts:
+        if len(part) > 3 or int(part) not in V4L2_DEVICES:  # digits first: int() of any length
+            shown = part if len(part) <= 12 else f"{part[:6]}...({len(part)} digits)"
+            raise SourceSpecError(
+                f"{where}: no device /dev/video{shown}; device numbers are "
+                f"{V4L2_DEVICES.start} to {V4L2_DEVICES.stop - 1}"
+            )
+    devices = [int(p) for p in parts]
+    if len(set(devices)) != len(devices):
+        raise SourceSpecError(f"{where}: the two eyes are two different devices")
+    return devices
+
+
 def _v4l2_camera(spec: SourceSpec, settings: ServerSettings, world: World) -> CameraSource:
     from server.sources.camera import V4L2Camera
 
-    try:
-        devices = [int(p) for p in spec.argument.split(",")]
-    except ValueError:
-        raise SourceSpecError(f"camera {spec.text!r}: device numbers must be integers") from None
-    return V4L2Camera(devices, fps=settings.fps)
+    return V4L2Camera(v4l2_devices(spec), fps=settings.fps)
 
 
 def _file_camera(spec: SourceSpec, settings: ServerSettings, world: World) -> CameraSource:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 import pytest
@@ -26,6 +27,20 @@ def exit_code(argv: list[str]) -> int:
         (["--width", "abc"], "argument --width: invalid int value: 'abc'"),
         (["--scan-method", "foo"], "argument --scan-method: invalid choice: 'foo'"),
         (["--trusted-proxy", "10.0.0.1,nginx"], "bad setting trusted_proxy='10.0.0.1,nginx'"),
+        (["--seed", "-1"], "bad setting seed=-1: Input should be greater than or equal to 0"),
+        (["--seed", str(2**64)], "bad setting seed=18446744073709551616"),
+        (["--camera", "sim?seed=-1"], "camera 'sim?seed=-1': seed='-1'"),
+        (["--camera", "v4l2:" + "9" * 30], "no device /dev/video999999...(30 digits)"),
+        (["--camera", "v4l2:" + "9" * 5000], "device numbers are 0 to 255"),
+        (["--camera", "v4l2:256"], "no device /dev/video256; device numbers are 0 to 255"),
+        (["--camera", "v4l2:-1"], "expected v4l2:N or v4l2:N,M with device numbers N, M"),
+        (["--camera", "v4l2:2,2"], "the two eyes are two different devices"),
+        (["--scene", "/dev/zero"], "scene file /dev/zero is not a regular file"),
+        (["--camera", "sim:/dev/zero"], "scene file /dev/zero is not a regular file"),
+        (["--scene", "."], "scene file . is not a regular file"),
+        (["--scene", "big.toml"], "scene file big.toml is over 1024 KiB: not a scene"),
+        (["--scene", "binary.toml"], "scene file binary.toml is not UTF-8 text (byte 0)"),
+        (["--scene", "fifo.toml"], "scene file fifo.toml is not a regular file"),
     ],
 )
 def test_bad_start_up_input_is_one_line_and_exit_2(
@@ -36,6 +51,9 @@ def test_bad_start_up_input_is_one_line_and_exit_2(
     capsys: pytest.CaptureFixture[str],
 ) -> None:
     monkeypatch.chdir(tmp_path)
+    (tmp_path / "big.toml").write_text("# a comment\n" * 100_000)
+    (tmp_path / "binary.toml").write_bytes(b"\xff\xfe" * 100)
+    os.mkfifo(tmp_path / "fifo.toml")  # no writer: opening it must not wait for one
     assert exit_code(["--port", "0", *argv]) == 2
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1, err
