@@ -206,7 +206,7 @@ async def move(
     request: web.Request, state: ServerState, move_: Move
 ) -> tuple[Snapshot, MotionVerdict]:
     """Apply one move if the client may and it is safe; the snapshot after it."""
-    refusal = state.access.authorise(request, move_)
+    refusal = await state.access.authorise(request, move_)
     if refusal is not None:
         state.counters.count(str(refusal.status))
         raise refusal

@@ -71,7 +71,7 @@ def build_parser() -> argparse.ArgumentParser:
 async def serve(settings: ServerSettings, ready: asyncio.Event | None = None) -> None:
     """Run the server until SIGINT/SIGTERM; sources are opened before the port is."""
     from server.app import STATE, make_app
-    from server.listen import start_site
+    from server.sites import start_site
 
     app = make_app(settings)
     runner, site = await start_site(app, settings)
@@ -82,15 +82,20 @@ async def serve(settings: ServerSettings, ready: asyncio.Event | None = None) ->
         with contextlib.suppress(NotImplementedError, RuntimeError):
             loop.add_signal_handler(sig, stop.set)
     try:
-        for address in runner.addresses[:1]:
-            host, port = address[0], address[1]
-            shown = f"[{host}]" if ":" in host else host
-            also = " (IPv4 too)" if site.dual_stack else ""
-            print(
-                f"morduc-server: serving http://{shown}:{port}/{also} (camera "
-                f"{settings.camera}, laser {settings.laser}, scene {settings.scene})",
-                flush=True,
-            )
+        where = []
+        for address in runner.addresses:
+            if isinstance(address, str):  # the --unix socket's path
+                where.append(f"unix:{address}")
+            elif not where or where[0].startswith("unix:"):  # the first TCP address
+                host, port = address[0], address[1]
+                shown = f"[{host}]" if ":" in host else host
+                also = " (IPv4 too)" if site.dual_stack else ""
+                where.insert(0, f"http://{shown}:{port}/{also}")
+        print(
+            f"morduc-server: serving {' and '.join(where)} (camera {settings.camera}, "
+            f"laser {settings.laser}, scene {settings.scene})",
+            flush=True,
+        )
         if ready is not None:
             ready.set()
         await stop.wait()

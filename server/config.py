@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import ipaddress
+import os
+import re
 from pathlib import Path
 from typing import Any, Literal
 
@@ -45,6 +47,25 @@ class ServerSettings(BaseSettings):
     )
     keepalive_timeout_s: float = Field(
         5.0, gt=0, description="seconds an idle keep-alive connection stays open"
+    )
+    max_connections_per_client: int = Field(
+        64,
+        ge=1,
+        description="open connections from one client address at most (an IPv6 client: its "
+        "/64), looked at before --max-connections; beyond it new ones get 503 and close. "
+        "Connections over --unix and from --trusted-proxy peers carry many clients: they "
+        "count only toward --max-connections",
+    )
+    unix: Path | None = Field(
+        None,
+        description="also listen on this Unix socket, for a reverse proxy on the robot's "
+        "machine (deploy/nginx.conf); with --trusted-proxy unix, what the proxy says there "
+        "names the client",
+    )
+    unix_mode: str = Field(
+        "660",
+        description="permissions of the --unix socket file, octal (660: its owner and "
+        "group may connect, nobody else)",
     )
     camera: str = Field(
         "sim",
@@ -154,13 +175,34 @@ class ServerSettings(BaseSettings):
     trusted_proxy: str | None = Field(
         None,
         description="reverse proxies whose X-Forwarded-For / Forwarded name the client: "
-        "CIDR,CIDR,... (from any other peer those headers are ignored)",
+        "CIDR,CIDR,... and 'unix' for the --unix socket's peers (from any other peer those "
+        "headers are ignored)",
     )
 
-    @field_validator("allow_move", "trusted_proxy")
+    @field_validator("allow_move")
     @classmethod
-    def _cidrs(cls, value: str | None) -> str | None:
+    def _cidrs(cls, value: str) -> str:
         _networks(value)
+        return value
+
+    @field_validator("trusted_proxy")
+    @classmethod
+    def _proxies(cls, value: str | None) -> str | None:
+        _networks(value, UNIX_PROXY)
+        return value
+
+    @field_validator("unix")
+    @classmethod
+    def _socket_path(cls, value: Path | None) -> Path | None:
+        if value is not None and not 0 < len(os.fsencode(value)) <= MAX_UNIX_PATH_BYTES:
+            raise ValueError(f"a Unix socket path is 1 to {MAX_UNIX_PATH_BYTES} bytes long")
+        return value
+
+    @field_validator("unix_mode")
+    @classmethod
+    def _mode(cls, value: str) -> str:
+        if not re.fullmatch(r"0?[0-7]{3}", value):
+            raise ValueError("expected octal permissions such as 660")
         return value
 
     @field_validator("calib")
@@ -187,17 +229,32 @@ class ServerSettings(BaseSettings):
         return _networks(self.allow_move)
 
     def trusted_proxies(self) -> list[Network]:
-        """The parsed ``trusted_proxy`` networks (none by default)."""
-        return _networks(self.trusted_proxy)
+        """The parsed ``trusted_proxy`` networks (none by default; ``unix`` is not one)."""
+        return _networks(self.trusted_proxy, UNIX_PROXY)
+
+    def trusts_unix_proxy(self) -> bool:
+        """Whether ``trusted_proxy`` names the peers of the ``--unix`` socket."""
+        return UNIX_PROXY in _parts(self.trusted_proxy)
+
+    def unix_permissions(self) -> int:
+        """``unix_mode`` as a number (``0o660``)."""
+        return int(self.unix_mode, 8)
 
 
-def _networks(value: str | None) -> list[Network]:
-    """``CIDR,CIDR,...`` parsed; a bad part raises ``ValueError`` naming it."""
-    return [
-        ipaddress.ip_network(part.strip(), strict=False)
-        for part in (value or "").split(",")
-        if part.strip()
-    ]
+UNIX_PROXY: Literal["unix"] = "unix"
+"""How ``--trusted-proxy`` names the peer of a connection over the ``--unix`` socket."""
+MAX_UNIX_PATH_BYTES = 107
+"""The longest path a Unix socket can be bound to on Linux (``sun_path`` less its NUL)."""
+
+
+def _parts(value: str | None) -> list[str]:
+    return [part.strip() for part in (value or "").split(",") if part.strip()]
+
+
+def _networks(value: str | None, *words: str) -> list[Network]:
+    """``CIDR,CIDR,...`` parsed, less the ``words`` it may also hold; a bad part raises
+    ``ValueError`` naming it."""
+    return [ipaddress.ip_network(part, strict=False) for part in _parts(value) if part not in words]
 
 
 class SettingsError(ValueError):

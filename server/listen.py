@@ -1,38 +1,30 @@
-"""How the server takes connections: a cap, a request-head deadline, quiet at the fd limit.
+"""How the server takes connections: caps per client and in all, and a request-head deadline.
 
 aiohttp closes idle keep-alive connections (``keepalive_timeout``) but gives a connection
 that never finishes its request head all the time it wants, and takes every connection
 the kernel hands it. :class:`GuardedConnection` sits between the transport and aiohttp's
-protocol: a connection beyond ``--max-connections`` is answered 503 and closed at once;
-one that has not sent a whole request head ``--header-timeout-s`` after its first byte
-(or after it opened, when it sends nothing) is closed, with a 408 if it had begun one (the
-connections are looked at every quarter of the deadline, at most a second apart).
-:class:`GuardedSite` listens with it, dual-stack for ``--host ::``.
+protocol: a connection beyond ``--max-connections-per-client`` from its client, or beyond
+``--max-connections`` in all, is answered 503 and closed at once; one that has not sent a
+whole request head ``--header-timeout-s`` after its first byte (or after it opened, when it
+sends nothing) is closed, with a 408 if it had begun one (the connections are looked at
+every quarter of the deadline, at most a second apart). A client is a peer address, an IPv6
+one's /64 (what one host is given); a trusted proxy and the ``--unix`` socket carry many
+clients and count only in all. Where the server listens is :mod:`server.sites`.
 """
 
 from __future__ import annotations
 
 import asyncio
-import errno
-import logging
-import resource
-import socket
-import time
-from typing import Any
+import ipaddress
+from collections.abc import Sequence
 
 from aiohttp import web
-from aiohttp.http_exceptions import HttpProcessingError
 from aiohttp.web_protocol import RequestHandler
 from aiohttp.web_server import Server
-from yarl import URL
 
-from server.config import ServerSettings
+from server.config import Network
 from server.counters import Counters
-
-log = logging.getLogger(__name__)
-
-FD_RESERVE = 64
-"""File descriptors kept for everything but connections (sources, pools, log files)."""
+from server.forwarded import parse_address
 
 
 def plain_reply(status: str, body: str, *headers: str) -> bytes:
@@ -51,7 +43,6 @@ def plain_reply(status: str, body: str, *headers: str) -> bytes:
 FULL_REPLY = plain_reply(
     "503 Service Unavailable", "too many connections to the robot server\n", "Retry-After: 1"
 )
-FD_LIMIT_ERRNOS = frozenset({errno.EMFILE, errno.ENFILE, errno.ENOBUFS, errno.ENOMEM})
 
 
 def head_timeout_reply(seconds: float) -> bytes:
@@ -59,34 +50,97 @@ def head_timeout_reply(seconds: float) -> bytes:
     return plain_reply("408 Request Timeout", f"no whole request head within {seconds:g} s\n")
 
 
+IPV6_CLIENT_PREFIX = 64
+"""An IPv6 client is its /64: one host is commonly given a whole /64 to pick addresses in."""
+
+
+def client_key(peername: object, shared: Sequence[Network] = ()) -> str | None:
+    """What a connection from ``peername`` counts under per client: its address (an IPv6
+    one's /64); ``None`` for a peer that carries many clients (one of the ``shared``
+    networks, a trusted proxy's) or has no address (a Unix socket's)."""
+    if not isinstance(peername, tuple) or not peername or not isinstance(peername[0], str):
+        return None
+    address = parse_address(peername[0])
+    if address is None or any(address in network for network in shared):
+        return None
+    if address.version == 6:
+        return str(ipaddress.IPv6Network((address, IPV6_CLIENT_PREFIX), strict=False))
+    return str(address)
+
+
 class ConnectionGuard:
-    """The live connections of one server, its cap and its request-head deadline.
+    """The live connections of one server, its caps and its request-head deadline.
 
     The deadline is kept by one sweep over the live connections every quarter of it (while
     any is open), not by a timer per request: a keep-alive request costs a clock read.
     """
 
-    def __init__(self, max_connections: int, header_timeout_s: float) -> None:
+    def __init__(
+        self,
+        max_connections: int,
+        header_timeout_s: float,
+        max_per_client: int | None = None,
+        shared: Sequence[Network] = (),
+    ) -> None:
         self.max_connections = max_connections
+        self.max_per_client = max_per_client if max_per_client is not None else max_connections
         self.header_timeout_s = header_timeout_s
+        self.shared = tuple(shared)
+        """Peers whose connections count only in all (the trusted proxies)."""
         self.live: set[GuardedConnection] = set()
-        self.counters = Counters("refused_full", "head_timeouts")
+        self.per_client: dict[str, int] = {}
+        """Open connections by :func:`client_key` (keys with none are dropped)."""
+        self.counters = Counters("refused_client", "refused_full", "head_timeouts")
+        self._client_full = plain_reply(
+            "503 Service Unavailable",
+            f"too many connections from your address: at most {self.max_per_client} "
+            "from one client\n",
+            "Retry-After: 1",
+        )
         self._sweep: asyncio.TimerHandle | None = None
 
     def stats(self) -> dict[str, int]:
-        """What ``/status.json`` shows of the connections."""
-        return {"open": len(self.live), "max": self.max_connections, **self.counters.values()}
+        """What ``/status.json`` shows of the connections: how many are open, from how many
+        clients, the most from one, the caps and the refusals."""
+        return {
+            "open": len(self.live),
+            "max": self.max_connections,
+            "clients": len(self.per_client),
+            "most_from_one_client": max(self.per_client.values(), default=0),
+            "max_per_client": self.max_per_client,
+            **self.counters.values(),
+        }
 
     @property
     def sweeping(self) -> bool:
         """Whether the deadline's sweep is scheduled (only while a connection is open)."""
         return self._sweep is not None
 
-    def admit(self, connection: GuardedConnection) -> None:
-        """Count ``connection`` live and make sure the sweep runs."""
+    def admit(self, connection: GuardedConnection, key: str | None) -> bytes | None:
+        """Count ``connection`` (from client ``key``) live and make sure the sweep runs; or,
+        when its client or the server is full, count the refusal and return its 503."""
+        if key is not None and self.per_client.get(key, 0) >= self.max_per_client:
+            self.counters.count("refused_client")
+            return self._client_full
+        if len(self.live) >= self.max_connections:
+            self.counters.count("refused_full")
+            return FULL_REPLY
         self.live.add(connection)
+        if key is not None:
+            self.per_client[key] = self.per_client.get(key, 0) + 1
         if self._sweep is None:
             self._schedule(asyncio.get_running_loop())
+        return None
+
+    def release(self, connection: GuardedConnection, key: str | None) -> None:
+        """``connection`` (from client ``key``) has closed."""
+        self.live.discard(connection)
+        if key is not None:
+            left = self.per_client.get(key, 0) - 1
+            if left > 0:
+                self.per_client[key] = left
+            else:
+                self.per_client.pop(key, None)
 
     def _schedule(self, loop: asyncio.AbstractEventLoop) -> None:
         every = min(1.0, max(0.01, self.header_timeout_s / 4))
@@ -124,17 +178,18 @@ class GuardedConnection(asyncio.Protocol):
         self._began = False
         """Whether the head now awaited has begun (some of its bytes arrived)."""
         self._tail = b""
+        self._client: str | None = None
 
     def connection_made(self, transport: asyncio.BaseTransport) -> None:
         assert isinstance(transport, asyncio.Transport)
         guard = self._guard
         self._transport = transport
-        if len(guard.live) >= guard.max_connections:
-            guard.counters.count("refused_full")
-            transport.write(FULL_REPLY)
+        self._client = client_key(transport.get_extra_info("peername"), guard.shared)
+        refusal = guard.admit(self, self._client)
+        if refusal is not None:
+            transport.write(refusal)
             transport.close()
             return
-        guard.admit(self)
         self._inner = self._server()
         self._inner.connection_made(transport)
         self._head_since = asyncio.get_running_loop().time()  # a silent one runs out too
@@ -197,182 +252,5 @@ class GuardedConnection(asyncio.Protocol):
         self._head_since = None
         self._transport = None
         if self._inner is not None:
-            self._guard.live.discard(self)
+            self._guard.release(self, self._client)
             self._inner.connection_lost(exc)
-
-
-def connection_budget(wanted: int) -> int:
-    """Connections the process can hold: ``wanted``, raising the soft fd limit if need be."""
-    soft, hard = resource.getrlimit(resource.RLIMIT_NOFILE)
-    need = wanted + FD_RESERVE
-    if soft != resource.RLIM_INFINITY and soft < need:
-        target = need if hard == resource.RLIM_INFINITY else min(need, hard)
-        try:
-            resource.setrlimit(resource.RLIMIT_NOFILE, (target, hard))
-            soft = target
-        except (ValueError, OSError):
-            pass
-    if soft != resource.RLIM_INFINITY and soft < need:
-        allowed = max(1, soft - FD_RESERVE)
-        log.warning(
-            "--max-connections %d is beyond the file-descriptor limit %d; "
-            "taking at most %d connections",
-            wanted,
-            soft,
-            allowed,
-        )
-        return allowed
-    return wanted
-
-
-class QuietAcceptErrors:
-    """A loop exception handler: accept() at the fd limit is one line a minute, counted.
-
-    asyncio reports every failed ``accept()`` through the loop's exception handler, with
-    a traceback; anything else goes on to the handler that was there before.
-    """
-
-    EVERY_S = 60.0
-
-    def __init__(self, loop: asyncio.AbstractEventLoop) -> None:
-        self._previous = loop.get_exception_handler()
-        self._last = -self.EVERY_S
-        self.suppressed = 0
-
-    def __call__(self, loop: asyncio.AbstractEventLoop, context: dict[str, Any]) -> None:
-        err = context.get("exception")
-        if (
-            isinstance(err, OSError)
-            and err.errno in FD_LIMIT_ERRNOS
-            and "accept" in str(context.get("message", ""))
-        ):
-            now = time.monotonic()
-            if now - self._last < self.EVERY_S:
-                self.suppressed += 1
-                return
-            log.warning(
-                "cannot accept connections: %s (%d more since the last report; "
-                "raise the fd limit or lower --max-connections)",
-                err.strerror or err,
-                self.suppressed,
-            )
-            self._last, self.suppressed = now, 0
-            return
-        if self._previous is not None:
-            self._previous(loop, context)
-        else:
-            loop.default_exception_handler(context)
-
-
-class ParserRejections(logging.Filter):
-    """aiohttp logs every request its parser rejects at ERROR with a traceback (and answers
-    it 400): make that one WARNING line, at most one every ``EVERY_S``, counted."""
-
-    EVERY_S = 10.0
-
-    def __init__(self) -> None:
-        super().__init__()
-        self._last = -self.EVERY_S
-        self.suppressed = 0
-
-    def filter(self, record: logging.LogRecord) -> bool:
-        err = record.exc_info[1] if record.exc_info else None
-        if record.levelno < logging.ERROR or not isinstance(err, HttpProcessingError):
-            return True
-        now = time.monotonic()
-        if now - self._last < self.EVERY_S:
-            self.suppressed += 1
-            return False
-        lines = str(err.message).strip().splitlines() or ["no reason given"]
-        peer = record.args[0] if isinstance(record.args, tuple) and record.args else "unknown"
-        record.levelno, record.levelname = logging.WARNING, "WARNING"
-        record.msg = "refused a malformed request from %s: %s (%d more since the last report)"
-        record.args = (peer, lines[0].rstrip(":"), self.suppressed)
-        record.exc_info, record.exc_text = None, None
-        self._last, self.suppressed = now, 0
-        return True
-
-
-def quiet_parser_rejections() -> None:
-    """Install :class:`ParserRejections` on aiohttp's server logger (once)."""
-    server_log = logging.getLogger("aiohttp.server")
-    if not any(isinstance(f, ParserRejections) for f in server_log.filters):
-        server_log.addFilter(ParserRejections())
-
-
-class GuardedSite(web.BaseSite):
-    """A TCP site whose connections pass the :class:`ConnectionGuard`."""
-
-    __slots__ = ("_host", "_port", "guard")
-
-    def __init__(
-        self, runner: web.BaseRunner, settings: ServerSettings, guard: ConnectionGuard
-    ) -> None:
-        super().__init__(runner)
-        self._host = settings.host
-        self._port = settings.port
-        self.guard = guard
-
-    @property
-    def name(self) -> str:
-        return str(URL.build(scheme="http", host=self._host or "0.0.0.0", port=self._port))
-
-    @property
-    def dual_stack(self) -> bool:
-        """True when the site takes IPv4 and IPv6 on one socket (``--host ::``)."""
-        return self._host == "::" and socket.has_dualstack_ipv6()
-
-    async def stop(self) -> None:
-        self.guard.close()
-        await super().stop()
-
-    async def start(self) -> None:
-        await super().start()
-        loop = asyncio.get_running_loop()
-        server = self._runner.server
-        assert server is not None
-        guard = self.guard
-
-        def factory() -> GuardedConnection:
-            return GuardedConnection(guard, server)
-
-        if self.dual_stack:
-            sock = socket.create_server(
-                ("::", self._port),
-                family=socket.AF_INET6,
-                backlog=self._backlog,
-                reuse_port=False,
-                dualstack_ipv6=True,
-            )
-            sock.setblocking(False)
-            self._server = await loop.create_server(factory, sock=sock, backlog=self._backlog)
-        else:
-            self._server = await loop.create_server(
-                factory, self._host, self._port, backlog=self._backlog
-            )
-
-
-async def start_site(
-    app: web.Application, settings: ServerSettings
-) -> tuple[web.AppRunner, GuardedSite]:
-    """Set up ``app`` and listen as ``settings`` say; the runner to clean up and the site."""
-    loop = asyncio.get_running_loop()
-    loop.set_exception_handler(QuietAcceptErrors(loop))
-    quiet_parser_rejections()
-    guard = ConnectionGuard(connection_budget(settings.max_connections), settings.header_timeout_s)
-    app[CONNECTIONS] = guard
-    runner = web.AppRunner(
-        app,
-        handle_signals=False,
-        access_log=None,
-        shutdown_timeout=2.0,
-        keepalive_timeout=settings.keepalive_timeout_s,
-    )
-    await runner.setup()
-    site = GuardedSite(runner, settings, guard)
-    try:
-        await site.start()
-    except BaseException:
-        await runner.cleanup()
-        raise
-    return runner, site

@@ -29,6 +29,24 @@ def free_port(host: str = "127.0.0.1") -> int:
         return int(sock.getsockname()[1])
 
 
+class UnixHTTPConnection(http.client.HTTPConnection):
+    """An ``http.client`` connection over a Unix socket (the server's ``--unix``)."""
+
+    def __init__(self, path: Path, timeout: float = 10.0) -> None:
+        super().__init__("localhost", timeout=timeout)
+        self.socket_path = path
+
+    def connect(self) -> None:
+        sock = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
+        sock.settimeout(self.timeout)
+        try:
+            sock.connect(str(self.socket_path))
+        except OSError:
+            sock.close()
+            raise
+        self.sock = sock
+
+
 class SimulatedServer(Closing):
     """``morduc-server`` (``python -m server.cli``) in a child process on 127.0.0.1."""
 
@@ -39,9 +57,13 @@ class SimulatedServer(Closing):
         log_path: Path | None = None,
         extra_args: Sequence[str] = (),
         start_timeout_s: float = 60.0,
+        *,
+        unix: Path | None = None,
     ) -> None:
+        """``unix``: also listen on this Unix socket (``--unix``), as for a proxy."""
         self.host = "127.0.0.1"
         self.port = port if port is not None else free_port(self.host)
+        self.unix = unix
         self.scene = scene
         self.log_path = log_path
         self.extra_args = list(extra_args)
@@ -66,6 +88,7 @@ class SimulatedServer(Closing):
             str(self.port),
             "--scene",
             self.scene,
+            *(["--unix", str(self.unix)] if self.unix is not None else []),
             *self.extra_args,
         ]
         if self.log_path is not None:
@@ -93,16 +116,23 @@ class SimulatedServer(Closing):
             time.sleep(0.2)
 
     def _answers(self) -> bool:
-        connection = http.client.HTTPConnection(self.host, self.port, timeout=5)
+        """Whether the server answers on TCP and, where it has one, on its Unix socket."""
+        connections = [http.client.HTTPConnection(self.host, self.port, timeout=5)]
+        if self.unix is not None:
+            connections.append(UnixHTTPConnection(self.unix, timeout=5))
         try:
-            connection.request("GET", "/datilaserandimg.jpg")
-            response = connection.getresponse()
-            response.read()
-            return response.status == 200
+            for connection in connections:
+                connection.request("GET", "/datilaserandimg.jpg")
+                response = connection.getresponse()
+                response.read()
+                if response.status != 200:
+                    return False
+            return True
         except OSError:
             return False
         finally:
-            connection.close()
+            for connection in connections:
+                connection.close()
 
     def _tail(self) -> str:
         text = b""

@@ -41,6 +41,10 @@ def exit_code(argv: list[str]) -> int:
         (["--scene", "big.toml"], "scene file big.toml is over 1024 KiB: not a scene"),
         (["--scene", "binary.toml"], "scene file binary.toml is not UTF-8 text (byte 0)"),
         (["--scene", "fifo.toml"], "scene file fifo.toml is not a regular file"),
+        (["--unix", "x" * 200], "bad setting unix="),
+        (["--unix-mode", "rw"], "bad setting unix_mode='rw': expected octal permissions"),
+        (["--unix", "dir/robot.sock"], "cannot listen on --unix dir/robot.sock: it exists and"),
+        (["--unix", "nowhere/robot.sock"], "cannot listen on --unix nowhere/robot.sock: No such"),
     ],
 )
 def test_bad_start_up_input_is_one_line_and_exit_2(
@@ -54,6 +58,8 @@ def test_bad_start_up_input_is_one_line_and_exit_2(
     (tmp_path / "big.toml").write_text("# a comment\n" * 100_000)
     (tmp_path / "binary.toml").write_bytes(b"\xff\xfe" * 100)
     os.mkfifo(tmp_path / "fifo.toml")  # no writer: opening it must not wait for one
+    (tmp_path / "dir").mkdir()
+    (tmp_path / "dir" / "robot.sock").write_text("a file, not a socket")
     assert exit_code(["--port", "0", *argv]) == 2
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1, err

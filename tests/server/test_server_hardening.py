@@ -10,6 +10,7 @@ import logging
 import re
 import socket
 import struct
+import time
 from collections.abc import AsyncIterator, Awaitable, Callable
 from dataclasses import dataclass
 from typing import Any
@@ -19,11 +20,11 @@ from aiohttp import web
 from aiohttp.http_exceptions import BadHttpMessage
 from aiohttp.test_utils import TestClient
 
-from server import listen
-from server.access import TOKEN_FAILURE_BURST
+from server import access, sites
+from server.access import TOKEN_FAILURE_BURST, TOKEN_FAILURES_PER_S, TOKEN_WAITERS
 from server.app import STATE, ServerState, make_app
 from server.config import load_settings
-from server.listen import GuardedSite, ParserRejections, QuietAcceptErrors, start_site
+from server.sites import GuardedSite, ParserRejections, QuietAcceptErrors, start_site
 from tests.server.conftest import MakeClient
 
 Client = TestClient[Any, web.Application]
@@ -54,21 +55,48 @@ async def test_a_token_that_is_not_utf8_is_403_not_500(make_client: MakeClient) 
     assert client.app[STATE].counters["500"] == 0
 
 
-async def test_guessing_the_token_meets_429_even_with_the_right_one(
+async def test_after_five_wrong_tokens_the_right_one_still_moves(
     make_client: MakeClient,
 ) -> None:
     client = await make_client(move_token="s3cret", scene="empty", move_rate=1000.0)
-    statuses = []
-    for guess in range(int(TOKEN_FAILURE_BURST) + 3):
+    for guess in range(int(TOKEN_FAILURE_BURST)):
         response = await client.get("/laser.lft.txt", headers={"X-Morduc-Token": f"g{guess}"})
-        statuses.append(response.status)
-    assert statuses[: int(TOKEN_FAILURE_BURST)] == [403] * int(TOKEN_FAILURE_BURST)
-    assert statuses[-1] == 429
+        assert response.status == 403
+        assert "needs the move token" in await response.text()
+    started = time.monotonic()
     right = await client.get("/laser.lft.txt", headers={"X-Morduc-Token": "s3cret"})
-    assert right.status == 429  # the bucket is checked before the token
-    assert "wrong move tokens" in await right.text()
-    assert int(right.headers["Retry-After"]) >= 1
+    assert right.status == 200, await right.text()
+    assert right.headers["X-Morduc-Motion"] == "ok"
+    # it waited for the guessing bucket to refill, one guess's worth: a lower bound only
+    assert time.monotonic() - started >= 0.9 / TOKEN_FAILURES_PER_S
     assert (await client.get("/laser.txt")).status == 200  # reading needs no token
+
+
+async def test_guesses_are_looked_at_no_faster_than_the_bucket_refills(
+    make_client: MakeClient, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    rate = 5.0  # a faster bucket than the real one, so that the test is short
+    monkeypatch.setattr(access, "TOKEN_FAILURES_PER_S", rate)
+    client = await make_client(move_token="s3cret", scene="empty", move_rate=1000.0)
+    started = time.monotonic()
+    for guess in range(int(TOKEN_FAILURE_BURST)):  # the burst, answered at once
+        response = await client.get("/laser.lft.txt", headers={"X-Morduc-Token": f"g{guess}"})
+        assert response.status == 403
+
+    async def guess(n: int) -> int:
+        response = await client.get("/laser.lft.txt", headers={"X-Morduc-Token": f"w{n}"})
+        await response.read()
+        return response.status
+
+    statuses = await asyncio.gather(*(guess(n) for n in range(30)))
+    elapsed = time.monotonic() - started
+    assert set(statuses) == {403, 429}
+    # every guess answered 403 was compared: the burst, then one per refill however fast
+    # they came (an upper bound in the time taken: a slow machine only loosens it)
+    compared = TOKEN_FAILURE_BURST + statuses.count(403)
+    assert compared <= TOKEN_FAILURE_BURST + rate * elapsed + 1
+    right = await client.get("/laser.lft.txt", headers={"X-Morduc-Token": "s3cret"})
+    assert right.status == 200  # and the right token still moves
 
 
 async def test_the_right_token_is_not_charged(make_client: MakeClient) -> None:
@@ -161,10 +189,25 @@ async def test_a_stream_viewer_that_leaves_is_no_error(
     assert not [r for r in caplog.records if r.levelno >= logging.ERROR]
 
 
+GREEDY, OTHER = "127.0.0.2", "127.0.0.3"
+"""Two more loopback addresses, as two clients."""
+
+
 async def connect(
-    port: int, host: str = "127.0.0.1"
+    port: int, host: str = "127.0.0.1", source: str | None = None
 ) -> tuple[asyncio.StreamReader, asyncio.StreamWriter]:
-    return await asyncio.open_connection(host, port)
+    local = (source, 0) if source is not None else None
+    return await asyncio.open_connection(host, port, local_addr=local)
+
+
+async def wait_until_async(condition: Callable[[], bool], timeout_s: float = 5.0) -> bool:
+    """Poll ``condition`` on the event loop for up to ``timeout_s``; whether it came true."""
+    deadline = asyncio.get_running_loop().time() + timeout_s
+    while not condition():
+        if asyncio.get_running_loop().time() > deadline:
+            return False
+        await asyncio.sleep(0.02)
+    return True
 
 
 async def read_to_eof(reader: asyncio.StreamReader, within: float = 10.0) -> bytes:
@@ -273,9 +316,63 @@ async def test_beyond_max_connections_new_ones_get_503_and_close(serve_app: Serv
     answer = await read_to_eof(reader)
     assert answer.startswith(b"HTTP/1.1 200")
     connections = json.loads(answer.split(b"\r\n\r\n", 1)[1])["connections"]
-    assert connections == {"open": 3, "max": 3, "refused_full": 1, "head_timeouts": 0}
+    assert connections == {
+        "open": 3,
+        "max": 3,
+        "clients": 1,
+        "most_from_one_client": 3,
+        "max_per_client": 64,
+        "refused_client": 0,
+        "refused_full": 1,
+        "head_timeouts": 0,
+    }
     writer.close()
     for _, w in held[1:]:
+        w.close()
+
+
+async def test_beyond_max_connections_per_client_its_new_ones_get_503_and_others_pass(
+    serve_app: ServeApp,
+) -> None:
+    served = await serve_app(max_connections_per_client=3, header_timeout_s=30.0)
+    held = [await connect(served.port, source=GREEDY) for _ in range(3)]
+    await asyncio.sleep(0.1)
+    reader, writer = await connect(served.port, source=GREEDY)
+    refused = await read_to_eof(reader, within=2.0)
+    assert refused.startswith(b"HTTP/1.1 503")
+    assert b"Retry-After: 1" in refused
+    assert refused.endswith(b"too many connections from your address: at most 3 from one client\n")
+    writer.close()
+    others = [await connect(served.port, source=OTHER) for _ in range(3)]  # a bucket of its own
+    for other_reader, other in others:
+        other.write(GET)
+        assert (await read_reply(other_reader)).startswith(b"HTTP/1.1 200")
+    guard = served.site.guard
+    assert guard.counters["refused_client"] == 1 and guard.counters["refused_full"] == 0
+    stats = guard.stats()
+    assert (stats["clients"], stats["most_from_one_client"], stats["open"]) == (2, 3, 6)
+    held[0][1].close()  # one of its connections closes: the greedy client may open one more
+    assert await wait_until_async(lambda: guard.per_client.get(GREEDY) == 2)
+    reader, writer = await connect(served.port, source=GREEDY)
+    writer.write(GET)
+    assert (await read_reply(reader)).startswith(b"HTTP/1.1 200")
+    for _, w in [*held[1:], *others, (reader, writer)]:
+        w.close()
+
+
+async def test_a_trusted_proxy_counts_only_toward_max_connections(serve_app: ServeApp) -> None:
+    served = await serve_app(
+        max_connections_per_client=2, max_connections=6, trusted_proxy=f"{GREEDY}/32"
+    )
+    held = [await connect(served.port, source=GREEDY) for _ in range(6)]
+    for reader, writer in held:
+        writer.write(GET)
+        assert (await read_reply(reader)).startswith(b"HTTP/1.1 200")
+    reader, writer = await connect(served.port, source=OTHER)
+    assert (await read_to_eof(reader, within=2.0)).startswith(b"HTTP/1.1 503")  # full
+    assert served.site.guard.counters["refused_full"] == 1
+    assert served.site.guard.stats()["clients"] == 0  # the proxy is no one client
+    for _, w in [*held, (reader, writer)]:
         w.close()
 
 
@@ -348,7 +445,7 @@ def test_accept_at_the_fd_limit_is_one_line_a_while(caplog: pytest.LogCaptureFix
     passed_on: list[dict[str, Any]] = []
     loop.set_exception_handler(lambda _loop, context: passed_on.append(context))
     quiet = QuietAcceptErrors(loop)
-    caplog.set_level(logging.WARNING, logger="server.listen")
+    caplog.set_level(logging.WARNING, logger="server.sites")
     try:
         for _ in range(1000):
             quiet(
@@ -361,7 +458,7 @@ def test_accept_at_the_fd_limit_is_one_line_a_while(caplog: pytest.LogCaptureFix
         quiet(loop, {"message": "something else", "exception": ValueError("x")})
     finally:
         loop.close()
-    lines = [r for r in caplog.records if r.name == "server.listen"]
+    lines = [r for r in caplog.records if r.name == "server.sites"]
     assert len(lines) == 1
     assert "Too many open files" in lines[0].getMessage()
     assert quiet.suppressed == 999
@@ -371,15 +468,15 @@ def test_accept_at_the_fd_limit_is_one_line_a_while(caplog: pytest.LogCaptureFix
 def test_max_connections_is_kept_inside_the_fd_limit(
     monkeypatch: pytest.MonkeyPatch, caplog: pytest.LogCaptureFixture
 ) -> None:
-    monkeypatch.setattr(listen.resource, "getrlimit", lambda _which: (256, 256))
+    monkeypatch.setattr(sites.resource, "getrlimit", lambda _which: (256, 256))
     set_to: list[tuple[int, int]] = []
-    monkeypatch.setattr(listen.resource, "setrlimit", lambda _which, lim: set_to.append(lim))
-    assert listen.connection_budget(100) == 100
-    assert listen.connection_budget(512) == 256 - listen.FD_RESERVE
+    monkeypatch.setattr(sites.resource, "setrlimit", lambda _which, lim: set_to.append(lim))
+    assert sites.connection_budget(100) == 100
+    assert sites.connection_budget(512) == 256 - sites.FD_RESERVE
     assert "beyond the file-descriptor limit 256" in caplog.text
-    monkeypatch.setattr(listen.resource, "getrlimit", lambda _which: (256, 4096))
-    assert listen.connection_budget(512) == 512
-    assert set_to[-1] == (512 + listen.FD_RESERVE, 4096)
+    monkeypatch.setattr(sites.resource, "getrlimit", lambda _which: (256, 4096))
+    assert sites.connection_budget(512) == 512
+    assert set_to[-1] == (512 + sites.FD_RESERVE, 4096)
 
 
 def _ipv6_loopback() -> bool:
