@@ -14,6 +14,7 @@ from __future__ import annotations
 import argparse
 import json
 import resource
+import shutil
 import sys
 import time
 import urllib.error
@@ -81,16 +82,21 @@ def main() -> None:
     require_wrk()
     if nginx.nginx_binary() is None:
         sys.exit("bench_proxy: needs nginx (Debian nginx-light)")
-    with SimulatedServer(extra_args=["--trusted-proxy", "127.0.0.1/32"]) as server:
-        port = server.port
-        with urllib.request.urlopen(f"http://127.0.0.1:{port}{READ_ONLY[0]}") as response:
-            body = response.read()
-        ceiling = StaticCeiling(body, READ_ONLY[0].lstrip("/"))
-        try:
-            with nginx.in_front_of(port) as proxy:
-                report(args.seconds, port, proxy, ceiling)
-        finally:
-            ceiling.close()
+    folder = nginx.socket_folder()
+    robot = SimulatedServer(extra_args=nginx.ROBOT_ARGS, unix=folder / "robot.sock")
+    try:
+        with robot as server:
+            port = server.port
+            with urllib.request.urlopen(f"http://127.0.0.1:{port}{READ_ONLY[0]}") as response:
+                body = response.read()
+            ceiling = StaticCeiling(body, READ_ONLY[0].lstrip("/"))
+            try:
+                with nginx.in_front_of(folder / "robot.sock") as proxy:
+                    report(args.seconds, port, proxy, ceiling)
+            finally:
+                ceiling.close()
+    finally:
+        shutil.rmtree(folder, ignore_errors=True)
 
 
 def report(seconds: float, port: int, proxy: Any, ceiling: StaticCeiling) -> None:

@@ -1,9 +1,9 @@
-"""nginx in front of a test robot server: ``deploy/nginx.conf`` on free loopback ports.
+"""nginx in front of a test robot server: ``deploy/nginx.conf`` on a free loopback port.
 
-The template is rendered with the robot's port and a free port of its own, and nginx runs it
-in the foreground under a temporary prefix (cache, temp files, pid, error log). Used by the
-proxy tests and ``bench/bench_proxy.py``; load with ``importlib`` (the tests are not a package).
-The load itself comes from ``bench/_wrk.py``.
+The template is rendered with the robot's Unix socket (its ``--unix``) and a free port of
+its own, and nginx runs it in the foreground under a temporary prefix (cache, temp files,
+pid, error log). Used by the proxy tests and ``bench/bench_proxy.py``; load with
+``importlib`` (the tests are not a package). The load itself comes from ``bench/_wrk.py``.
 """
 
 from __future__ import annotations
@@ -25,7 +25,11 @@ from server.process import free_port
 REPO = Path(__file__).resolve().parent.parent
 TEMPLATE = REPO / "deploy" / "nginx.conf"
 LISTEN = "listen 127.0.0.1:8000"
-UPSTREAM = "server 127.0.0.1:8080;"
+UPSTREAM = "server unix:/tmp/morduc-nginx/robot.sock;"
+ROBOT_ARGS = ("--trusted-proxy", "unix", "--unix-mode", "666")
+"""What the robot behind the template is started with (beside ``--unix PATH``): nginx's
+workers run as ``nobody`` when the tests run as root, so the test's socket lets everyone
+in; the tests' own robot, in a folder of their own, is the only one on it."""
 
 
 def nginx_binary() -> str | None:
@@ -36,20 +40,28 @@ def nginx_binary() -> str | None:
     return found
 
 
-def render(robot_port: int, port: int, template: Path = TEMPLATE) -> str:
-    """The template with nginx on ``port`` in front of a robot on ``robot_port``."""
+def render(robot_socket: Path, port: int, template: Path = TEMPLATE) -> str:
+    """The template with nginx on ``port`` in front of a robot on the Unix socket
+    ``robot_socket``."""
     text = template.read_text()
     for line in (LISTEN, UPSTREAM):
         if text.count(line) != 1:
             raise ValueError(f"{template}: expected one {line!r}")
     return text.replace(LISTEN, f"listen 127.0.0.1:{port}").replace(
-        UPSTREAM, f"server 127.0.0.1:{robot_port};"
+        UPSTREAM, f"server unix:{robot_socket};"
     )
 
 
-def in_front_of(robot_port: int) -> NginxProxy:
-    """nginx running the template in front of the robot on ``robot_port``."""
-    return NginxProxy(lambda port: render(robot_port, port))
+def in_front_of(robot_socket: Path) -> NginxProxy:
+    """nginx running the template in front of the robot on the Unix socket ``robot_socket``."""
+    return NginxProxy(lambda port: render(robot_socket, port))
+
+
+def socket_folder() -> Path:
+    """A fresh folder for a robot's Unix socket that nginx's workers can reach (0755)."""
+    folder = Path(tempfile.mkdtemp(prefix="morduc-robot-"))
+    folder.chmod(0o755)
+    return folder
 
 
 class NginxProxy(Closing):

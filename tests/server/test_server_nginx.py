@@ -1,8 +1,9 @@
 """The robot behind a real nginx running ``deploy/nginx.conf``: headers, access, cache, streams.
 
-nginx and the simulated robot run on loopback, on free ports. The clients speak from two
-loopback addresses: 127.0.0.1 (inside ``--allow-move``, and nginx's own address, the
-trusted proxy) and 127.0.0.2 (outside). Skips where nginx is not installed.
+nginx listens on a free loopback port and reaches the simulated robot over its ``--unix``
+socket, the only proxy the robot trusts. The clients speak from three loopback addresses:
+127.0.0.1 and 127.0.0.3 (inside ``--allow-move``, as 10.0.0.0/24 is) and 127.0.0.2
+(outside). Skips where nginx is not installed.
 """
 
 from __future__ import annotations
@@ -11,6 +12,8 @@ import asyncio
 import http.client
 import json
 import resource
+import shutil
+import time
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
@@ -35,6 +38,10 @@ pytestmark = pytest.mark.skipif(
 )
 
 INSIDE, OUTSIDE, OTHER = "127.0.0.1", "127.0.0.2", "127.0.0.3"
+REMOTE = "10.0.0.0/24"
+"""Allowed clients that only a proxy could name (none of them connects here)."""
+TOKEN = "s3cret-token"
+MOVE = {"X-Morduc-Token": TOKEN}
 READ_ONLY = ["/datilaserandImg.jpg", "/stereo.jpg", "/laser.txt", "/scan.json?source=laser"]
 
 
@@ -42,23 +49,29 @@ READ_ONLY = ["/datilaserandImg.jpg", "/stereo.jpg", "/laser.txt", "/scan.json?so
 def robot() -> Iterator[SimulatedServer]:
     args = [
         "--allow-move",
-        f"{INSIDE}/32,{OTHER}/32",
-        "--trusted-proxy",
-        f"{INSIDE}/32",
+        f"{INSIDE}/32,{OTHER}/32,{REMOTE}",
         "--move-rate",
         "2",
+        "--move-token",
+        TOKEN,
         "--width",
         "160",
         "--height",
         "120",
+        *nginx.ROBOT_ARGS,
     ]
-    with SimulatedServer(scene="empty", extra_args=args) as server:
-        yield server
+    folder = nginx.socket_folder()
+    try:
+        with SimulatedServer(scene="empty", extra_args=args, unix=folder / "robot.sock") as s:
+            yield s
+    finally:
+        shutil.rmtree(folder, ignore_errors=True)
 
 
 @pytest.fixture(scope="module")
 def proxy(robot: SimulatedServer) -> Iterator[Any]:
-    with nginx.in_front_of(robot.port) as running:
+    assert robot.unix is not None
+    with nginx.in_front_of(robot.unix) as running:
         yield running
 
 
@@ -110,9 +123,11 @@ def test_odometry_and_laser_pass_intact_and_bodies_match(
 
 
 def test_moves_through_the_proxy_by_the_real_client(robot: SimulatedServer, proxy: Any) -> None:
-    refused = get(proxy.port, "/laser.lft.txt", source=OUTSIDE)
+    refused = get(proxy.port, "/laser.lft.txt", source=OUTSIDE, **MOVE)
     assert refused.status == 403
-    assert b"moves are not allowed from 127.0.0.2 (via proxy 127.0.0.1)" in refused.body
+    assert (
+        b"moves are not allowed from 127.0.0.2 (via the proxy on the unix socket)" in refused.body
+    )
     # what the outside client claims about itself goes nowhere: nginx appends its peer,
     # and drops Forwarded
     claimed = get(
@@ -120,10 +135,11 @@ def test_moves_through_the_proxy_by_the_real_client(robot: SimulatedServer, prox
         "/laser.lft.txt",
         source=OUTSIDE,
         **{"X-Forwarded-For": INSIDE, "Forwarded": f"for={INSIDE}"},
+        **MOVE,
     )
     assert claimed.status == 403
-    first = get(proxy.port, "/stereo.lft.jpg")
-    second = get(proxy.port, "/stereo.lft.jpg")
+    first = get(proxy.port, "/stereo.lft.jpg", **MOVE)
+    second = get(proxy.port, "/stereo.lft.jpg", **MOVE)
     assert first.status == second.status == 200
     assert first.headers["X-Morduc-Motion"] == second.headers["X-Morduc-Motion"] == "ok"
     turned = [parse_server_header(r.headers["Server"]).theta_deg for r in (first, second)]
@@ -135,17 +151,64 @@ def test_spoofed_forwarded_for_straight_to_the_server_changes_nothing(
     robot: SimulatedServer,
 ) -> None:
     for headers in ({"X-Forwarded-For": INSIDE}, {"Forwarded": f"for={INSIDE}"}):
-        refused = get(robot.port, "/laser.lft.txt", source=OUTSIDE, **headers)
+        refused = get(robot.port, "/laser.lft.txt", source=OUTSIDE, **headers, **MOVE)
         assert refused.status == 403
         assert b"moves are not allowed from 127.0.0.2;" in refused.body
 
 
+def test_a_viewer_on_the_robots_machine_cannot_pose_as_the_proxy(
+    robot: SimulatedServer,
+) -> None:
+    # 127.0.0.1 is where a TCP proxy on this machine would come from: straight to the
+    # robot from there, naming a new allowed client in each request to dodge the rate limit
+    started = time.monotonic()
+    answers = [
+        get(
+            robot.port,
+            "/laser.rgh.txt",
+            source=INSIDE,
+            **{"X-Forwarded-For": f"10.0.0.{n}"},
+            **MOVE,
+        )
+        for n in range(40)
+    ]
+    elapsed = time.monotonic() - started
+    moved = [a for a in answers if a.status == 200]
+    # it is only ever itself: one bucket, --move-rate 2 after a burst of 2 (an upper bound)
+    assert len(moved) <= 2 + 2 * elapsed + 1, [a.status for a in answers]
+    limited = [a for a in answers if a.status == 429]
+    assert limited and all(a.body.startswith(b"too many moves from 127.0.0.1:") for a in limited)
+    posing = get(robot.port, "/laser.rgh.txt", source=OUTSIDE, **{"X-Forwarded-For": OTHER}, **MOVE)
+    assert posing.status == 403 and b"moves are not allowed from 127.0.0.2;" in posing.body
+
+
+def test_a_move_token_in_the_url_never_reaches_nginxs_error_log(tmp_path: Path) -> None:
+    # the robot is down: nginx logs every request it cannot pass on, with its request line
+    with nginx.in_front_of(tmp_path / "nobody-listens.sock") as down:
+        in_url = [
+            "/laser.fow.txt?token=url-secret-1",
+            "/laser.fow.txt?view=x&TOKEN=url-secret-2",
+            "/laser.fow.txt?%74ok%65n=url-secret-3",
+        ]
+        for path in in_url:
+            refused = get(down.port, path)
+            assert refused.status == 400, path
+            assert b"X-Morduc-Token header, not in the URL" in refused.body
+        assert get(down.port, "/laser.fow.txt", **{"X-Morduc-Token": "header-secret"}).status == 502
+        assert get(down.port, "/laser.txt?tokens=1").status == 502  # another name passes
+        log = down.error_log()
+    # the 502s were logged with their request lines, queries and all; the secrets were not
+    assert "connect() to unix:" in log and "/laser.txt?tokens=1" in log
+    for secret in ("url-secret", "header-secret"):
+        assert secret not in log
+
+
 def test_the_rate_limit_counts_each_real_client_apart(robot: SimulatedServer, proxy: Any) -> None:
-    statuses = [get(proxy.port, "/laser.rgh.txt").status for _ in range(6)]
+    statuses = [get(proxy.port, "/laser.rgh.txt", **MOVE).status for _ in range(6)]
     assert 429 in statuses, statuses  # --move-rate 2: a burst of 6 meets the limit
-    limited = get(proxy.port, "/laser.rgh.txt")
+    limited = get(proxy.port, "/laser.rgh.txt", **MOVE)
     assert limited.status == 429 and b"too many moves from 127.0.0.1" in limited.body
-    other = get(proxy.port, "/laser.rgh.txt", source=OTHER)
+    other = get(proxy.port, "/laser.rgh.txt", source=OTHER, **MOVE)
     assert other.status == 200, other.body  # 127.0.0.3 has a bucket of its own
 
 
