@@ -5,6 +5,7 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import errno
+import itertools
 import json
 import logging
 import re
@@ -21,7 +22,7 @@ from aiohttp.http_exceptions import BadHttpMessage
 from aiohttp.test_utils import TestClient
 
 from server import access, sites
-from server.access import TOKEN_FAILURE_BURST, TOKEN_FAILURES_PER_S, TOKEN_WAITERS
+from server.access import TOKEN_FAILURE_BURST, TOKEN_FAILURES_PER_S
 from server.app import STATE, ServerState, make_app
 from server.config import load_settings
 from server.sites import GuardedSite, ParserRejections, QuietAcceptErrors, start_site
@@ -97,6 +98,29 @@ async def test_guesses_are_looked_at_no_faster_than_the_bucket_refills(
     assert compared <= TOKEN_FAILURE_BURST + rate * elapsed + 1
     right = await client.get("/laser.lft.txt", headers={"X-Morduc-Token": "s3cret"})
     assert right.status == 200  # and the right token still moves
+
+
+async def test_beyond_the_waiters_a_token_is_refused_at_once_and_the_waiters_go_in_turn() -> None:
+    rate = 20.0
+    bucket = access.TokenBuckets(rate=rate, capacity=1.0)
+    assert bucket.take("10.0.0.1")  # empty now: the next token comes in 50 ms
+    loop = asyncio.get_running_loop()
+    compared: list[float] = []
+
+    async def wrong_guess() -> None:  # as MoveAccess does: wait, compare, charge
+        assert await bucket.wait("10.0.0.1", 3)
+        compared.append(loop.time())
+        bucket.take("10.0.0.1")
+
+    started = loop.time()
+    waiters = [asyncio.create_task(wrong_guess()) for _ in range(3)]
+    await asyncio.sleep(0)
+    assert await bucket.wait("10.0.0.1", 3) is False  # three already wait: no fourth
+    assert await bucket.wait("10.0.0.2", 3) is True  # another client has its own bucket
+    await asyncio.gather(*waiters)
+    # one at a time, one refill apart (lower bounds: a slow machine only spreads them more)
+    assert compared[-1] - started >= 0.9 * len(compared) / rate
+    assert all(b - a >= 0.9 / rate for a, b in itertools.pairwise(compared))
 
 
 async def test_the_right_token_is_not_charged(make_client: MakeClient) -> None:
