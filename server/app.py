@@ -46,7 +46,7 @@ from protocol.resources import (
     parse_path,
 )
 from server.access import MoveAccess
-from server.cache import frame_headers, ready_for, snapshot_for
+from server.cache import frame_headers, snapshot_for
 from server.config import ServerSettings
 from server.counters import Counters
 from server.head import no_model_reason
@@ -88,31 +88,19 @@ def text(status: int, body: str, **headers: str) -> web.Response:
 KEPT_ERROR_HEADERS = ("allow", "retry-after")
 """The headers of a raised HTTP error that its text reply keeps."""
 Handler = Callable[[web.Request, ServerState], Awaitable[web.StreamResponse]]
-AtOnce = Callable[[web.Request, ServerState], web.Response | None]
-"""A route's shortcut: the reply when it can give it without a coroutine, else ``None``."""
 
 
 def answered(
-    handler: Handler, app: web.Application, at_once: AtOnce | None = None
+    handler: Handler, app: web.Application
 ) -> Callable[[web.Request], Awaitable[web.StreamResponse]]:
     """``handler`` given the state of ``app``'s server, the request counted, and every error it
-    raises answered in text/plain naming the problem; never a traceback.
-
-    Each route's handler is wrapped by it rather than the app's by a middleware: aiohttp
-    runs two more coroutines per request for a middleware (this is one), and a request
-    to the robot costs tens of microseconds in all. For the same reason ``at_once``, where
-    given, is asked first: what it answers needs no coroutine of the handler's.
-    """
+    raises answered in text/plain naming the problem; never a traceback."""
 
     @functools.wraps(handler)
     async def answer(request: web.Request) -> web.StreamResponse:
         state = app[STATE]
         state.counters.count("requests")
         try:
-            if at_once is not None:
-                response = at_once(request, state)
-                if response is not None:
-                    return response
             return await handler(request, state)
         except web.HTTPNotFound:
             state.counters.count("404")
@@ -161,24 +149,8 @@ def _parse_cached(path: str) -> Resource:
     return parse_path(path)
 
 
-def morduc_at_once(request: web.Request, state: ServerState) -> web.Response | None:
-    """The common Morduc request answered without a coroutine: a read-only resource whose
-    built reply the latest snapshot holds and may give now. ``None`` for anything else (a
-    move, a wait, a reply not built yet, a bad name): :func:`morduc_resource` answers it."""
-    try:
-        resource = _parse_cached(request.path)
-    except ResourceError:
-        return None
-    if resource.move is not None:
-        return None
-    snapshot = ready_for(request, state.robot)
-    cached = snapshot.replies.get(resource.name) if snapshot is not None else None
-    return None if cached is None else reply(state, cached, None)
-
-
 async def morduc_resource(request: web.Request, state: ServerState) -> web.StreamResponse:
-    """A Morduc service, with its move applied first when it names one (what
-    :func:`morduc_at_once` could not answer at once)."""
+    """A Morduc service, with its move applied first when it names one."""
     try:
         resource = _parse_cached(request.path)
     except ResourceError as err:
@@ -226,23 +198,20 @@ def kept_reply(body: bytes, headers: Mapping[str, str]) -> tuple[bytes, Mapping[
 class FrameResponse(web.Response):
     """A reply whose head is written before its body, and the body from its own bytes.
 
-    aiohttp (on Python before 3.12.9) writes a ``web.Response`` as one ``bytes`` joining its
-    head and body. For a 139 KB frame that copy costs more than the ``send`` it saves: apart,
-    one server served 1.05-1.22x the joined rate at 0.82-0.89x the CPU per request (three
-    runs). The copy is also a lottery. On the AMD EPYC measured it takes 40-80 us instead of
-    3 when its destination lies 1 to 15 bytes past its source modulo 4 KiB, and a server's
-    frames can keep landing there: three bench_server runs of thirty-five served 0.59-0.63 of
-    the bare handler, all of the extra in user time. bench/bench_frame_write.py measures both.
+    aiohttp (from 3.12, on Python before 3.12.9) writes a ``web.Response`` as one ``bytes``
+    joining its head and body, a copy of the frame that is many times slower where its
+    destination lies just past its source modulo 4 KiB (bench/bench_frame_write.py). Kept for
+    the figure that shows it: bench_server's req/s at 32 clients, which fell to about 0.6 of
+    the bare handler's in a process whose frames landed there (docs/serving.md).
     """
 
-    _send_headers_immediately = True  # aiohttp's own switch: what StreamResponse does
+    _send_headers_immediately = True  # aiohttp's own switch (3.12+): what StreamResponse does
 
 
 FRAME_RESPONSE_FROM = 128 * 1024
 """Bodies of this many bytes or more (camera frames) are written apart from their head
-(:class:`FrameResponse`). Smaller ones are cheaper copied than sent alone: apart served
-0.88-0.91 of the joined rate at 64 KiB and 0.92-1.00 at 96 KiB, but 1.22-1.30 at 128 KiB (two
-runs of bench_frame_write)."""
+(:class:`FrameResponse`); smaller ones are cheaper copied than sent alone, where
+bench/bench_frame_write.py finds the two ways cross."""
 
 
 def reply(
@@ -485,16 +454,16 @@ async def _end_streams(app: web.Application) -> None:
     await app[STATE].robot.stop()
 
 
-ROUTES: tuple[tuple[str, Handler, AtOnce | None], ...] = (
-    ("/{name}", morduc_resource, morduc_at_once),
-    ("/", index, None),
-    ("/status.json", status_json, None),
-    ("/scan.json", scan_json, None),
-    ("/stream.mjpg", stream_mjpg, None),
-    (CAMERA_MODEL_PATH, camera_json, None),
-    (DRIVE_MODEL_PATH, drive_json, None),
+ROUTES: tuple[tuple[str, Handler], ...] = (
+    ("/{name}", morduc_resource),
+    ("/", index),
+    ("/status.json", status_json),
+    ("/scan.json", scan_json),
+    ("/stream.mjpg", stream_mjpg),
+    (CAMERA_MODEL_PATH, camera_json),
+    (DRIVE_MODEL_PATH, drive_json),
 )
-"""The GET (and HEAD) routes, in the order aiohttp tries them, with their shortcuts."""
+"""The GET (and HEAD) routes, in the order aiohttp tries them."""
 
 
 def make_app(
@@ -533,7 +502,7 @@ def make_app(
         app.on_response_prepare.append(_clock_date)
     # The Morduc resources first: aiohttp tries the routes filed under "/" in the order they
     # were added, and "/{name}" (never "/" itself) is the one nearly every request takes.
-    for path, handler, at_once in ROUTES:
-        app.router.add_get(path, answered(handler, app, at_once))
+    for path, handler in ROUTES:
+        app.router.add_get(path, answered(handler, app))
     app.router.add_route("*", "/{path:.*}", answered(unrouted, app))
     return app

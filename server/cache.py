@@ -29,14 +29,6 @@ def frame_headers(snapshot: Snapshot) -> dict[str, str]:
     return {"ETag": frame_etag(snapshot), ACCEL_EXPIRES: "@1"}
 
 
-def ready_for(request: web.Request, robot: Robot) -> Snapshot | None:
-    """The snapshot answering ``request`` at once, without a coroutine; ``None`` when
-    :func:`snapshot_for` must wait (a revalidation, or no fresh snapshot yet)."""
-    if hdrs.IF_NONE_MATCH in request.headers:
-        return None
-    return robot.ready_snapshot()
-
-
 async def snapshot_for(request: web.Request, robot: Robot, frame_s: float) -> Snapshot:
     """The latest snapshot; the next one when ``request`` revalidates the latest.
 

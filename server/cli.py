@@ -14,7 +14,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from server.cliargs import OneLineParser, default_note, keep_frame_buffers, quiet_opencv
+from server.cliargs import OneLineParser, default_note, quiet_opencv
 from server.config import ServerSettings, SettingsError, load_settings
 from server.errors import RobotError
 from server.sources.registry import options_help
@@ -111,7 +111,6 @@ def main(argv: Sequence[str] | None = None) -> int:
         format="%(asctime)s %(levelname)s %(name)s: %(message)s",
     )
     quiet_opencv(args.verbose > 0)
-    keep_frame_buffers()
     flags = {k: v for k, v in vars(args).items() if k in ServerSettings.model_fields}
     try:
         settings = load_settings(args.config, **flags)

@@ -1,6 +1,6 @@
 """What the command lines share: one-line usage errors, checked number types, help that
-states each default once, OpenCV kept quiet, frame buffers kept for the next frame and one
-BLAS thread (the client's command line uses it too)."""
+states each default once, OpenCV kept quiet, and for the client's frame loop freed frame
+buffers kept and one BLAS thread (the client's command line uses it too)."""
 
 from __future__ import annotations
 
@@ -118,11 +118,12 @@ def keep_frame_buffers() -> bool:
     ``mallopt`` (glibc); returns whether it did.
 
     glibc starts by mapping each buffer over 128 KiB afresh and handing it back when freed,
-    and moves its thresholds by what the process happens to free. In the client they stayed
-    where every frame's decode, copies and encode fault their pages in again: about 860
-    page faults, 1.2 ms, per decode of a 1280x480 stereo JPEG here. With both thresholds
-    set, freed buffers are reused; the process keeps up to ``2 * FRAME_BUFFER_BYTES`` of
-    freed memory at the top of its heap.
+    and moves its thresholds by what the process happens to free; in the client they stay
+    where every frame's decode, copies and encode fault their pages in again. With both
+    thresholds set, freed buffers are reused; the process keeps up to
+    ``2 * FRAME_BUFFER_BYTES`` of freed memory at the top of its heap. Kept for the client's
+    figure that shows it: a replay's CPU and page faults (bench/bench_tunings.py); the
+    server's capture loop faults no pages in without it, so the server does not call it.
     """
     try:
         mallopt = ctypes.CDLL(None).mallopt

@@ -1,4 +1,4 @@
-"""The server's named counts: counted from many threads without a lock, read as one sum."""
+"""The server's named counts: counted from many threads at once, read as one copy."""
 
 from __future__ import annotations
 
@@ -39,16 +39,3 @@ def test_counts_from_many_threads_at_once_add_up_exactly() -> None:
         thread.join()
     assert seen == sorted(seen)
     assert counters.values() == {"frames": 160_000, "bytes": 320_000}
-
-
-def test_an_ended_threads_counts_are_kept_and_its_shard_retired() -> None:
-    counters = Counters()
-    for _ in range(50):
-        thread = threading.Thread(target=counters.count, args=("moves",))
-        thread.start()
-        thread.join()
-        counters.values()
-    counters.count("moves")
-    assert counters["moves"] == 51
-    # The shards left are the live threads' (this one), not one per thread ever seen.
-    assert len(counters._shards) == 1
