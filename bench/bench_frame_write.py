@@ -20,6 +20,7 @@ import statistics
 import time
 
 from _load import free_port, start, stop
+from _results import write
 from _wrk import BOUND_NOTE, CpuMeter, StaticCeiling, ratio_or_bound, require_wrk, wrk
 
 FRAME_BYTES = 138_953
@@ -53,7 +54,8 @@ def copy_by_offset(repeats: int = 5) -> dict[int, float]:
     return costs
 
 
-def print_copy_lottery() -> None:
+def print_copy_lottery() -> dict[str, float]:
+    """The joined copy's cost at every offset, printed; its median, worst and slow count."""
     costs = copy_by_offset()
     median = statistics.median(costs.values())
     slow = sorted(o for o, c in costs.items() if c > SLOW * median)
@@ -69,6 +71,11 @@ def print_copy_lottery() -> None:
         )
     else:
         print(f"  no offset over {SLOW:g}x the median on this CPU")
+    return {
+        "joined copy median us": round(median, 2),
+        "joined copy worst us": round(costs[worst], 2),
+        "offsets over 3x the median": len(slow),
+    }
 
 
 def ceiling_rps(size: int, seconds: int) -> float:
@@ -92,7 +99,8 @@ def main() -> None:
     )
     args = parser.parse_args()
     require_wrk()
-    print_copy_lottery()
+    figures: dict[str, float] = print_copy_lottery()
+    baselines: dict[str, float] = {}
     port = free_port()
     sizes = [int(size) for size in args.sizes.split(",")]
     server = start(["bench/_frame_server.py", "--port", str(port), "--sizes", args.sizes], port)
@@ -123,10 +131,32 @@ def main() -> None:
                 f"{size:>10,} {top:>8,.0f} {joined:>10,.0f} {apart:>9,.0f} {ratio:>12} "
                 f"{cpu_x:>6.2f}x {args.rounds:>6}"
             )
+            figures[f"{size} B apart req/s"] = round(apart)
+            figures[f"{size} B apart CPU per request of joined"] = round(cpu_x, 3)
+            if ratio != "wrk-bound":
+                figures[f"{size} B apart of joined req/s"] = float(ratio)
+            baselines[f"{size} B joined req/s"] = round(joined)
+            baselines[f"{size} B wrk ceiling req/s"] = round(top)
         if bound:
             print(BOUND_NOTE)
     finally:
         stop(server)
+    frame = max(sizes)
+    shown = figures.get(f"{frame} B apart of joined req/s")
+    write(
+        "bench_frame_write",
+        figure=f"a {frame:,}-byte frame written head first, then from its own bytes: "
+        + (f"{shown:.2f}x the joined reply's req/s, " if shown is not None else "wrk-bound, ")
+        + f"{figures[f'{frame} B apart CPU per request of joined']:.2f}x its CPU per request "
+        f"at 32 clients; the copy joining it to its head {figures['joined copy median us']:.1f} "
+        f"us, {figures['joined copy worst us']:.1f} us at worst",
+        baseline="aiohttp's joined web.Response of the same body in the same server, alternated",
+        target="(why FRAME_RESPONSE_FROM is where it is)",
+        met=None,
+        figures=figures,
+        baselines=baselines,
+        notes=BOUND_NOTE if bound else "",
+    )
 
 
 if __name__ == "__main__":

@@ -108,8 +108,9 @@ def main() -> None:
     movers = max(1, args.clients // args.move_every)
     readers = args.clients - movers
     port = free_port()
-    # moves from many clients on one address: lift the per-client rate limit for the run
-    server = start(["-m", "server.cli", "--port", str(port), "--move-rate", "100000"], port)
+    # many clients on one address: lift the per-client rate limit and connection cap
+    lifted = ["--move-rate", "100000", "--max-connections-per-client", "512"]
+    server = start(["-m", "server.cli", "--port", str(port), *lifted], port)
     base = f"http://127.0.0.1:{port}"
     with urllib.request.urlopen(base + READS[0]) as response:
         ceiling = StaticCeiling(response.read(), READS[0].lstrip("/"))

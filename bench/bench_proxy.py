@@ -1,12 +1,13 @@
 """Many viewers through nginx's micro-cache (deploy/nginx.conf) beside straight to the server.
 
 The robot server (simulated, 640x480 per eye at 30 Hz) and nginx run as subprocesses on
-loopback; wrk drives 32 and then 1,000 keep-alive clients over the four read-only
-resources, first straight at the robot (the baseline; beyond its --max-connections, 512,
-it answers 503), then through nginx. For each run: requests/s, p50/p99 latency, errors, and
-how many requests the robot itself answered per second and per resource per frame. wrk is
-checked not to be the bottleneck: the CPU it used (below SATURATED of its threads' cores),
-and its rate against nginx serving the same bytes as a static file (``_wrk.StaticCeiling``).
+loopback, nginx reaching the robot over its Unix socket; wrk drives 32 and then 1,000
+keep-alive clients over the four read-only resources, first straight at the robot (the
+baseline; beyond its --max-connections, 512, it answers 503), then through nginx. For each
+run: requests/s, p50/p99 latency, errors, and how many requests the robot itself answered
+per second and per resource per frame. wrk is checked not to be the bottleneck: the CPU it
+used (below SATURATED of its threads' cores), and its rate against nginx serving the same
+bytes as a static file (``_wrk.StaticCeiling``).
 """
 
 from __future__ import annotations
@@ -23,6 +24,7 @@ from pathlib import Path
 from typing import Any
 
 from _load import load_file
+from _results import write
 from _wrk import GENERATOR_BOUND, StaticCeiling, require_wrk, wrk
 
 from server.process import SimulatedServer
@@ -30,6 +32,9 @@ from server.process import SimulatedServer
 REPO = Path(__file__).resolve().parent.parent
 READ_ONLY = ["/datilaserandImg.jpg", "/stereo.jpg", "/laser.txt", "/scan.json"]
 WRK_THREADS = 2
+CLIENTS = (32, 1000)
+PER_FRAME_TARGET = 2.0
+"""What a thousand viewers may cost the robot: requests per resource per frame."""
 SATURATED = 0.8
 """wrk is taken as saturated when it used this share of its threads' cores or more."""
 
@@ -83,7 +88,10 @@ def main() -> None:
     if nginx.nginx_binary() is None:
         sys.exit("bench_proxy: needs nginx (Debian nginx-light)")
     folder = nginx.socket_folder()
-    robot = SimulatedServer(extra_args=nginx.ROBOT_ARGS, unix=folder / "robot.sock")
+    # wrk's clients straight to the robot all come from one address: the baseline is the
+    # robot taking what it can in all (--max-connections), not one client's share of it
+    args = [*nginx.ROBOT_ARGS, "--max-connections-per-client", "512"]
+    robot = SimulatedServer(extra_args=args, unix=folder / "robot.sock")
     try:
         with robot as server:
             port = server.port
@@ -104,7 +112,9 @@ def report(seconds: float, port: int, proxy: Any, ceiling: StaticCeiling) -> Non
         f"{'clients':>7} {'path':>8} {'req/s':>8} {'p50 ms':>8} {'p99 ms':>8} {'errors':>6} "
         f"{'robot req/s':>11} {'per res/frame':>13} {'camera Hz':>9}"
     )
-    for clients in (32, 1000):
+    figures: dict[str, float] = {}
+    baselines: dict[str, float] = {}
+    for clients in CLIENTS:
         runs = {
             "direct": measured(f"http://127.0.0.1:{port}", port, clients, seconds),
             "nginx": measured(proxy.url, port, clients, seconds),
@@ -127,6 +137,32 @@ def report(seconds: float, port: int, proxy: Any, ceiling: StaticCeiling) -> Non
             f"drove {top:.0f} req/s at {ceiling.kind} serving {READ_ONLY[0]} as a static "
             f"file ({cached / top:.2f} of it cached): {verdict}"
         )
+        via, direct = runs["nginx"], runs["direct"]
+        figures[f"{clients} clients req/s"] = round(cached)
+        figures[f"{clients} clients p99 ms"] = round(via["result"].p99_ms, 1)
+        figures[f"{clients} clients errors"] = via["result"].errors
+        figures[f"{clients} clients robot requests per resource per frame"] = round(
+            via["per_frame"], 2
+        )
+        figures[f"{clients} clients wrk not the bottleneck"] = free
+        baselines[f"{clients} clients straight to the robot req/s"] = round(direct["result"].rps)
+        baselines[f"{clients} clients straight to the robot errors"] = direct["result"].errors
+        baselines[f"{clients} clients wrk ceiling req/s"] = round(top)
+    most = max(CLIENTS)
+    per_frame = max(figures[f"{c} clients robot requests per resource per frame"] for c in CLIENTS)
+    errors = sum(figures[f"{c} clients errors"] for c in CLIENTS)
+    write(
+        "bench_proxy",
+        figure=f"through nginx's micro-cache: {figures[f'{most} clients req/s']:,} req/s at "
+        f"{most:,} clients, {errors} errors; the robot answers at most {per_frame:.2f} "
+        "requests per resource per frame",
+        baseline=f"the same wrk clients straight to the robot: "
+        f"{baselines[f'{most} clients straight to the robot req/s']:,} req/s at {most:,}",
+        target=f"<= {PER_FRAME_TARGET:g} robot requests per resource per frame, 0 errors",
+        met=per_frame <= PER_FRAME_TARGET and errors == 0,
+        figures=figures,
+        baselines=baselines,
+    )
 
 
 if __name__ == "__main__":

@@ -27,6 +27,7 @@ from pathlib import Path
 from typing import Any
 
 from _bare_server import WRITTEN_BY_AIOHTTP
+from _results import write
 from aiohttp import web
 
 from server.app import make_app
@@ -199,7 +200,7 @@ def per_request(kind: str, count: int) -> float:
     return (instructions(kind, count) - instructions(kind, 0)) / count
 
 
-async def main_async(args: argparse.Namespace) -> None:
+async def main_async(args: argparse.Namespace) -> tuple[float, float]:
     reply = await ours_reply()
     times: dict[str, list[float]] = {"ours": [], "bare": []}
     for _ in range(args.rounds):
@@ -212,6 +213,7 @@ async def main_async(args: argparse.Namespace) -> None:
         f"{args.requests:,}): ours {ours:.1f} us, bare aiohttp with the same bytes {bare:.1f} us "
         f"= {ours / bare:.2f}x"
     )
+    return ours, bare
 
 
 def main() -> int:
@@ -223,16 +225,33 @@ def main() -> int:
     if args.child:
         asyncio.run(child(args.child, args.requests))
         return 0
-    asyncio.run(main_async(args))
+    cpu_us, bare_cpu_us = asyncio.run(main_async(args))
+    figures: dict[str, float] = {"CPU us per request": round(cpu_us, 1)}
+    baselines: dict[str, float] = {"bare CPU us per request": round(bare_cpu_us, 1)}
+    figure = (
+        f"{cpu_us:.1f} us of the event loop's CPU per {PATH} request, {cpu_us / bare_cpu_us:.2f}x"
+    )
     if shutil.which("valgrind") is None:
         print("instructions per request: valgrind is not installed (apt-get install valgrind)")
-        return 0
-    counted = 2000
-    ours, bare = per_request("ours", counted), per_request("bare", counted)
-    print(
-        f"instructions of the event loop's thread per request (callgrind, {counted:,} "
-        f"requests less none): ours {ours / 1000:.1f}k, bare {bare / 1000:.1f}k = "
-        f"{ours / bare:.3f}x"
+    else:
+        counted = 2000
+        ours, bare = per_request("ours", counted), per_request("bare", counted)
+        print(
+            f"instructions of the event loop's thread per request (callgrind, {counted:,} "
+            f"requests less none): ours {ours / 1000:.1f}k, bare {bare / 1000:.1f}k = "
+            f"{ours / bare:.3f}x"
+        )
+        figures["instructions per request"] = round(ours)
+        baselines["bare instructions per request"] = round(bare)
+        figure += f"; {ours / 1000:.1f}k instructions, {ours / bare:.3f}x (callgrind)"
+    write(
+        "bench_request_path",
+        figure=figure,
+        baseline="a bare aiohttp handler returning the same bytes, alternated in one process",
+        target="(a diagnostic for bench_server's serving figure)",
+        met=None,
+        figures=figures,
+        baselines=baselines,
     )
     return 0
 

@@ -30,6 +30,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from _load import free_port, start, stop
+from _results import write
 from _wrk import (
     BOUND_NOTE,
     CpuMeter,
@@ -53,20 +54,16 @@ less between neighbouring short runs than between long ones, so each round's our
 a pair, and the row shows their median and range. Ours runs after the bare handler in one
 round and before it in the next, so neither always follows the other."""
 TARGET_ROUNDS = 21
-"""Rounds of the target's row (32 clients). On this machine one pair of one-second runs
-spreads by a third or more, and the median of 21 such pairs still moved from 0.71 to 1.02
-over six runs (that of nine pairs of two seconds from 0.83 to 1.00 over five)."""
+"""Rounds of the target's row (32 clients): on a shared machine one pair of one-second runs
+spreads by a third or more, so the target's median is of more pairs than the other rows'."""
 IDLE_TARGET = 0.02
 SERVING_TARGET = 0.9
 STEAL_LIMIT = 0.02
 """A round whose ours or bare run lost more than this share of the machine's CPU time to the
-hypervisor (steal, /proc/stat) measured the neighbours on the host as well as the servers:
-on this machine some hours lose almost nothing, others a median 10-43% of every run. The row
-runs more rounds, up to :data:`EXTRA_ROUNDS` times as many, until it has its clean rounds,
-and its figures are theirs; the target's line gives every round's median too. In the three
-runs (of ten) with enough clean rounds, their median and every round's differed by 0.05, 0.00
-and 0.00: leaving the stolen rounds out makes the figure mean what it says, not steadier
-(clean pairs still spread 0.73-1.33)."""
+hypervisor (steal, /proc/stat) measured the neighbours on the host as well as the servers.
+The row runs more rounds, up to :data:`EXTRA_ROUNDS` times as many, until it has its clean
+rounds, and its figures are theirs; the target's line gives every round's median too.
+Leaving the stolen rounds out makes the figure mean what it says, not steadier."""
 EXTRA_ROUNDS = 3
 MIN_CLEAN = 5
 """Fewer clean rounds than this and a row's figures are every round's, and it says so."""
@@ -91,7 +88,9 @@ class Servers:
 
     def __init__(self) -> None:
         self.port = free_port()
-        # 1,024 clients are measured, not turned away by the connection guard (512)
+        # 1,024 clients from one address are measured, not turned away by the connection
+        # guard (512 in all, 64 from one client)
+        wanted = str(2 * max(CLIENTS))
         self.server = start(
             [
                 "-m",
@@ -99,7 +98,9 @@ class Servers:
                 "--port",
                 str(self.port),
                 "--max-connections",
-                str(2 * max(CLIENTS)),
+                wanted,
+                "--max-connections-per-client",
+                wanted,
             ],
             self.port,
         )
@@ -234,9 +235,18 @@ def measure(runs: Runs, resource: str, clients: int, seconds: float) -> None:
             runs.counted[name] = runs.counted.get(name, 0.0) + value - before[name]
 
 
-def row(
-    servers: Servers, resource: str, clients: int, seconds: float, rounds: int = ROUNDS
-) -> tuple[str, bool, Paired]:
+@dataclass(frozen=True)
+class Row:
+    """One table row: its printed line, whether it measured wrk, the pairs and its figures."""
+
+    line: str
+    bound: bool
+    paired: Paired
+    figures: dict[str, float]
+    baselines: dict[str, float]
+
+
+def row(servers: Servers, resource: str, clients: int, seconds: float, rounds: int = ROUNDS) -> Row:
     """One table row: the three servers under wrk in alternated rounds (medians; ours
     against bare paired round by round), CPU and the robot's encode counters."""
     ceiling = servers.ceilings[resource]
@@ -269,7 +279,14 @@ def row(
         f"{rate['encodes'] + rate['reuses']:>7.1f} {rate['renders']:>6.1f} "
         f"{status(servers.port)['frame_rate_hz']:>6.1f}"
     )
-    return line, bound, paired
+    name = f"{resource.lstrip('/')} at {clients}"
+    figures = {f"{name} req/s": round(rps), f"{name} p99 ms": round(ours.median("p99_ms", used), 2)}
+    if not bound:
+        figures[f"{name} of bare"] = round(statistics.median(paired.rps), 3)
+        figures[f"{name} CPU per request of bare"] = round(statistics.median(paired.cpu), 3)
+    figures[f"{name} errors"] = ours.errors
+    baselines = {f"{name} bare req/s": round(bare_rps), f"{name} wrk ceiling req/s": round(top_rps)}
+    return Row(line, bound, paired, figures, baselines)
 
 
 def main() -> None:
@@ -310,34 +327,70 @@ def main() -> None:
         plan.append((SMALL_RESOURCE, TARGET_CLIENTS))
         bound = False
         target: Paired | None = None
+        figures: dict[str, float] = {"idle % of one core": round(100 * idle, 2)}
+        baselines: dict[str, float] = {"idle bare % of one core": round(100 * bare_idle, 2)}
         for resource, clients in plan:
             is_target = (resource, clients) == (RESOURCE, TARGET_CLIENTS)
             rounds = TARGET_ROUNDS if is_target else ROUNDS
-            line, limited, paired = row(servers, resource, clients, args.seconds, rounds)
-            bound |= limited
-            if is_target and not limited:
-                target = paired
-            print(line)
+            measured = row(servers, resource, clients, args.seconds, rounds)
+            bound |= measured.bound
+            if is_target and not measured.bound:
+                target = measured.paired
+            figures.update(measured.figures)
+            baselines.update(measured.baselines)
+            print(measured.line)
         if bound:
             print(BOUND_NOTE)
-        if target is not None:
-            median = statistics.median(target.rps)
-            used, run = len(target.rounds), len(target.all_rps)
-            which = (
-                f"all {run} pairs: {target.clean} were clean"
-                if target.of_every_round
-                else f"{used} clean pairs of {run} run"
-            )
-            print(
-                f"{RESOURCE} at {TARGET_CLIENTS} clients: {median:.2f} of the bare handler's "
-                f"req/s (median of {which}, {min(target.rps):.2f}-{max(target.rps):.2f}), "
-                f"target >= {SERVING_TARGET:g} "
-                f"{'met' if median >= SERVING_TARGET else 'NOT met'}; CPU per request "
-                f"{statistics.median(target.cpu):.2f}x the bare handler's; every pair's "
-                f"median {statistics.median(target.all_rps):.2f}"
-            )
+        report(target, idle, figures, baselines, bound)
     finally:
         servers.close()
+
+
+def report(
+    target: Paired | None,
+    idle: float,
+    figures: dict[str, float],
+    baselines: dict[str, float],
+    bound: bool,
+) -> None:
+    """The target's line, and every figure to bench/results/bench_server.json."""
+    idle_met = idle <= IDLE_TARGET
+    summary = f"idle {100 * idle:.2f}% of one core"
+    met: bool | None = None
+    if target is not None:
+        median = statistics.median(target.rps)
+        used, run = len(target.rounds), len(target.all_rps)
+        which = (
+            f"all {run} pairs: {target.clean} were clean"
+            if target.of_every_round
+            else f"{used} clean pairs of {run} run"
+        )
+        cpu = statistics.median(target.cpu)
+        print(
+            f"{RESOURCE} at {TARGET_CLIENTS} clients: {median:.2f} of the bare handler's "
+            f"req/s (median of {which}, {min(target.rps):.2f}-{max(target.rps):.2f}), "
+            f"target >= {SERVING_TARGET:g} "
+            f"{'met' if median >= SERVING_TARGET else 'NOT met'}; CPU per request "
+            f"{cpu:.2f}x the bare handler's; every pair's "
+            f"median {statistics.median(target.all_rps):.2f}"
+        )
+        summary = (
+            f"{RESOURCE.lstrip('/')} at {TARGET_CLIENTS} clients {median:.2f} of the bare "
+            f"handler's req/s ({which}), {cpu:.2f}x its CPU per request; {summary}"
+        )
+        met = median >= SERVING_TARGET and idle_met
+    write(
+        "bench_server",
+        figure=summary,
+        baseline="a bare aiohttp handler serving the same bytes, paired round by round; "
+        "wrk against nginx serving them as a static file (the load tool's ceiling)",
+        target=f"idle <= {100 * IDLE_TARGET:g}% of one core; >= {SERVING_TARGET:g} of the "
+        f"bare handler's req/s at {TARGET_CLIENTS} clients",
+        met=met,
+        figures=figures,
+        baselines=baselines,
+        notes=BOUND_NOTE if bound else "",
+    )
 
 
 if __name__ == "__main__":

@@ -11,7 +11,8 @@ from tests.conftest import load_module
 
 REPO = Path(__file__).resolve().parents[2]
 
-load_module(REPO / "bench" / "_load.py")  # bench_server imports both by these names
+load_module(REPO / "bench" / "_load.py")  # bench_server imports these by their names
+load_module(REPO / "bench" / "_results.py")
 wrk: Any = load_module(REPO / "bench" / "_wrk.py")
 bench: Any = load_module(REPO / "bench" / "bench_server.py")
 
