@@ -90,8 +90,8 @@ def main() -> None:
     folder = nginx.socket_folder()
     # wrk's clients straight to the robot all come from one address: the baseline is the
     # robot taking what it can in all (--max-connections), not one client's share of it
-    args = [*nginx.ROBOT_ARGS, "--max-connections-per-client", "512"]
-    robot = SimulatedServer(extra_args=args, unix=folder / "robot.sock")
+    robot_args = [*nginx.ROBOT_ARGS, "--max-connections-per-client", "512"]
+    robot = SimulatedServer(extra_args=robot_args, unix=folder / "robot.sock")
     try:
         with robot as server:
             port = server.port

@@ -238,8 +238,8 @@ class GuardedUnixSite(web.BaseSite):
 
 
 def _clear_stale_socket(path: Path) -> None:
-    """Remove a socket file at ``path`` that no server listens on; ``OSError`` (naming the
-    path) where something else is there."""
+    """Remove a socket file at ``path`` that no server listens on; ``OSError`` saying what
+    is there instead (a file, a server listening)."""
     try:
         mode = os.lstat(path).st_mode
     except FileNotFoundError:
