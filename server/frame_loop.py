@@ -132,14 +132,6 @@ class FrameLoop:
             waiter.set_result(snapshot)
 
     # -- what handlers ask --------------------------------------------------------------
-    def ready_snapshot(self) -> Snapshot | None:
-        """The latest snapshot if it may answer now (taken since capture last slept), else
-        ``None``: then :meth:`wait_snapshot` waits for a fresh one. Asking keeps the loop
-        capturing. No coroutine: nearly every request is answered so."""
-        self.demand.ask()
-        latest = self.latest
-        return latest if self._fresh(latest) else None
-
     def _fresh(self, snapshot: Snapshot | None) -> TypeGuard[Snapshot]:
         """Whether ``snapshot`` was taken since capture last slept (one before is stale)."""
         return snapshot is not None and snapshot.seq > self._stale_seq

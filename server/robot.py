@@ -160,11 +160,6 @@ class Robot:
         return robot_status(self)
 
     # -- what handlers ask --------------------------------------------------------------
-    def ready_snapshot(self) -> Snapshot | None:
-        """The latest snapshot if it may answer now, else ``None`` (see
-        :meth:`FrameLoop.ready_snapshot`)."""
-        return self.frames.ready_snapshot()
-
     async def wait_snapshot(
         self, after_seq: int | None = None, newer_than: float | None = None, timeout: float = 5.0
     ) -> Snapshot:
