@@ -14,18 +14,30 @@ import random
 import time
 
 from protocol.headers import LaserData
-from protocol.lms200 import (
-    MIRROR_PERIOD_S,
-    MeasuredValues,
-    StreamReader,
-    Telegram,
-    crc16,
-    wire_time_s,
-)
+from protocol.lms200.reader import StreamReader
+from protocol.lms200.replies import MeasuredValues
+from protocol.lms200.telegram import MIRROR_PERIOD_S, Telegram, wire_time_s
 from server.lms200.driver import LMS200Driver
 from server.lms200.emulator import LMS200Emulator
 
 SCANS_PER_S = 75.0
+
+
+def _shift(register: int) -> int:
+    register = register << 1
+    return (register ^ 0x8005 if register & 0x10000 else register) & 0xFFFF
+
+
+_SHIFTED = tuple(_shift(value) for value in range(0x10000))
+
+
+def bytewise_crc16(data: bytes | bytearray) -> int:
+    """The baseline: the LMS200 CRC one Python step per byte (a table of the shifted register)."""
+    register = previous = 0
+    for byte in data:
+        register = _SHIFTED[register] ^ (previous << 8 | byte)
+        previous = byte
+    return register
 
 
 def _scan(rng: random.Random) -> LaserData:
@@ -79,7 +91,7 @@ def bench_noisy_line(baud: int, seconds: float, chunk: int = 8) -> None:
     for name, pattern in FLOODS.items():
         line = (pattern * (line_bytes // len(pattern) + 1))[:line_bytes]
         fast = _flood_cpu_s(StreamReader(), line, chunk) / seconds * 100
-        baseline = _flood_cpu_s(StreamReader(checksum=crc16), line, chunk) / seconds * 100
+        baseline = _flood_cpu_s(StreamReader(checksum=bytewise_crc16), line, chunk) / seconds * 100
         print(
             f"flood {name} at {baud} baud, {chunk}-byte reads: {fast:.2f}% of a core; "
             f"byte-by-byte CRC {baseline:.2f}% ({baseline / max(fast, 1e-9):.1f}x) "

@@ -24,7 +24,8 @@ from collections.abc import Sequence
 from types import FrameType
 
 from protocol.headers import BEYOND_MAX, NO_RETURN, NO_RETURN_CODES, build_data_header
-from protocol.lms200 import BAUD_MODES, OperatingMode, Units
+from protocol.lms200.replies import Units
+from protocol.lms200.telegram import BAUD_MODES, OperatingMode
 from server.cliargs import (
     EXIT_USAGE,
     DefaultsOnceFormatter,

@@ -7,7 +7,7 @@ from typing import Any, Literal
 from urllib.parse import parse_qsl, urlencode
 
 from protocol.errors import TelegramError
-from protocol.lms200 import BAUD_MODES, POWER_UP_BAUD, Variant
+from protocol.lms200.telegram import BAUD_MODES, POWER_UP_BAUD, Variant
 from server.errors import SourceSpecError
 
 Mode = Literal["continuous", "poll"]

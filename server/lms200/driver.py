@@ -19,7 +19,8 @@ from typing import Any, Self
 
 from protocol.closing import Closing
 from protocol.errors import TelegramError
-from protocol.lms200 import POWER_UP_BAUD, StatusReply, Variant
+from protocol.lms200.replies import StatusReply
+from protocol.lms200.telegram import POWER_UP_BAUD, Variant
 from server.counters import Counters
 from server.errors import DeviceError, DeviceTimeoutError
 from server.lms200.complaints import Complaints

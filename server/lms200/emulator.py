@@ -22,7 +22,8 @@ from pathlib import Path
 from typing import Self
 
 from protocol.closing import Closing
-from protocol.lms200 import BAUD_MODES, POWER_UP_BAUD, OperatingMode, Units, Variant
+from protocol.lms200.replies import Units
+from protocol.lms200.telegram import BAUD_MODES, POWER_UP_BAUD, OperatingMode, Variant
 from server.lms200.scanner import Faults, ScannerModel, ScanProvider, room_scan
 
 logger = logging.getLogger(__name__)

@@ -2,7 +2,7 @@
 
 Ports are opened only through ``serial.serial_for_url``, so ``/dev/ttyUSB0``, a pty path,
 ``socket://host:port`` (ser2net), ``rfc2217://`` and ``loop://`` all work. The
-:class:`~protocol.lms200_session.HostSession` is the one owner of the line's buffered bytes
+:class:`~protocol.lms200.session.HostSession` is the one owner of the line's buffered bytes
 and is only touched under :attr:`HostLine.cond`: the driver's reader thread calls
 :meth:`HostLine.read_once`, its control thread :meth:`HostLine.command`, which writes a request
 and waits for its ACK and reply, resending after a NAK (docs/protocol.md section 4).
@@ -19,8 +19,8 @@ from typing import Any, Final
 
 import serial
 
-from protocol.lms200 import Reply, Telegram, Variant
-from protocol.lms200_session import HostSession, Outcome, Scan
+from protocol.lms200.session import HostSession, Outcome, Scan
+from protocol.lms200.telegram import Reply, Telegram, Variant
 from server.counters import Counters
 from server.errors import DeviceError, DeviceTimeoutError
 from server.lms200.config import LMS200Config

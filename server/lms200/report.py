@@ -12,7 +12,7 @@ from typing import Any, Final
 
 import serial
 
-from protocol.lms200 import Variant
+from protocol.lms200.telegram import Variant
 from server.errors import DeviceError
 from server.lms200.config import LMS200Config
 

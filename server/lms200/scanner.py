@@ -19,7 +19,17 @@ from typing import Final
 
 from protocol.errors import TelegramError
 from protocol.headers import LASER_SAMPLES, NO_RETURN_CODES, LaserData
-from protocol.lms200 import (
+from protocol.lms200.reader import StreamReader
+from protocol.lms200.replies import (
+    MeasuredValues,
+    ModeReply,
+    ModeResult,
+    Refused,
+    StatusReply,
+    Units,
+    VariantReply,
+)
+from protocol.lms200.telegram import (
     ACK,
     BAUD_MODES,
     HOST_ADDRESS,
@@ -28,17 +38,9 @@ from protocol.lms200 import (
     PASSWORD,
     POWER_UP_BAUD,
     Command,
-    MeasuredValues,
-    ModeReply,
-    ModeResult,
     OperatingMode,
-    Refused,
-    StatusReply,
-    StreamReader,
     Telegram,
-    Units,
     Variant,
-    VariantReply,
     decode_variant_request,
     wire_time_s,
 )

@@ -13,17 +13,16 @@ import logging
 from dataclasses import dataclass
 from typing import Final, Protocol
 
-from protocol.lms200 import (
+from protocol.lms200.replies import ModeReply, VariantReply
+from protocol.lms200.telegram import (
     BAUD_MODES,
     HEADER_SIZE,
     MAX_LENGTH,
     POWER_UP_BAUD,
-    ModeReply,
     OperatingMode,
     Reply,
     Telegram,
     Variant,
-    VariantReply,
     baud_request,
     mode_request,
     status_request,

@@ -13,16 +13,9 @@ from protocol.headers import (
     parse_data_header,
     parse_server_header,
 )
-from protocol.lms200 import (
-    MeasuredValues,
-    Reply,
-    StreamReader,
-    Telegram,
-    Units,
-    decode_reply,
-    frames,
-    parse_telegram,
-)
+from protocol.lms200.reader import StreamReader
+from protocol.lms200.replies import MeasuredValues, Units, decode_reply
+from protocol.lms200.telegram import Reply, Telegram
 from protocol.reply import ReplyReader, build_morduc_reply, parse_reply
 from protocol.resources import all_resources, parse_resource
 
@@ -100,7 +93,7 @@ def test_mutated_telegrams_raise_only_protocol_errors(
 ) -> None:
     raw = mutate(SCAN_FRAME, changes, cut)
     try:
-        decode_reply(parse_telegram(raw))
+        decode_reply(Telegram.parse(raw))
     except ProtocolError:
         pass
     StreamReader().feed(raw)  # a stream reader drops what it cannot frame, never raises
@@ -121,8 +114,9 @@ def test_any_reply_body_raises_only_protocol_errors(code: Reply, data: bytes, st
 @given(st.binary(max_size=1500))
 def test_stream_reader_never_raises(noise: bytes) -> None:
     reader = StreamReader()
-    for telegram in frames(reader.feed(noise)):
+    for event in reader.feed(noise):
         try:
-            decode_reply(telegram)
+            if isinstance(event, Telegram):
+                decode_reply(event)
         except ProtocolError:
             pass

@@ -10,17 +10,9 @@ from pathlib import Path
 
 import pytest
 
-from protocol.lms200 import (
-    ACK,
-    HOST_ADDRESS,
-    NAK,
-    ModeReply,
-    OperatingMode,
-    Refused,
-    StreamReader,
-    Telegram,
-    Variant,
-)
+from protocol.lms200.reader import StreamReader
+from protocol.lms200.replies import ModeReply, Refused
+from protocol.lms200.telegram import ACK, HOST_ADDRESS, NAK, OperatingMode, Telegram, Variant
 from server.errors import DeviceError, DeviceTimeoutError, SourceSpecError
 from server.lms200.driver import LMS200Config, LMS200Driver, LMS200PortError
 from server.lms200.emulator import LMS200Emulator

@@ -11,7 +11,7 @@ from pathlib import Path
 
 import pytest
 
-from protocol.lms200_session import HostSession
+from protocol.lms200.session import HostSession
 from server.errors import DeviceError
 from server.lms200.complaints import Complaints
 from server.lms200.driver import LMS200Driver

@@ -8,7 +8,17 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from protocol.lms200 import (
+from protocol.lms200.reader import StreamReader
+from protocol.lms200.replies import (
+    MeasuredValues,
+    ModeReply,
+    ModeResult,
+    Refused,
+    StatusReply,
+    Units,
+    VariantReply,
+)
+from protocol.lms200.telegram import (
     ACK,
     LMS_ADDRESS,
     MAX_LENGTH,
@@ -16,20 +26,11 @@ from protocol.lms200 import (
     NAK,
     PASSWORD,
     Command,
-    MeasuredValues,
-    ModeReply,
-    ModeResult,
     OperatingMode,
-    Refused,
     Reply,
-    StatusReply,
-    StreamReader,
     Telegram,
-    Units,
     Variant,
-    VariantReply,
     baud_request,
-    frames,
     mode_request,
     status_request,
     values_request,
@@ -80,7 +81,7 @@ def _release(model: ScannerModel, now: float) -> bytes:
 
 
 def _replies(data: bytes) -> list[Telegram]:
-    return frames(StreamReader(LMS_ADDRESS).feed(data))
+    return [e for e in StreamReader(LMS_ADDRESS).feed(data) if isinstance(e, Telegram)]
 
 
 def _answer(model: ScannerModel, request: Telegram) -> bytes:
@@ -314,7 +315,7 @@ def test_a_corrupted_crc_is_one_bit_of_its_last_two_bytes() -> None:
     flipped = int.from_bytes(data[-2:]) ^ int.from_bytes(clean[-2:])
     assert flipped.bit_count() == 1
     reader = StreamReader(LMS_ADDRESS)
-    assert frames(reader.feed(data)) == []
+    assert [e for e in reader.feed(data) if isinstance(e, Telegram)] == []
     assert reader.bad_crc == 1
     assert model.stats()["corrupted"] == 1
 

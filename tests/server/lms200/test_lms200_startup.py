@@ -5,19 +5,9 @@ from __future__ import annotations
 import pytest
 import serial
 
-from protocol.lms200 import (
-    MeasuredValues,
-    ModeReply,
-    ModeResult,
-    OperatingMode,
-    Reply,
-    StreamReader,
-    Telegram,
-    Variant,
-    VariantReply,
-    frames,
-    wire_time_s,
-)
+from protocol.lms200.reader import StreamReader
+from protocol.lms200.replies import MeasuredValues, ModeReply, ModeResult, VariantReply
+from protocol.lms200.telegram import OperatingMode, Reply, Telegram, Variant, wire_time_s
 from server.errors import DeviceError, DeviceTimeoutError
 from server.lms200.config import LMS200Config
 from server.lms200.report import COUNTERS, driver_stats, reason
@@ -67,7 +57,9 @@ class ModelLine:
                 while chunk := self.model.outgoing(self.now):
                     self.model.wrote(len(chunk))
                     received += chunk
-        for reply in frames(StreamReader().feed(received)):
+        for reply in StreamReader().feed(received):
+            if not isinstance(reply, Telegram):
+                continue
             if reply.command == Reply.REFUSED:
                 raise DeviceError(f"LMS200 refused {request.name} (reply 0x92)")
             if reply.command == request.expect:

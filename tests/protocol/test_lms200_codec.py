@@ -1,4 +1,4 @@
-"""LMS200 codec: CRC check values, frames from the telegram listing, replies, round trips."""
+"""LMS200 codec: frames from the telegram listing, replies, round trips."""
 
 from __future__ import annotations
 
@@ -8,37 +8,30 @@ from hypothesis import strategies as st
 
 from protocol.errors import TelegramError
 from protocol.headers import BEYOND_MAX, NO_RETURN, LaserData
-from protocol.lms200 import (
-    HEADER_SIZE,
-    LMS_ADDRESS,
-    MAX_LENGTH,
+from protocol.lms200.replies import (
     MeasuredValues,
     ModeReply,
     ModeResult,
-    OperatingMode,
     Refused,
     StatusReply,
-    Telegram,
     Units,
-    Variant,
     VariantReply,
-    baud_request,
-    crc16,
-    crc16_fast,
     decode_reply,
+    morduc_sample,
+)
+from protocol.lms200.telegram import (
+    LMS_ADDRESS,
+    MAX_LENGTH,
+    OperatingMode,
+    Telegram,
+    Variant,
+    baud_request,
     decode_variant_request,
     mode_request,
-    morduc_sample,
-    parse_laser_scan,
     status_request,
     values_request,
     variant_request,
 )
-
-
-def test_crc_check_values() -> None:
-    assert crc16(bytes.fromhex("020002003001")).to_bytes(2, "little") == bytes.fromhex("3118")
-    assert crc16(bytes.fromhex("0200010031")).to_bytes(2, "little") == bytes.fromhex("1512")
 
 
 def test_request_frames_from_the_listing() -> None:
@@ -163,7 +156,7 @@ def test_narrow_and_fine_variants_land_on_one_degree_bearings() -> None:
 def test_laser_data_round_trip_through_b0(samples: list[int], units: Units) -> None:
     laser = LaserData(tuple(samples))
     frame = MeasuredValues.from_laser_data(laser, units=units).to_telegram().build()
-    back = parse_laser_scan(frame)
+    back = MeasuredValues.from_telegram(Telegram.parse(frame)).to_laser_data()
     if units is Units.MM:
         expected = [min(s, BEYOND_MAX) if s < BEYOND_MAX else s for s in samples]
         assert list(back.samples) == expected
@@ -196,9 +189,3 @@ def test_mode_variant_refused_status_replies() -> None:
         decode_reply(Telegram(0xB7, b"", LMS_ADDRESS, 0))
     with pytest.raises(TelegramError, match="needs 5 data bytes"):
         VariantReply.from_telegram(Telegram(0xBB, b"\x01", LMS_ADDRESS, 0))
-
-
-@given(st.binary(min_size=0, max_size=HEADER_SIZE + MAX_LENGTH + 40))
-def test_the_fast_crc_is_the_reference_crc(data: bytes) -> None:
-    assert crc16_fast(data) == crc16(data)
-    assert crc16_fast(bytearray(data)) == crc16(data)

@@ -5,18 +5,15 @@ from __future__ import annotations
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from protocol.lms200 import (
+from protocol.lms200.reader import ACKNOWLEDGED, NOT_ACKNOWLEDGED, StreamReader
+from protocol.lms200.replies import ModeReply
+from protocol.lms200.telegram import (
     ACK,
-    ACKNOWLEDGED,
     HOST_ADDRESS,
     LMS_ADDRESS,
     NAK,
-    NOT_ACKNOWLEDGED,
     STX,
-    ModeReply,
-    StreamReader,
     Telegram,
-    frames,
     values_request,
 )
 
@@ -110,9 +107,9 @@ def test_garbage_interleaved_with_frames_yields_exactly_the_frames(
 @given(st.binary(max_size=2000))
 def test_never_invents_a_frame(noise: bytes) -> None:
     reader = StreamReader()
-    for telegram in frames(reader.feed(noise)):
+    for event in reader.feed(noise):
         # Whatever came out was really in the input, CRC and all.
-        assert telegram.build() in noise
+        assert not isinstance(event, Telegram) or event.build() in noise
 
 
 def test_a_flood_of_frame_starts_is_skipped_and_the_frame_after_it_found() -> None:
@@ -124,6 +121,6 @@ def test_a_flood_of_frame_starts_is_skipped_and_the_frame_after_it_found() -> No
         reader = StreamReader()
         line = flood + bytes(820) + SCAN.build()
         got = [event for i in range(0, len(line), 64) for event in reader.feed(line[i : i + 64])]
-        assert frames(got) == [SCAN]
+        assert [e for e in got if isinstance(e, Telegram)] == [SCAN]
         assert reader.stats()[counter] >= len(flood) // 5
         assert reader.rejected == reader.bad_command + reader.bad_crc + reader.bad_length

@@ -19,17 +19,9 @@ from typing import Final
 
 from protocol.errors import TelegramError
 from protocol.headers import LaserData
-from protocol.lms200 import (
-    POWER_UP_BAUD,
-    Acknowledged,
-    MeasuredValues,
-    NotAcknowledged,
-    Reply,
-    StreamReader,
-    Telegram,
-    Variant,
-    wire_time_s,
-)
+from protocol.lms200.reader import Acknowledged, NotAcknowledged, StreamReader
+from protocol.lms200.replies import MeasuredValues
+from protocol.lms200.telegram import POWER_UP_BAUD, Reply, Telegram, Variant, wire_time_s
 
 _ARRIVALS_KEPT: Final = 4096
 """Chunk arrival records kept for the stamps (a flood without telegrams cannot grow them)."""
