@@ -36,9 +36,10 @@ from server.cliargs import (
 )
 from server.errors import DeviceError, DeviceTimeoutError, SourceSpecError
 from server.lms200.config import LMS200Config
-from server.lms200.driver import LMS200Driver, LMS200PortError
+from server.lms200.driver import LMS200Driver
 from server.lms200.emulator import LMS200Emulator
 from server.lms200.follow import FollowedRobot
+from server.lms200.line import LMS200PortError
 from server.lms200.scanner import DAZZLE, Faults, ScanProvider
 from server.sim.robot import SimRobot
 from server.sim.scene import SceneError, builtin_scene_names

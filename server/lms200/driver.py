@@ -5,7 +5,9 @@ reader thread hands it what the port reads, the control thread opens the port, r
 start-up of :mod:`server.lms200.startup`, polls in ``poll`` mode or watches the stream in
 ``continuous`` mode, and reopens a lost port with back-off. Neither thread dies of an
 unexpected error: it is logged (with its traceback the first time), counted and recovered
-from.
+from. Its stats are its section of ``/status.json``: the line's counters from the session's
+stream reader (docs/protocol.md section 4: frames dropped for a bad length, command code or
+CRC), the driver's own counters and its state.
 """
 
 from __future__ import annotations
@@ -13,9 +15,9 @@ from __future__ import annotations
 import logging
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import replace
-from typing import Any, Self
+from typing import Any, Final, Self
 
 from protocol.closing import Closing
 from protocol.errors import TelegramError
@@ -25,10 +27,8 @@ from server.counters import Counters
 from server.errors import DeviceError, DeviceTimeoutError
 from server.lms200.complaints import Complaints
 from server.lms200.config import LMS200Config
-from server.lms200.line import HostLine
-from server.lms200.report import COUNTERS, LMS200PortError, StoppedError, driver_stats
+from server.lms200.line import HostLine, LMS200PortError, StoppedError
 from server.lms200.startup import (
-    DETECT_ORDER,
     POLL,
     STATUS,
     StartupRetry,
@@ -39,9 +39,10 @@ from server.lms200.startup import (
 )
 from server.sources.base import LaserReading
 
-__all__ = ["DETECT_ORDER", "LMS200Config", "LMS200Driver", "LMS200PortError"]
-
 logger = logging.getLogger(__name__)
+
+COUNTERS: Final = ("naks", "timeouts", "refused", "reconnects", "startups", "thread_errors")
+"""The driver's own counters (the line's come from its session)."""
 
 
 class LMS200Driver(Closing):
@@ -336,3 +337,36 @@ class LMS200Driver(Closing):
                 self._last_error = f"no scan for {self.config.silence_s:g} s in continuous mode"
                 logger.warning("LMS200 on %s went silent; restarting", self.config.url)
                 return
+
+
+def driver_stats(
+    config: LMS200Config,
+    line: Mapping[str, int],
+    counters: Mapping[str, int],
+    *,
+    baud: int,
+    variant: Variant,
+    connected: bool,
+    age_ms: float | None,
+    stale: bool,
+    last_error: str | None,
+) -> dict[str, Any]:
+    """The driver's ``/status.json`` section from the session's ``line`` counters and its own."""
+    return {
+        "url": config.url,
+        "mode": config.mode,
+        "baud": baud,
+        "variant": f"{variant.angle},{variant.resolution}",
+        "connected": connected,
+        "scans": line["scans"],
+        "age_ms": None if age_ms is None else round(age_ms, 1),
+        "stale": stale,
+        "dropped_frames": line["bad_crc"] + line["bad_length"] + line["bad_command"],
+        "bad_crc": line["bad_crc"],
+        "bad_length": line["bad_length"],
+        "bad_command": line["bad_command"],
+        "garbage_bytes": line["garbage_bytes"],
+        "bad_scans": line["bad_scans"],
+        **counters,
+        "last_error": last_error,
+    }

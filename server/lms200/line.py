@@ -5,7 +5,9 @@ Ports are opened only through ``serial.serial_for_url``, so ``/dev/ttyUSB0``, a 
 :class:`~protocol.lms200.session.HostSession` is the one owner of the line's buffered bytes
 and is only touched under :attr:`HostLine.cond`: the driver's reader thread calls
 :meth:`HostLine.read_once`, its control thread :meth:`HostLine.command`, which writes a request
-and waits for its ACK and reply, resending after a NAK (docs/protocol.md section 4).
+and waits for its ACK and reply, resending after a NAK (docs/protocol.md section 4). Its
+errors say what became of the port: :class:`LMS200PortError` (not opened, or lost) and
+:class:`StoppedError` (the driver is closing).
 """
 
 from __future__ import annotations
@@ -24,14 +26,45 @@ from protocol.lms200.telegram import Reply, Telegram, Variant
 from server.counters import Counters
 from server.errors import DeviceError, DeviceTimeoutError
 from server.lms200.config import LMS200Config
-from server.lms200.report import SERIAL_ERRORS, LMS200PortError, StoppedError, reason
 from server.lms200.startup import Request, exchange_timeouts
 from server.sources.base import LaserReading
 
 logger = logging.getLogger(__name__)
 
+SERIAL_ERRORS: Final = (serial.SerialException, OSError, TypeError, AttributeError)
+"""What pyserial raises from a port that went away (closed under a read, unplugged)."""
 _READ_TIMEOUT_S: Final = 0.02
 _NAK_PAUSE_S: Final = 0.03
+
+
+class LMS200PortError(DeviceError):
+    """The serial port could not be opened, or was lost."""
+
+
+class StoppedError(DeviceError):
+    """The driver is closing: the command in progress was abandoned."""
+
+
+def reason(err: BaseException) -> str:
+    """The operating system's reason where pyserial wraps it (its message repeats the path).
+
+    >>> import serial
+    >>> try:
+    ...     raise serial.SerialException("could not open port /dev/x") from FileNotFoundError(
+    ...         2, "No such file or directory"
+    ...     )
+    ... except serial.SerialException as err:
+    ...     reason(err)
+    'No such file or directory'
+    """
+    for cause in (err, err.__cause__, err.__context__):
+        if (
+            isinstance(cause, OSError)
+            and cause.strerror
+            and not isinstance(cause, serial.SerialException)
+        ):
+            return cause.strerror
+    return str(err)
 
 
 class HostLine:

@@ -14,8 +14,10 @@ from protocol.lms200.reader import StreamReader
 from protocol.lms200.replies import ModeReply, Refused
 from protocol.lms200.telegram import ACK, HOST_ADDRESS, NAK, OperatingMode, Telegram, Variant
 from server.errors import DeviceError, DeviceTimeoutError, SourceSpecError
-from server.lms200.driver import LMS200Config, LMS200Driver, LMS200PortError
+from server.lms200.config import LMS200Config
+from server.lms200.driver import LMS200Driver
 from server.lms200.emulator import LMS200Emulator
+from server.lms200.line import LMS200PortError
 from server.lms200.scanner import Faults, room_scan
 from server.lms200.source import LMS200Laser
 from tests.conftest import wait_until

@@ -10,7 +10,8 @@ from protocol.lms200.replies import MeasuredValues, ModeReply, ModeResult, Varia
 from protocol.lms200.telegram import OperatingMode, Reply, Telegram, Variant, wire_time_s
 from server.errors import DeviceError, DeviceTimeoutError
 from server.lms200.config import LMS200Config
-from server.lms200.report import COUNTERS, driver_stats, reason
+from server.lms200.driver import COUNTERS, driver_stats
+from server.lms200.line import reason
 from server.lms200.scanner import ScannerModel, room_scan
 from server.lms200.startup import (
     MAX_FRAME,
