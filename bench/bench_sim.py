@@ -69,9 +69,12 @@ def column_loop_maps(
     renderer: StereoRenderer, pose: Pose
 ) -> tuple[npt.NDArray[np.float32], npt.NDArray[np.float32]]:
     """Reference: the sampling maps filled by a Python loop over columns and their bands."""
-    tops, table = renderer.column_bands(pose)
-    y_row, w_row = renderer.row_terms()
-    rows = renderer.model.height
+    bands = renderer.columns.bands(pose)
+    tops, table = bands.tops, bands.coeffs
+    model = renderer.model
+    rows = model.height
+    y = (np.arange(rows, dtype=np.float64) - model.cy) / model.fy
+    y_row, w_row = y.astype(np.float32)[:, None], (1.0 / y).astype(np.float32)[:, None]
     map_x = np.empty((rows, tops.shape[1]), np.float32)
     map_y = np.empty_like(map_x)
     edges = np.clip(np.ceil(tops), 0, rows).astype(int)

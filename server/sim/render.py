@@ -77,11 +77,6 @@ class CameraSpec:
         if self.max_layers < 1:
             raise ValueError("max_layers must be at least 1")
 
-    @property
-    def hfov_deg(self) -> float:
-        """Horizontal field of view, 2 atan(3.33 / f)."""
-        return math.degrees(2 * math.atan(self.half_sensor_width_mm / self.focal_mm))
-
     def model(self) -> CameraModel:
         """The intrinsics of one eye and the baseline."""
         fx = (self.width / 2) / (self.half_sensor_width_mm / self.focal_mm)
@@ -112,49 +107,46 @@ class _Objects:
     top_d: Array
 
 
-class StereoRenderer:
-    """Renders the left|right frame and the left eye's depth for a robot pose.
+@dataclass(frozen=True, slots=True)
+class ColumnBands:
+    """What the per-column stage gives for one pose: band s of column c covers the rows
+    ``tops[s-1, c] > v >= tops[s, c]``; there the atlas is sampled at X = a + b/y,
+    Y = c + d/y + e*y with y = (v - cy) / fy, and the depth is Z = p + q / y.
+    """
 
-    Parameters
-    ----------
-    scene
-        The world.
-    spec
-        Optics and mounting.
-    camera_height_mm
-        Overrides ``spec.height_mm`` and the scene's rig.
+    tops: Array
+    """(S, C): upper row of each band's visible span (non-increasing along S)."""
+    coeffs: npt.NDArray[np.float32]
+    """(5, S, C): texture-coordinate coefficients (a, b, c, d, e)."""
+    depth: npt.NDArray[np.float32] | None
+    """(2, S, C): depth coefficients (p, q), where asked for."""
 
-    Notes
-    -----
-    Rendering keeps no state between calls: any thread may render any pose.
+
+class ColumnCaster:
+    """The per-column stage: one horizontal ray per column of both eyes, cut into bands.
+
+    Keeps no state between calls: any thread may cast any pose.
     """
 
     def __init__(
-        self, scene: Scene, spec: CameraSpec | None = None, camera_height_mm: float | None = None
+        self,
+        scene: Scene,
+        spec: CameraSpec,
+        height_mm: float,
+        atlas: TextureAtlas,
+        geometry: WorldGeometry,
     ) -> None:
-        spec = spec or CameraSpec()
         self.scene = scene
         self.spec = spec
         self.model = spec.model()
-        self.height_mm = float(
-            camera_height_mm
-            or spec.height_mm
-            or scene.rig.camera_height_mm
-            or DEFAULT_CAMERA_HEIGHT_MM
-        )
-        self.atlas: TextureAtlas = build_atlas(scene)
-        self.geometry = WorldGeometry.from_scene(scene)
-        m = self.model
-        width, height = m.width, m.height
-        self._columns = 2 * width
-        x_norm = (np.arange(width, dtype=np.float64) - m.cx) / m.fx
+        self.height_mm = height_mm
+        self.atlas = atlas
+        self.geometry = geometry
+        width = self.model.width
+        x_norm = (np.arange(width, dtype=np.float64) - self.model.cx) / self.model.fx
         self._x_norm = np.concatenate((x_norm, x_norm))
         half_b = spec.baseline_mm / 2
         self._lateral = np.concatenate((np.full(width, half_b), np.full(width, -half_b)))
-        y_row = (np.arange(height, dtype=np.float64) - m.cy) / m.fy
-        self._y_row = y_row.astype(np.float32)[:, None]
-        self._w_row = (1.0 / y_row).astype(np.float32)[:, None]
-        self._col_index = np.arange(self._columns)
         self._prepare_objects()
 
     def _prepare_objects(self) -> None:
@@ -178,9 +170,8 @@ class StereoRenderer:
         self._heights = np.concatenate((g.seg_height[:nw], g.box_height))
         self._object_count = nw + len(scene.boxes)
 
-    # -- per column -------------------------------------------------------------------------
-
-    def _rays(self, pose: Pose) -> tuple[Array, Array]:
+    def rays(self, pose: Pose) -> tuple[Array, Array]:
+        """Origins and directions (2W, 2) of the columns' rays: the left eye's, then the right's."""
         theta = pose.theta_rad
         forward = np.array([math.cos(theta), math.sin(theta)])
         left = np.array([-forward[1], forward[0]])
@@ -239,23 +230,11 @@ class StereoRenderer:
         nearest = _Objects(*(pick(getattr(objects, f)) for f in _Objects.__dataclass_fields__))
         return nearest, layers
 
-    def _bands(
-        self, pose: Pose, with_depth: bool
-    ) -> tuple[Array, npt.NDArray[np.float32], npt.NDArray[np.float32] | None]:
-        """Band boundaries and coefficients per column.
-
-        Returns
-        -------
-        tops : (S, C)
-            Upper row of each band's visible span (non-increasing along S).
-        coeffs : (5, S, C)
-            Texture-coordinate coefficients (a, b, c, d, e).
-        depth : (2, S, C) or None
-            Depth coefficients (p, q): Z = p + q / y.
-        """
+    def bands(self, pose: Pose, with_depth: bool = False) -> ColumnBands:
+        """Band boundaries and coefficients of every column seen from ``pose``."""
         m = self.model
         cam_h = self.height_mm
-        origins, directions = self._rays(pose)
+        origins, directions = self.rays(pose)
         columns = len(origins)
         bounds = self.scene.floor_bounds_mm()
         reach = np.maximum(floor_exit(origins, directions, bounds), MIN_FLOOR_REACH_MM)
@@ -341,9 +320,50 @@ class StereoRenderer:
         band(np.full(columns, -np.inf), ceiling_coeffs, ceiling_depth)
         table = np.asarray(coeffs, np.float32).transpose(1, 0, 2)
         depth_table = np.asarray(depth, np.float32).transpose(1, 0, 2) if with_depth else None
-        return np.asarray(tops), table, depth_table
+        return ColumnBands(np.asarray(tops), table, depth_table)
 
-    # -- per pixel --------------------------------------------------------------------------
+
+class StereoRenderer:
+    """Renders the left|right frame and the left eye's depth for a robot pose.
+
+    The per-column stage is :class:`ColumnCaster`'s; the renderer turns its bands into
+    per-pixel sampling maps and samples the texture atlas.
+
+    Parameters
+    ----------
+    scene
+        The world.
+    spec
+        Optics and mounting.
+    camera_height_mm
+        Overrides ``spec.height_mm`` and the scene's rig.
+
+    Notes
+    -----
+    Rendering keeps no state between calls: any thread may render any pose.
+    """
+
+    def __init__(
+        self, scene: Scene, spec: CameraSpec | None = None, camera_height_mm: float | None = None
+    ) -> None:
+        spec = spec or CameraSpec()
+        self.scene = scene
+        self.spec = spec
+        self.model = spec.model()
+        self.height_mm = float(
+            camera_height_mm
+            or spec.height_mm
+            or scene.rig.camera_height_mm
+            or DEFAULT_CAMERA_HEIGHT_MM
+        )
+        self.atlas: TextureAtlas = build_atlas(scene)
+        self.geometry = WorldGeometry.from_scene(scene)
+        self.columns = ColumnCaster(scene, spec, self.height_mm, self.atlas, self.geometry)
+        m = self.model
+        y_row = (np.arange(m.height, dtype=np.float64) - m.cy) / m.fy
+        self._y_row = y_row.astype(np.float32)[:, None]
+        self._w_row = (1.0 / y_row).astype(np.float32)[:, None]
+        self._col_index = np.arange(2 * m.width)
 
     def _band_index(self, tops: Array) -> npt.NDArray[np.intp]:
         """Flat index ``band * C + column`` of every pixel, shape (H, C).
@@ -372,24 +392,11 @@ class StereoRenderer:
         index: npt.NDArray[np.intp] = summed[1:, 1:].astype(np.intp)
         return index
 
-    def column_bands(self, pose: Pose) -> tuple[Array, npt.NDArray[np.float32]]:
-        """The per-column stage on its own: band tops (S, 2W) and coefficients (5, S, 2W).
-
-        Band s of column c covers rows ``tops[s-1, c] > v >= tops[s, c]``; there the atlas
-        is sampled at X = a + b/y, Y = c + d/y + e*y with y = (v - cy) / fy.
-        """
-        tops, table, _ = self._bands(pose, with_depth=False)
-        return tops, table
-
-    def row_terms(self) -> tuple[npt.NDArray[np.float32], npt.NDArray[np.float32]]:
-        """The per-row factors y and 1/y, each (H, 1) float32."""
-        return self._y_row, self._w_row
-
     def sampling_maps(self, pose: Pose) -> tuple[npt.NDArray[np.float32], npt.NDArray[np.float32]]:
         """The atlas coordinates of every pixel of the frame, two (H, 2W) float32 maps."""
-        tops, table, _ = self._bands(pose, with_depth=False)
-        index = self._band_index(tops)
-        flat = table.reshape(COEFFS, -1)
+        bands = self.columns.bands(pose)
+        index = self._band_index(bands.tops)
+        flat = bands.coeffs.reshape(COEFFS, -1)
         map_x = np.take(flat[1], index)
         map_x *= self._w_row
         map_x += np.take(flat[0], index)
@@ -428,11 +435,11 @@ class StereoRenderer:
     def depth_left(self, pose: Pose) -> npt.NDArray[np.float32]:
         """Truth: depth along the left eye's optical axis in mm, shape (H, W), ``inf`` at
         the backdrop."""
-        tops, _, depth = self._bands(pose, with_depth=True)
-        if depth is None:
+        bands = self.columns.bands(pose, with_depth=True)
+        if bands.depth is None:
             raise RuntimeError("the band stage returned no depth table")
-        index = self._band_index(tops)
-        flat = depth.reshape(2, -1)
+        index = self._band_index(bands.tops)
+        flat = bands.depth.reshape(2, -1)
         z = np.take(flat[1], index) * self._w_row
         z += np.take(flat[0], index)
         left: npt.NDArray[np.float32] = np.ascontiguousarray(z[:, : self.model.width])
@@ -440,6 +447,6 @@ class StereoRenderer:
 
     def eye_origins(self, pose: Pose) -> Array:
         """World positions (2, 2) of the left and right eyes' optical centres, in mm."""
-        origins, _ = self._rays(pose)
+        origins, _ = self.columns.rays(pose)
         result: Array = origins[[0, self.model.width]]
         return result

@@ -11,20 +11,26 @@ import pytest
 
 from server.sim import Box, CameraSpec, Pose, Scene, SimRobot, TextureSpec, Wall, load_scene
 from server.sim.render import StereoRenderer
+from server.sources.base import CameraModel
 
 SceneFactory = Callable[..., Scene]
+
+
+def hfov_deg(model: CameraModel) -> float:
+    """The horizontal field of view of one eye of ``model``."""
+    return math.degrees(2 * math.atan(model.width / 2 / model.fx))
 
 
 def test_intrinsics_follow_the_thesis_hfov_formula() -> None:
     spec = CameraSpec()
     model = spec.model()
     tan_half = 3.33 / 4.0
-    assert spec.hfov_deg == pytest.approx(math.degrees(2 * math.atan(tan_half)))
+    assert hfov_deg(model) == pytest.approx(math.degrees(2 * math.atan(tan_half)))
     assert model.fx == pytest.approx(320.0 / tan_half)
     assert model.fy == model.fx
     assert (model.cx, model.cy) == (319.5, 239.5)
     assert (model.width, model.height, model.baseline_mm) == (640, 480, 120.0)
-    wide = CameraSpec(focal_mm=3.5).hfov_deg
+    wide = hfov_deg(CameraSpec(focal_mm=3.5).model())
     assert wide == pytest.approx(87.0, abs=0.5), "the thesis: a 3.5 mm lens sees 87 degrees"
 
 
