@@ -37,7 +37,7 @@ from client.fusion import FusionOptions, Mode, laser_colour_map, red_to_distance
 from client.fusion.edges import fusion_edges
 from client.fusion.frame import fuse_frame
 from client.fusion.options import Registration
-from client.fusion.overlay import colour_mask, obstacle_bases
+from client.fusion.overlay import _colour_mask, obstacle_bases
 from client.fusion.registered import EyeGeometry, bearing_view, obstacle_bands, stereo_trim
 from protocol.camera import EyeSide, StereoHeadModel
 from protocol.resources import Move
@@ -125,7 +125,7 @@ def thesis_colours(
     edges = fusion_edges(eye, options)
     colour_map = laser_colour_map(samples, eye.shape[1], options)
     base_row, _ = obstacle_bases(edges, options.map_top_px)
-    mask = colour_mask(edges, base_row, colour_map, options)
+    mask = _colour_mask(edges, base_row, colour_map, options)
     distance = red_to_distance(colour_map.red, options.min_laser_dist_mm, options.max_laser_dist_mm)
     return mask, np.broadcast_to(distance, mask.shape)
 

@@ -16,6 +16,7 @@ import os
 import statistics
 import time
 from collections.abc import Callable
+from dataclasses import replace
 from functools import partial
 from pathlib import Path
 
@@ -112,7 +113,7 @@ def main() -> None:
     for name, base, left, right in pairs():
         frame = StereoFrame(image=np.hstack([left, right]), stamp=0.0)
         for matcher in ("bm", "sgbm"):
-            scanner = base.with_config(matcher=matcher)
+            scanner = StereoScanner(base.rectification, replace(base.config, matcher=matcher))
             scan_ms, full_ms = interleaved_ms(
                 partial(scanner.scan, frame), full_frame_work(scanner, left, right), args.repeats
             )

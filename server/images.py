@@ -7,7 +7,7 @@ import numpy as np
 import numpy.typing as npt
 
 from protocol.headers import BEARING_AHEAD, BEARING_LEFT, BEYOND_MAX, LaserData
-from protocol.image import check_image, encode_jpeg, split_stereo
+from protocol.image import check_image, encode_jpeg
 
 __all__ = [
     "MAP_RANGE_MM",
@@ -16,7 +16,6 @@ __all__ = [
     "laser_map",
     "laserimg",
     "ring_labels",
-    "split_eyes",
 ]
 
 MAP_RANGE_MM = float(BEYOND_MAX)
@@ -118,10 +117,3 @@ def laserimg(stereo: npt.NDArray[np.uint8], laser: LaserData) -> npt.NDArray[np.
     grey = grey_stereo(stereo)
     height, width = grey.shape[:2]
     return np.vstack([grey, laser_map(laser, width, height)])
-
-
-def split_eyes(
-    stereo: npt.NDArray[np.uint8],
-) -> tuple[npt.NDArray[np.uint8], npt.NDArray[np.uint8]]:
-    """Left and right eye views of a side-by-side frame (no copy)."""
-    return split_stereo(stereo, "stereo")

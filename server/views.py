@@ -16,6 +16,7 @@ import numpy as np
 import numpy.typing as npt
 
 from protocol.headers import LaserData
+from protocol.image import split_stereo
 from protocol.resources import Service
 from server import images
 from server.sources.base import StereoFrame
@@ -52,7 +53,7 @@ def _stereo(frame: StereoFrame | None, laser: LaserData | None) -> Image:
 
 def _left(frame: StereoFrame | None, laser: LaserData | None) -> Image:
     assert frame is not None  # the view needs it: the robot checked
-    return images.split_eyes(frame.image)[0]
+    return split_stereo(frame.image, "stereo")[0]
 
 
 def _laser_map(frame: StereoFrame | None, laser: LaserData | None) -> Image:

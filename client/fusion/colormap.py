@@ -137,11 +137,6 @@ def render_colour_map(colour_map: LaserColourMap, height: int) -> Image:
     return np.ascontiguousarray(np.broadcast_to(row, (height, colour_map.width, 3)))
 
 
-def quantisation_mm(options: FusionOptions) -> float:
-    """The largest error of a distance recovered from RED: half a step of the colour."""
-    return options.distance_step_mm / 2.0
-
-
 def kept_bearings(options: FusionOptions) -> Sequence[int]:
     """The kept bearings from the image's left edge to its right edge."""
     return range(options.leftmost_bearing, options.leftmost_bearing - options.kept_bearings, -1)

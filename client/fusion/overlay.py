@@ -186,7 +186,7 @@ def _coloured_rows(
     return mask
 
 
-def colour_mask(
+def _colour_mask(
     edges: Image,
     base_row: npt.NDArray[np.int64],
     colour_map: LaserColourMap,
@@ -231,23 +231,6 @@ def _add_to_rows(
     layer = np.empty_like(region)
     layer[:] = colours
     cv2.add(region, layer, dst=region, mask=mask)
-
-
-def add_colours(
-    eye: Image, mask: npt.NDArray[np.bool_], colour_map: LaserColourMap, alpha: float
-) -> Image:
-    """Add (saturating, not replacing) the map's red and green to the masked pixels.
-
-    Returns a new (H, W, 3) uint8 image; ``eye`` is not modified.
-    """
-    check_image(eye, "eye")
-    if mask.shape != eye.shape[:2] or mask.dtype != np.bool_:
-        raise ValueError(
-            f"mask must be bool of shape {eye.shape[:2]}, got {mask.dtype} {mask.shape}"
-        )
-    out = np.array(eye, copy=True, order="C")
-    _add_to_rows(out, 0, mask.view(np.uint8), added_colours(colour_map, alpha))
-    return out
 
 
 def obstacle_lines(

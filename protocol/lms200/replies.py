@@ -12,7 +12,7 @@ centimetres is scaled by ten and, where that would reach the code range, clamped
 from __future__ import annotations
 
 import enum
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import ClassVar, Final
 
@@ -408,23 +408,3 @@ class Refused:
     def from_telegram(cls, telegram: Telegram) -> Refused:
         """Decode a ``0x92`` telegram."""
         return cls(_expect(telegram, Reply.REFUSED, 0), telegram.status or 0)
-
-
-ReplyModel = ModeReply | MeasuredValues | StatusReply | VariantReply | Refused
-
-_DECODERS: Final[dict[Reply, Callable[[Telegram], ReplyModel]]] = {
-    Reply.MODE: ModeReply.from_telegram,
-    Reply.VALUES: MeasuredValues.from_telegram,
-    Reply.STATUS: StatusReply.from_telegram,
-    Reply.VARIANT: VariantReply.from_telegram,
-    Reply.REFUSED: Refused.from_telegram,
-}
-
-
-def decode_reply(telegram: Telegram) -> ReplyModel:
-    """Decode any reply the driver uses; raises :class:`TelegramError` for others."""
-    try:
-        decoder = _DECODERS[Reply(telegram.command)]
-    except ValueError:
-        raise TelegramError(f"unknown reply code 0x{telegram.command:02X}") from None
-    return decoder(telegram)

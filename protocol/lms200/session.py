@@ -73,7 +73,6 @@ class HostSession:
         self.baud = baud
         self.scans = 0
         self.bad_scans = 0
-        self.last_scan_error: str | None = None
         self.last_telegram: float | None = None
         self._arrivals: deque[tuple[int, float]] = deque(maxlen=_ARRIVALS_KEPT)
         self._exchange: _Exchange | None = None
@@ -137,9 +136,8 @@ class HostSession:
         try:
             values = MeasuredValues.from_telegram(telegram)
             laser = values.to_laser_data(self.variant)
-        except TelegramError as err:
+        except TelegramError:
             self.bad_scans += 1
-            self.last_scan_error = f"unreadable scan: {err}"
             return None
         self.scans += 1
         return Scan(laser, values, measured)
@@ -161,11 +159,6 @@ class HostSession:
         """
         self._exchange = _Exchange(expect, now + ack_timeout_s, reply_timeout_s)
         return request.build()
-
-    @property
-    def in_flight(self) -> bool:
-        """An exchange has been started and not finished."""
-        return self._exchange is not None
 
     @property
     def acked(self) -> bool:

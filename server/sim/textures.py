@@ -29,7 +29,6 @@ BACKDROP_TAN_RANGE = 1.2
 MAX_BLOBS = 1500
 OCTAVE_GAIN = 0.8
 
-FloatImage = npt.NDArray[np.float32]
 ColourImage = npt.NDArray[np.uint8]
 
 

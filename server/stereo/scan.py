@@ -33,7 +33,7 @@ from __future__ import annotations
 import logging
 import math
 import threading
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal, get_args
 
@@ -524,10 +524,6 @@ class StereoScanner:
         """A scanner for the calibration file at ``path`` (see :mod:`.calibration`)."""
         return cls(load_calibration(path).rectify(), config or ScanConfig())
 
-    def with_config(self, **changes: Any) -> StereoScanner:
-        """Another scanner for the same head with some :class:`ScanConfig` fields changed."""
-        return StereoScanner(self.rectification, replace(self.config, **changes))
-
     @property
     def baseline_m(self) -> float:
         """Rectified baseline in metres."""
@@ -585,22 +581,6 @@ class StereoScanner:
         band_left = _grey(self.rectification.rectify_rows(left, 0, self.rows))
         band_right = _grey(self.rectification.rectify_rows(right, 1, self.rows))
         return band_left, band_right
-
-    def window_disparities(self, left: Image, right: Image) -> FloatArray:
-        """The disparities of each ray's column in the vertical window.
-
-        Parameters
-        ----------
-        left, right : ndarray, shape (H, W) or (H, W, 3), uint8
-            Raw (unrectified) images of the two eyes, grey or BGR (not modified).
-
-        Returns
-        -------
-        ndarray, shape (search_range, N)
-            Pixels, NaN where the matcher found nothing.
-        """
-        disparity = self.match(*self._bands(left, right))
-        return disparity[self._window][:, self.columns]
 
     def too_near(self, band_left: Image, band_right: Image) -> npt.NDArray[np.bool_]:
         """Which rays see something nearer than ``range_min``, shape (N,).
@@ -681,23 +661,3 @@ class StereoScanner:
     def field_of_view(self) -> tuple[float, float]:
         """``(angle_min, angle_max)`` of the rays this scanner outputs, radians."""
         return float(self.angles[0]), float(self.angles[-1])
-
-
-def full_frame_disparity(scanner: StereoScanner, left: Image, right: Image) -> FloatArray:
-    """Whole-image disparities with the scanner's matcher (the slow way, for comparison).
-
-    Parameters
-    ----------
-    left, right : ndarray, shape (H, W) or (H, W, 3), uint8
-        Raw images of the two eyes.
-
-    Returns
-    -------
-    ndarray, shape (H, W)
-        Pixels, NaN where no match.
-    """
-    rect = scanner.rectification
-    every = slice(0, rect.image_size[1])
-    return scanner.match(
-        _grey(rect.rectify_rows(left, 0, every)), _grey(rect.rectify_rows(right, 1, every))
-    )

@@ -26,7 +26,7 @@ from client.fusion import (
     render_colour_map,
     split_stereo,
 )
-from client.fusion.colormap import kept_bearings, quantisation_mm
+from client.fusion.colormap import kept_bearings
 from client.fusion.edges import edges_in_rows
 from client.fusion.overlay import (
     ObstacleLine,
@@ -43,6 +43,11 @@ reference = load_module(Path(__file__).with_name("fusion_reference.py"))
 
 HEIGHT, WIDTH = 120, 160
 FAR = 6000
+
+
+def quantisation_mm(options: FusionOptions) -> float:
+    """The largest error of a distance recovered from the colour: half a colour step."""
+    return options.distance_step_mm / 2.0
 
 
 def scene(seed: int, height: int = HEIGHT, width: int = WIDTH) -> np.ndarray:

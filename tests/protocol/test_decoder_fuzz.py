@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -14,7 +16,14 @@ from protocol.headers import (
     parse_server_header,
 )
 from protocol.lms200.reader import StreamReader
-from protocol.lms200.replies import MeasuredValues, Units, decode_reply
+from protocol.lms200.replies import (
+    MeasuredValues,
+    ModeReply,
+    Refused,
+    StatusReply,
+    Units,
+    VariantReply,
+)
 from protocol.lms200.telegram import Reply, Telegram
 from protocol.reply import ReplyReader, build_morduc_reply, parse_reply
 from protocol.resources import all_resources, parse_resource
@@ -49,6 +58,21 @@ def decode_everything(raw: bytes) -> None:
 
 edits = st.lists(st.tuples(st.integers(0, 10**6), st.integers(0, 255)), max_size=6)
 cuts = st.none() | st.integers(0, len(VALID))
+
+
+DECODERS: dict[int, Callable[[Telegram], object]] = {
+    Reply.MODE: ModeReply.from_telegram,
+    Reply.VALUES: MeasuredValues.from_telegram,
+    Reply.STATUS: StatusReply.from_telegram,
+    Reply.VARIANT: VariantReply.from_telegram,
+    Reply.REFUSED: Refused.from_telegram,
+}
+
+
+def decode(telegram: Telegram) -> object:
+    """The reply model of ``telegram`` by its code (``None`` for a code no reply has)."""
+    decoder = DECODERS.get(telegram.command)
+    return None if decoder is None else decoder(telegram)
 
 
 @settings(max_examples=300)
@@ -93,7 +117,7 @@ def test_mutated_telegrams_raise_only_protocol_errors(
 ) -> None:
     raw = mutate(SCAN_FRAME, changes, cut)
     try:
-        decode_reply(Telegram.parse(raw))
+        decode(Telegram.parse(raw))
     except ProtocolError:
         pass
     StreamReader().feed(raw)  # a stream reader drops what it cannot frame, never raises
@@ -104,7 +128,7 @@ def test_mutated_telegrams_raise_only_protocol_errors(
 def test_any_reply_body_raises_only_protocol_errors(code: Reply, data: bytes, status: int) -> None:
     try:
         telegram = Telegram(int(code), data, 0x80, status)
-        decoded = decode_reply(telegram)
+        decoded = decode(telegram)
         if isinstance(decoded, MeasuredValues):
             decoded.to_laser_data()
     except ProtocolError:
@@ -117,6 +141,6 @@ def test_stream_reader_never_raises(noise: bytes) -> None:
     for event in reader.feed(noise):
         try:
             if isinstance(event, Telegram):
-                decode_reply(event)
+                decode(event)
         except ProtocolError:
             pass

@@ -16,7 +16,6 @@ from protocol.lms200.replies import (
     StatusReply,
     Units,
     VariantReply,
-    decode_reply,
     morduc_sample,
 )
 from protocol.lms200.telegram import (
@@ -172,20 +171,19 @@ def test_mode_variant_refused_status_replies() -> None:
     reply = ModeReply(ModeResult.WRONG_PASSWORD, status=0)
     frame = reply.to_telegram().build()
     assert frame[:7] == bytes.fromhex("02 80 03 00 a0 01 00")
-    assert decode_reply(Telegram.parse(frame)) == reply
+    assert ModeReply.from_telegram(Telegram.parse(frame)) == reply
     variant = VariantReply(True, Variant(100, 50))
-    assert decode_reply(Telegram.parse(variant.to_telegram().build())) == variant
+    assert VariantReply.from_telegram(Telegram.parse(variant.to_telegram().build())) == variant
     refused = Refused(b"\x99")
-    assert decode_reply(refused.to_telegram()) == refused
+    assert Refused.from_telegram(refused.to_telegram()) == refused
     status = StatusReply(baud=500000, units=Units.CM, variant=Variant(100, 25), status=0x80)
     telegram = Telegram.parse(status.to_telegram().build())
     assert telegram.length == 154
-    decoded = decode_reply(telegram)
+    decoded = StatusReply.from_telegram(telegram)
     assert decoded == status
-    assert isinstance(decoded, StatusReply)
     assert decoded.summary()["pollution"] is True
     assert decoded.summary()["baud"] == 500000
-    with pytest.raises(TelegramError, match="unknown reply code 0xB7"):
-        decode_reply(Telegram(0xB7, b"", LMS_ADDRESS, 0))
+    with pytest.raises(TelegramError, match="expected reply 0xB1, got 0xB7"):
+        StatusReply.from_telegram(Telegram(0xB7, b"", LMS_ADDRESS, 0))
     with pytest.raises(TelegramError, match="needs 5 data bytes"):
         VariantReply.from_telegram(Telegram(0xBB, b"\x01", LMS_ADDRESS, 0))

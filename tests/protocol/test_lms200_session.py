@@ -26,7 +26,7 @@ def _polling(session: HostSession, now: float = 0.0) -> bytes:
 def test_a_reply_after_the_ack_ends_the_exchange() -> None:
     session = HostSession(baud=BAUD)
     assert _polling(session) == values_request().build()
-    assert session.in_flight and not session.acked
+    assert not session.acked
     assert session.outcome(0.05) is None
     session.receive(bytes((ACK,)), 0.08)
     assert session.acked
@@ -36,7 +36,7 @@ def test_a_reply_after_the_ack_ends_the_exchange() -> None:
     assert session.outcome(0.2) is Outcome.REPLY
     assert [scan.laser for scan in scans] == [SCAN_LASER]
     assert session.finish() == SCAN
-    assert not session.in_flight
+    assert session.deadline() is None and session.reply is None
     with pytest.raises(TelegramError, match="no LMS200 command in flight"):
         session.outcome(0.3)
 
@@ -97,8 +97,6 @@ def test_a_scan_that_does_not_fit_the_variant_is_counted_not_delivered() -> None
     session = HostSession(variant=Variant(100, 100), baud=BAUD)
     assert session.receive(SCAN_FRAME, 1.0) == []
     assert session.stats()["bad_scans"] == 1 and session.stats()["scans"] == 0
-    assert session.last_scan_error is not None
-    assert "variant 100,100 needs 101" in session.last_scan_error
 
 
 def test_a_new_line_forgets_the_half_frame_of_the_old_one() -> None:

@@ -19,12 +19,21 @@ from server.stereo.scan import (
     StereoScanError,
     StereoScanner,
     column_yaw,
-    full_frame_disparity,
 )
 
 PairMaker = Callable[..., tuple[npt.NDArray[np.uint8], npt.NDArray[np.uint8]]]
 
 FB = 60.0  # f * B in px m for the CAMERA fixture
+
+
+def full_frame_disparity(
+    scanner: StereoScanner, left: npt.NDArray[np.uint8], right: npt.NDArray[np.uint8]
+) -> npt.NDArray[np.float64]:
+    """The slow way, as an oracle: both grey eyes rectified whole, then matched whole."""
+    rect = scanner.rectification
+    every = slice(0, rect.image_size[1])
+    whole = [rect.rectify_rows(image, eye, every) for eye, image in enumerate((left, right))]
+    return np.asarray(scanner.match(whole[0], whole[1]), np.float64)
 
 
 def horizontal(scanner: StereoScanner, ranges: np.ndarray) -> np.ndarray:
@@ -96,9 +105,10 @@ def test_band_matches_full_frame(camera: CameraModel, make_pair: PairMaker) -> N
     scanner = StereoScanner.from_camera_model(camera, ScanConfig(scan_row=300))
     assert scanner.rows.stop - scanner.rows.start >= 21 + 9
     left, right = make_pair(22.0, seed=3)
-    window = scanner.window_disparities(left, right)
     full = full_frame_disparity(scanner, left, right)[296:305][:, scanner.columns]
-    np.testing.assert_array_equal(window, full)
+    expected = scanner.ranges_from_disparities(full)
+    assert np.isfinite(expected).mean() > 0.9
+    np.testing.assert_array_equal(scanner.scan_pair(left, right).array(), expected)
 
 
 def test_window_is_the_papers_clipped_to_the_view(camera: CameraModel) -> None:
