@@ -50,9 +50,9 @@ from client.fusion import Eye, FusionOptions, fuse_eye, split_stereo
 from client.fusion.edges import fusion_edges
 from client.fusion.frame import fuse_frame
 from client.fusion.options import Registration
+from commandline.runtime import keep_frame_buffers
 from protocol.camera import CAMERA_MODEL_PATH, StereoHeadModel, parse_camera_model
 from protocol.image import decode_jpeg
-from server.cliargs import keep_frame_buffers
 
 ROOT = Path(__file__).resolve().parent.parent
 EYE_W, EYE_H = 640, 480
@@ -65,7 +65,7 @@ UNREACHED = 1e9
 BARE_REPLAY = """
 import sys
 if sys.argv[3] == "client-codec":
-    from server.cliargs import keep_frame_buffers, one_blas_thread
+    from commandline.runtime import keep_frame_buffers, one_blas_thread
     one_blas_thread()
     keep_frame_buffers()
     from protocol.image import decode_jpeg

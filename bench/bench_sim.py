@@ -29,7 +29,7 @@ import numpy.typing as npt
 
 from client.fusion import FusionOptions, fuse_stereo
 from client.pipeline import decode_jpeg
-from server.cliargs import keep_frame_buffers
+from commandline.runtime import keep_frame_buffers
 from server.images import encode_jpeg
 from server.sim import PlacementError, Pose, SimRobot
 from server.sim.render import CameraSpec, StereoRenderer

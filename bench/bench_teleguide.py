@@ -22,7 +22,7 @@ from _load import free_port, start, stop
 from client.teleguide.options import TeleguideConfig
 from client.teleguide.server import make_app, serve
 from client.teleguide.session import FUSION_WORKERS, RobotSession
-from server.cliargs import keep_frame_buffers
+from commandline.runtime import keep_frame_buffers
 
 
 def server_frames(port: int) -> int:

@@ -8,7 +8,8 @@ import os
 import sys
 from collections.abc import Sequence
 
-from server.cliargs import OneLineParser, keep_frame_buffers, one_blas_thread, quiet_opencv
+from commandline.parser import OneLineParser
+from commandline.runtime import keep_frame_buffers, one_blas_thread, quiet_opencv
 
 
 def build_parser() -> argparse.ArgumentParser:

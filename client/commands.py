@@ -16,7 +16,6 @@ from pathlib import Path
 from typing import Any
 
 from client.config import (
-    EXIT_USAGE,
     IMAGE_SERVICES,
     ClientConfig,
     ConfigT,
@@ -27,6 +26,7 @@ from client.decode import resource_arg
 from client.fusion import FusionOptions
 from client.pipeline import MAX_FRAME_PIXELS
 from client.teleguide.options import TELEGUIDE_TABLE, TeleguideConfig, add_flags
+from commandline.parser import EXIT_USAGE
 from protocol.resources import Service
 
 

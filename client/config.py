@@ -33,7 +33,6 @@ IMAGE_SERVICES = (Service.DATILASERANDIMG, Service.STEREO, Service.LASERIMG, Ser
 
 EXIT_OK = 0
 EXIT_FAILED = 1
-EXIT_USAGE = 2
 EXIT_INTERRUPTED = 130
 _TOKEN = re.compile(r"[\x21-\x7e]+")
 """A header value that cannot split the request: visible ASCII, no spaces."""

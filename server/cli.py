@@ -14,7 +14,9 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from server.cliargs import OneLineParser, default_note, quiet_opencv
+from commandline.parser import OneLineParser
+from commandline.runtime import quiet_opencv
+from server.cliargs import default_note
 from server.config import ServerSettings, SettingsError, load_settings
 from server.errors import RobotError
 from server.sources.registry import options_help

@@ -23,17 +23,12 @@ import time
 from collections.abc import Sequence
 from types import FrameType
 
+from commandline.parser import EXIT_USAGE, OneLineParser
+from commandline.runtime import quiet_opencv
 from protocol.headers import BEYOND_MAX, NO_RETURN, NO_RETURN_CODES, build_data_header
 from protocol.lms200.replies import Units
 from protocol.lms200.telegram import BAUD_MODES, OperatingMode
-from server.cliargs import (
-    EXIT_USAGE,
-    DefaultsOnceFormatter,
-    OneLineParser,
-    fraction,
-    quiet_opencv,
-    seconds,
-)
+from server.cliargs import DefaultsOnceFormatter, fraction, seconds
 from server.errors import DeviceError, DeviceTimeoutError, SourceSpecError
 from server.lms200.config import LMS200Config
 from server.lms200.driver import LMS200Driver

@@ -16,18 +16,12 @@ from typing import Any
 import cv2
 import numpy as np
 
+from commandline.parser import EXIT_USAGE, OneLineParser
+from commandline.runtime import keep_frame_buffers, quiet_opencv
 from protocol.errors import ProtocolError
 from protocol.headers import build_data_header
 from protocol.laserscan import to_json, to_laser_data
-from server.cliargs import (
-    EXIT_USAGE,
-    DefaultsOnceFormatter,
-    OneLineParser,
-    finite,
-    keep_frame_buffers,
-    positive,
-    quiet_opencv,
-)
+from server.cliargs import DefaultsOnceFormatter, finite, positive
 from server.sources.base import CameraModel
 from server.stereo.calibration import (
     CalibrationError,
