@@ -1,5 +1,6 @@
 # make demo: simulated robot server + teleguide client, augmented JPEGs under out/demo
 # make test: ruff (lint and format), mypy and pytest
+# make quick: ruff, mypy and the tests not marked slow, on QUICK_WORKERS processes (~1 min)
 # the first Python >= 3.11 that runs (pyenv shims may exist for versions that do not)
 PYTHON ?= $(shell for p in python3 python3.13 python3.12 python3.11; do \
 	$$p -c 'import sys; sys.exit(sys.version_info < (3, 11))' 2>/dev/null && { echo $$p; break; }; \
@@ -7,8 +8,9 @@ PYTHON ?= $(shell for p in python3 python3.13 python3.12 python3.11; do \
 VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
+QUICK_WORKERS ?= 4
 
-.PHONY: demo test lint typecheck pytest bench clean fixtures
+.PHONY: demo test quick lint typecheck pytest bench clean fixtures
 
 $(STAMP): pyproject.toml constraints-dev.txt
 	@test -n "$(PYTHON)" || { echo "make: no Python 3.11 or newer found (set PYTHON=...)"; exit 1; }
@@ -32,6 +34,10 @@ pytest: $(STAMP)
 
 test: lint typecheck pytest
 
+# the quick loop while working: what `make test` checks, less the slow tests and with fewer
+# hypothesis examples where a test sets none of its own
+quick: lint typecheck
+	MORDUC_QUICK=1 $(BIN)/pytest -q -m "not slow" -n $(QUICK_WORKERS)
 
 # make fixtures: re-record fixtures/replies from the simulated server and remake fixtures/golden
 fixtures: $(STAMP)

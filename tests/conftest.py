@@ -28,7 +28,9 @@ from server import process
 settings.register_profile(
     "morduc", deadline=None, suppress_health_check=[HealthCheck.too_slow], print_blob=True
 )
-settings.load_profile("morduc")
+# ``make quick`` (MORDUC_QUICK=1): fewer examples where a test does not set its own number.
+settings.register_profile("quick", parent=settings.get_profile("morduc"), max_examples=20)
+settings.load_profile("quick" if os.environ.get("MORDUC_QUICK") == "1" else "morduc")
 
 REPO = Path(__file__).resolve().parent.parent
 REQUIRE_PEERS = os.environ.get("MORDUC_REQUIRE_PEERS") == "1"

@@ -316,6 +316,7 @@ def replay_in_a_process(out: Path, blas: str | None) -> tuple[list[str], int]:
     return lines[-2].split(), int(lines[-1])
 
 
+@pytest.mark.slow
 def test_replay_loads_no_http_client_and_runs_on_one_thread(tmp_path: Path) -> None:
     """Neither OpenCV's pool nor OpenBLAS's threads: numpy loads after the setting, and a
     setting in the environment is kept."""

@@ -99,6 +99,7 @@ def test_a_usage_error_is_one_line(capsys: pytest.CaptureFixture[str]) -> None:
     )
 
 
+@pytest.mark.slow
 def test_decode_into_a_closed_pipe_has_no_traceback() -> None:
     replies = sorted(str(p) for p in (REPO / "fixtures" / "replies" / "lab").glob("*.http"))
     proc = subprocess.Popen(

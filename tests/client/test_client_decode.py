@@ -79,6 +79,7 @@ def test_resource_from_flag_makes_missing_parts_errors(
     assert "no 'Data: Laser/...' header" in capsys.readouterr().err
 
 
+@pytest.mark.slow
 def test_console_script_exits_nonzero_without_traceback(tmp_path: Path) -> None:
     path = write_reply(tmp_path, "junk.http", b"\x00\x01garbage")
     proc = subprocess.run(

@@ -224,6 +224,7 @@ def server_process(tmp_path: Path, free_port: int) -> Iterator[SimulatedServer]:
         yield server
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("command", ["run", "record"])
 def test_the_server_restarting_mid_run_is_retried_with_back_off(
     command: str,

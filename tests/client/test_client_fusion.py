@@ -371,6 +371,7 @@ def reference_case(
     return image, samples, expected, groups
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("mode", list(Mode))
 @pytest.mark.parametrize("seed", [0, 1, 2])
 def test_matches_the_per_pixel_reference_in_each_mode(mode: Mode, seed: int) -> None:
@@ -385,6 +386,7 @@ def test_matches_the_per_pixel_reference_in_each_mode(mode: Mode, seed: int) -> 
     ]
 
 
+@pytest.mark.slow
 @settings(max_examples=12, deadline=None)
 @given(
     seed=st.integers(0, 10_000),
@@ -579,6 +581,7 @@ def test_edges_of_some_rows_are_the_whole_image_s_there_and_nothing_elsewhere() 
     assert not some[: rows.start].any() and not some[rows.stop :].any()
 
 
+@pytest.mark.slow
 @settings(max_examples=300, deadline=None)
 @given(
     height=st.integers(1, 2000),

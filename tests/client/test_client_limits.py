@@ -127,6 +127,7 @@ FAULTS = {
 }
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("case", [(c, f) for c in ("run", "record") for f in sorted(FAULTS)])
 def test_a_body_past_the_cap_is_refused_in_either_framing(
     case: tuple[str, str],

@@ -70,6 +70,7 @@ print((resource.getrusage(resource.RUSAGE_SELF).ru_minflt - before) / 20)
 """
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(platform.libc_ver()[0] != "glibc", reason="mallopt is glibc's")
 def test_kept_frame_buffers_decode_without_faulting_pages_in_again() -> None:
     def faults(mode: str) -> float:

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 
+import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -75,6 +76,7 @@ def decode(telegram: Telegram) -> object:
     return None if decoder is None else decoder(telegram)
 
 
+@pytest.mark.slow
 @settings(max_examples=300)
 @given(edits, cuts)
 def test_mutated_replies_raise_only_protocol_errors(
@@ -110,6 +112,7 @@ def test_header_text_raises_only_protocol_errors(text: str) -> None:
             pass
 
 
+@pytest.mark.slow
 @settings(max_examples=300)
 @given(edits, st.none() | st.integers(0, len(SCAN_FRAME)))
 def test_mutated_telegrams_raise_only_protocol_errors(

@@ -10,6 +10,7 @@ from pathlib import Path
 
 import cv2
 import numpy as np
+import pytest
 
 from .conftest import MakeClient
 
@@ -75,6 +76,7 @@ def test_unknown_source_stops_start_up_with_one_line() -> None:
     assert "unknown camera 'webcam'; use sim, v4l2:N, v4l2:N,M or file:PATH" in proc.stderr
 
 
+@pytest.mark.slow
 def test_missing_camera_file_stops_start_up(tmp_path: Path) -> None:
     proc = run_server("--camera", f"file:{tmp_path}/none.mp4", "--port", "0")
     assert proc.returncode == 2

@@ -98,6 +98,7 @@ def status(robot: SimulatedServer) -> dict[str, Any]:
     return data
 
 
+@pytest.mark.slow
 def test_odometry_and_laser_pass_intact_and_bodies_match(
     robot: SimulatedServer, proxy: Any
 ) -> None:
@@ -122,6 +123,7 @@ def test_odometry_and_laser_pass_intact_and_bodies_match(
     assert cv2.imdecode(np.frombuffer(image.body, np.uint8), cv2.IMREAD_COLOR) is not None
 
 
+@pytest.mark.slow
 def test_moves_through_the_proxy_by_the_real_client(robot: SimulatedServer, proxy: Any) -> None:
     refused = get(proxy.port, "/laser.lft.txt", source=OUTSIDE, **MOVE)
     assert refused.status == 403
@@ -147,6 +149,7 @@ def test_moves_through_the_proxy_by_the_real_client(robot: SimulatedServer, prox
     assert "X-Cache-Status" not in first.headers
 
 
+@pytest.mark.slow
 def test_spoofed_forwarded_for_straight_to_the_server_changes_nothing(
     robot: SimulatedServer,
 ) -> None:

@@ -51,6 +51,7 @@ def status_of(raw: bytes) -> int:
     return int(raw.split(b" ", 2)[1])
 
 
+@pytest.mark.slow
 def test_sigterm_ends_open_streams_and_exits(server: tuple[subprocess.Popen[str], int]) -> None:
     proc, port = server
     sock = socket.create_connection(("127.0.0.1", port), timeout=5)
@@ -66,6 +67,7 @@ def test_sigterm_ends_open_streams_and_exits(server: tuple[subprocess.Popen[str]
     assert "Traceback" not in err
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(
     "request_bytes",
     [
@@ -84,6 +86,7 @@ def test_oversized_and_malformed_requests_are_4xx(
     assert 400 <= status_of(raw) < 500, raw[:200]
 
 
+@pytest.mark.slow
 def test_keep_alive_replies_parse_back_to_back(server: tuple[subprocess.Popen[str], int]) -> None:
     _, port = server
     with socket.create_connection(("127.0.0.1", port), timeout=5) as sock:

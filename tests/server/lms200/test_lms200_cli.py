@@ -47,6 +47,7 @@ def test_probe_silent_line_is_exit_3(capsys: pytest.CaptureFixture[str]) -> None
     assert "Traceback" not in err
 
 
+@pytest.mark.slow
 def test_emulate_process_then_probe(tmp_path: Path) -> None:
     link = tmp_path / "lms200"
     process = subprocess.Popen(

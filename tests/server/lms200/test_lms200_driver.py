@@ -77,6 +77,7 @@ def test_finds_a_scanner_streaming_at_another_rate(link: Path) -> None:
         assert emulator.baud == 38400  # not changed by the driver, so left alone
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(
     ("faults", "counter"),
     [

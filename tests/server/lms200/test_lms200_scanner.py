@@ -366,6 +366,7 @@ def _drain(model: ScannerModel, now: float) -> bytes:
     return bytes(out)
 
 
+@pytest.mark.slow
 @settings(max_examples=150, deadline=None)
 @given(
     noise=st.lists(st.binary(max_size=64), max_size=12),
