@@ -44,10 +44,11 @@ fixtures: $(STAMP)
 	$(BIN)/python tools/record_fixtures.py
 
 # make bench: every benchmark, even after one that failed or missed a target; those are
-# named at the end (and make fails)
+# named at the end (and make fails); then bench/RESULTS.md is rendered from bench/results/
 bench: $(STAMP)
 	@failed=""; for b in bench/bench_*.py; do echo "== $$b"; \
 		$(BIN)/python $$b || failed="$$failed $$b"; done; \
+	$(BIN)/python tools/bench_report.py; \
 	if [ -n "$$failed" ]; then echo "== failed or missed a target:$$failed"; exit 1; fi
 
 clean:

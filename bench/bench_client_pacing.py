@@ -5,7 +5,8 @@ The simulated server (scene lab, 30 Hz camera) runs in a child process; the clie
 a few seconds without ``--rate`` (it paces itself to the server's TickCount steps), then with
 ``--rate 1000`` (no pacing). Each reply whose frame was already fused is a repeat: counted,
 not written. Figure: distinct frames written, and the requests each one cost (1.0 = none
-wasted). Target: fewer requests per frame than the baseline, at least as many frames.
+wasted). Target: fewer requests per frame than the baseline, at least 90% as many frames.
+Writes ``bench/results/bench_client_pacing.json``; exits 1 when the target is missed.
 """
 
 from __future__ import annotations
@@ -20,6 +21,8 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
+
+from _results import write  # noqa: E402
 
 from server.process import SimulatedServer  # noqa: E402
 
@@ -70,7 +73,19 @@ def main() -> int:
         f"(ratio {paced_cost / baseline_cost:.2f}); frames {paced['frames']} vs "
         f"{baseline['frames']}: target {'met' if met else 'NOT met'}"
     )
-    return 0
+    write(
+        "bench_client_pacing",
+        figure=f"paced: {paced_cost:.2f} requests per frame, {paced['frames']} frames in "
+        f"{args.seconds:g} s",
+        baseline=f"--rate 1000: {baseline_cost:.2f} requests per frame, "
+        f"{baseline['frames']} frames",
+        target="fewer requests per frame than the baseline, >= 90% of its frames",
+        met=met,
+        figures={f"paced {name}": value for name, value in paced.items()}
+        | {"requests per frame ratio": round(paced_cost / baseline_cost, 3)},
+        baselines={f"--rate 1000 {name}": value for name, value in baseline.items()},
+    )
+    return 0 if met else 1
 
 
 if __name__ == "__main__":

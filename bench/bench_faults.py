@@ -3,16 +3,21 @@
 Garbage bursts, corrupted CRCs and dropped bytes for the whole run, and the device
 vanishing a few times. Reports scans delivered beside a fault-free run of the same length
 (the baseline), frames dropped and garbage skipped, and the time from the device's return
-to the next scan (target under 2 s).
+to the next scan (target: under 2 s after every outage). Writes
+``bench/results/bench_faults.json``; exits 1 when the target is missed.
 """
 
 from __future__ import annotations
 
 import argparse
+import math
 import statistics
+import sys
 import tempfile
 import time
 from pathlib import Path
+
+from _results import write
 
 from server.errors import DeviceError
 from server.lms200.emulator import LMS200Emulator
@@ -72,7 +77,7 @@ def run(
     }
 
 
-def main() -> None:
+def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--seconds", type=float, default=12.0)
     parser.add_argument("--outages", type=int, default=3)
@@ -101,7 +106,30 @@ def main() -> None:
         f"{noisy['recover_median_s']:.2f} s, max {noisy['recover_max_s']:.2f} s "
         f"over {args.outages} outages (target < 2 s)"
     )
+    recovered = noisy["recover_max_s"]
+    met = math.isfinite(recovered) and recovered < 2.0
+    write(
+        "bench_faults",
+        figure=f"{noisy['scans_per_s']:.2f} scans/s under faults ({ratio:.2f} of fault-free); "
+        f"the next scan {noisy['recover_median_s']:.2f} s (median), {recovered:.2f} s (max) "
+        f"after the device's return",
+        baseline=f"fault-free run: {clean['scans_per_s']:.2f} scans/s",
+        target="the next scan < 2 s after every outage",
+        met=met,
+        figures={
+            "scans/s under faults": round(noisy["scans_per_s"], 2),
+            "share of the fault-free rate": round(ratio, 3),
+            "frames dropped": noisy["dropped_frames"],
+            "garbage bytes skipped": noisy["garbage_bytes"],
+            "reconnects": noisy["reconnects"],
+            "outages": args.outages,
+            "recovery median, s": round(noisy["recover_median_s"], 3),
+            "recovery max, s": round(recovered, 3) if math.isfinite(recovered) else "never",
+        },
+        baselines={"fault-free scans/s": round(clean["scans_per_s"], 2)},
+    )
+    return 0 if met else 1
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main())

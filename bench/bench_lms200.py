@@ -1,10 +1,12 @@
 """LMS200: telegrams parsed per second by the stream reader, scans per second from the driver.
 
-Prints each figure beside its target: parsing under 1% of a core at 75 scans/s, a line
-flooded with frame starts costing under 10% of a core at 38400 baud (beside the byte-by-byte
-CRC of the same reader as the baseline), and the driver delivering at least 95% of the
-line's own limit (bytes per telegram x 10 bits / baud; in continuous mode the mirror's 75 Hz
-caps it too). Runs in about 40 s.
+Prints each figure beside its target and writes them to ``bench/results/bench_lms200.json``:
+parsing under 1% of a core at 75 scans/s; a line flooded with frame starts costing under
+10% of a core at 38400 baud, and what the same flood costs at 500000, each beside the same
+reader checking each frame start with a byte-by-byte CRC (the baseline: what the CRC's
+position table saves, most at the fastest line rate); and the driver
+delivering at least 95% of the line's own limit (bytes per telegram x 10 bits / baud; in
+continuous mode the mirror's 75 Hz caps it too). Runs in about 40 s.
 """
 
 from __future__ import annotations
@@ -12,6 +14,8 @@ from __future__ import annotations
 import argparse
 import random
 import time
+
+from _results import write
 
 from protocol.headers import LaserData
 from protocol.lms200.reader import StreamReader
@@ -44,7 +48,7 @@ def _scan(rng: random.Random) -> LaserData:
     return LaserData(tuple(rng.randint(100, 8000) for _ in range(181)))
 
 
-def bench_reader(count: int) -> None:
+def bench_reader(count: int) -> dict[str, float]:
     rng = random.Random(1)
     telegrams = [MeasuredValues.from_laser_data(_scan(rng)).to_telegram() for _ in range(50)]
     stream = b"".join(telegrams[i % 50].build() for i in range(count))
@@ -70,6 +74,7 @@ def bench_reader(count: int) -> None:
         f"  CPU at {SCANS_PER_S:g} scans/s: {share:.2f}% of a core (target < 1%)"
         f" {'OK' if share < 1 else 'MISSED'}"
     )
+    return {"framed_per_s": round(framed_rate), "scans_per_s": round(full_rate), "share": share}
 
 
 FLOODS = {
@@ -86,8 +91,15 @@ def _flood_cpu_s(reader: StreamReader, line: bytes, chunk: int) -> float:
     return time.process_time() - started
 
 
-def bench_noisy_line(baud: int, seconds: float, chunk: int = 8) -> None:
+READ_EVERY_S = 0.002
+"""The flooded reader takes what the line carried in this long: 8 bytes at 38400 baud."""
+
+
+def bench_noisy_line(baud: int, seconds: float) -> tuple[float, float]:
+    """The worst flood's share of a core, with the table CRC and with the byte loop."""
     line_bytes = int(baud / 10 * seconds)
+    chunk = max(1, round(baud / 10 * READ_EVERY_S))
+    worst = (0.0, 0.0)
     for name, pattern in FLOODS.items():
         line = (pattern * (line_bytes // len(pattern) + 1))[:line_bytes]
         fast = _flood_cpu_s(StreamReader(), line, chunk) / seconds * 100
@@ -95,11 +107,14 @@ def bench_noisy_line(baud: int, seconds: float, chunk: int = 8) -> None:
         print(
             f"flood {name} at {baud} baud, {chunk}-byte reads: {fast:.2f}% of a core; "
             f"byte-by-byte CRC {baseline:.2f}% ({baseline / max(fast, 1e-9):.1f}x) "
-            f"(target < 10%) {'OK' if fast < 10 else 'MISSED'}"
+            + (f"(target < 10%) {'OK' if fast < 10 else 'MISSED'}" if baud == 38400 else "")
         )
+        worst = max(worst, (fast, baseline))
+    return worst
 
 
-def bench_driver(baud: int, mode: str, seconds: float) -> None:
+def bench_driver(baud: int, mode: str, seconds: float) -> tuple[float, float]:
+    """Scans per second delivered and the limit of the line (or the mirror) here."""
     link = f"/tmp/bench-lms200-{baud}-{mode}"
     frame_bytes = MeasuredValues.from_laser_data(_scan(random.Random(2))).to_telegram().size
     wire_limit = 1 / wire_time_s(frame_bytes, baud)
@@ -130,6 +145,7 @@ def bench_driver(baud: int, mode: str, seconds: float) -> None:
         f"{limit:.2f}/s -> {ratio:.1f}% (target >= 95%) {'OK' if ratio >= 95 else 'MISSED'}"
     )
     print(f"  process CPU (driver + emulator): {cpu_share:.1f}% of a core")
+    return rate, limit
 
 
 def main() -> None:
@@ -137,10 +153,43 @@ def main() -> None:
     parser.add_argument("--seconds", type=float, default=5.0, help="per driver run")
     parser.add_argument("--telegrams", type=int, default=5000)
     args = parser.parse_args()
-    bench_reader(args.telegrams)
-    bench_noisy_line(38400, args.seconds)
-    for baud, mode in ((38400, "continuous"), (500000, "continuous"), (500000, "poll")):
-        bench_driver(baud, mode, args.seconds)
+    reader = bench_reader(args.telegrams)
+    floods = {baud: bench_noisy_line(baud, args.seconds) for baud in (38400, 500000)}
+    drivers = {
+        f"{mode} {baud}": bench_driver(baud, mode, args.seconds)
+        for baud, mode in ((38400, "continuous"), (500000, "continuous"), (500000, "poll"))
+    }
+    delivered = {run: rate / limit * 100 for run, (rate, limit) in drivers.items()}
+    met = (
+        reader["share"] < 1
+        and floods[38400][0] < 10
+        and all(share >= 95 for share in delivered.values())
+    )
+    write(
+        "bench_lms200",
+        figure=f"parsing {reader['share']:.2f}% of a core at 75 scans/s; a flood "
+        f"{floods[38400][0]:.1f}% of a core at 38400 baud, {floods[500000][0]:.1f}% at "
+        f"500000; driver {min(delivered.values()):.1f}% of the line's limit at worst",
+        baseline=f"byte-by-byte CRC under the same flood: {floods[38400][1]:.1f}% at 38400 "
+        f"baud, {floods[500000][1]:.1f}% at 500000",
+        target="parsing < 1%, a flood at 38400 baud < 10% of a core, driver >= 95% of the limit",
+        met=met,
+        figures={
+            "telegrams framed per s": reader["framed_per_s"],
+            "scans decoded per s": reader["scans_per_s"],
+            "parsing at 75 scans/s, % of a core": round(reader["share"], 2),
+            **{f"flood at {b} baud, % of a core": round(f, 2) for b, (f, _) in floods.items()},
+            **{f"driver {run}, scans/s": round(drivers[run][0], 2) for run in drivers},
+            **{f"driver {run}, % of the limit": round(d, 1) for run, d in delivered.items()},
+        },
+        baselines={
+            **{
+                f"flood at {b} baud, byte-by-byte CRC, % of a core": round(slow, 2)
+                for b, (_, slow) in floods.items()
+            },
+            **{f"limit {run}, scans/s": round(drivers[run][1], 2) for run in drivers},
+        },
+    )
 
 
 if __name__ == "__main__":

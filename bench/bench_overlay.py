@@ -14,7 +14,7 @@ left eye, turned into 3D points by the camera intrinsics and the head's offset:
 
 The per-frame cost is the fusion of one eye (colors+lines), thesis beside camera, on the same
 frames. Targets for camera: precision >= 95 %, floor share <= 2 %, recall >= 80 %, cost <=
-the thesis's.
+the thesis's. Writes ``bench/results/bench_overlay.json``; exits 1 on a miss.
 
     .venv/bin/python bench/bench_overlay.py [--poses N] [--scene NAME ...]
 """
@@ -32,6 +32,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 import numpy.typing as npt
+from _results import write
 
 from client.fusion import FusionOptions, Mode, laser_colour_map, red_to_distance
 from client.fusion.edges import fusion_edges
@@ -268,7 +269,29 @@ def main(argv: list[str] | None = None) -> int:
         f"{TARGETS['floor']:.0%}, recall >= {TARGETS['recall']:.0%}, cost <= thesis: "
         f"{'met' if met else 'NOT met'}"
     )
-    return 0
+    thesis = total[Registration.THESIS].figures()
+    write(
+        "bench_overlay",
+        figure=f"camera: precision {figures['precision']:.1%}, floor share {figures['floor']:.1%}, "
+        f"recall {figures['recall']:.1%}; {camera_ms:.2f} ms per eye",
+        baseline=f"thesis: precision {thesis['precision']:.1%}, floor share {thesis['floor']:.1%}, "
+        f"recall {thesis['recall']:.1%}; {thesis_ms:.2f} ms per eye (cost ratio {ratio:.2f})",
+        target=f"camera precision >= {TARGETS['precision']:.0%}, floor share <= "
+        f"{TARGETS['floor']:.0%}, recall >= {TARGETS['recall']:.0%}, cost <= thesis",
+        met=met,
+        figures={
+            "scenes": ", ".join(scenes),
+            "poses per scene": args.poses,
+            **{f"camera {name}": round(value, 4) for name, value in figures.items()},
+            "camera ms per eye": round(camera_ms, 3),
+            "cost ratio camera / thesis": round(ratio, 3),
+        },
+        baselines={
+            **{f"thesis {name}": round(value, 4) for name, value in thesis.items()},
+            "thesis ms per eye": round(thesis_ms, 3),
+        },
+    )
+    return 0 if met else 1
 
 
 if __name__ == "__main__":

@@ -7,7 +7,9 @@ maps band by band (outputs compared), the LMS200's own 75 scans/s, and a per-bea
 loop ray caster (outputs compared). Last, how the per-frame cost grows with the image:
 for 320x240, 640x480 and 1280x960 per eye, the median render (the server's capture), its
 stereo JPEG encode, and the client's fusion of that JPEG (decode, Canny and fusion of the
-left eye, encode), CPU time of one thread, a new pose each.
+left eye, encode), CPU time of one thread, a new pose each. Every rate is per second of one
+thread's CPU time (steady on a shared machine, where the wall clock is not). Writes
+``bench/results/bench_sim.json``; exits 1 on a miss.
 
     .venv/bin/python bench/bench_sim.py [--scene lab] [--seconds 3]
 """
@@ -26,6 +28,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 import numpy.typing as npt
+from _results import write
 
 from client.fusion import FusionOptions, fuse_stereo
 from client.pipeline import decode_jpeg
@@ -116,13 +119,13 @@ def naive_ranges(robot: SimRobot, pose: Pose) -> npt.NDArray[np.float64]:
 
 
 def rate(seconds: float, call: Callable[[Pose], object], items: list[Pose]) -> tuple[float, int]:
-    """Calls per second of ``call(pose)`` over ``items`` (cycled) for about ``seconds``."""
+    """Calls per CPU second of ``call(pose)`` over ``items`` (cycled) for about ``seconds``."""
     done = 0
-    started = time.perf_counter()
+    started = time.thread_time()
     while True:
         call(items[done % len(items)])
         done += 1
-        elapsed = time.perf_counter() - started
+        elapsed = time.thread_time() - started
         if elapsed >= seconds and done >= 10:
             return done / elapsed, done
 
@@ -165,7 +168,7 @@ def size_costs(
     return render, encode, median_ms(fusion, frames), size_kb
 
 
-def cost_by_size(scene: str, frames: int) -> None:
+def cost_by_size(scene: str, frames: int) -> dict[str, float]:
     """Median render, server encode and client fusion per frame, for each image size."""
     demo = tomllib.loads(DEMO.read_text(encoding="utf-8"))
     options = FusionOptions(**{**demo["fusion"], "eye": "left"})
@@ -174,11 +177,20 @@ def cost_by_size(scene: str, frames: int) -> None:
         "the stereo JPEG, Canny and fusion of the left eye, encode at 85)"
     )
     print(f"{'per eye':>9} {'render':>7} {'encode':>7} {'JPEG KB':>7} {'fusion':>7}")
+    figures: dict[str, float] = {}
     for width, height in SIZES:
         render, encode, fuse, size_kb = size_costs(scene, width, height, frames, options)
         print(
             f"{f'{width}x{height}':>9} {render:>7.2f} {encode:>7.2f} {size_kb:>7.0f} {fuse:>7.2f}"
         )
+        size = f"{width}x{height} per eye"
+        figures |= {
+            f"{size}: render ms": round(render, 2),
+            f"{size}: encode ms": round(encode, 2),
+            f"{size}: JPEG KB": round(size_kb),
+            f"{size}: fusion ms": round(fuse, 2),
+        }
+    return figures
 
 
 def main() -> int:
@@ -203,16 +215,16 @@ def main() -> int:
     fps, frames = rate(args.seconds, renderer.render, poses)
     per_frame = []
     for pose in poses[:60]:
-        t0 = time.perf_counter()
+        t0 = time.thread_time()
         renderer.render(pose)
-        per_frame.append((time.perf_counter() - t0) * 1000.0)
+        per_frame.append((time.thread_time() - t0) * 1000.0)
 
     slow = []
     for pose in poses[: args.reference_frames]:
-        t0 = time.perf_counter()
+        t0 = time.thread_time()
         ref_x, ref_y = column_loop_maps(renderer, pose)
         reference_frame = renderer.sample(ref_x, ref_y)
-        slow.append(time.perf_counter() - t0)
+        slow.append(time.thread_time() - t0)
         fast_x, fast_y = renderer.sampling_maps(pose)
         if not (np.allclose(ref_x, fast_x, atol=1e-3) and np.allclose(ref_y, fast_y, atol=1e-3)):
             print("bench_sim: the vectorised maps differ from the column loop's", file=sys.stderr)
@@ -229,9 +241,9 @@ def main() -> int:
     scans_per_s, scans = rate(min(args.seconds, 1.5), scan, poses)
     naive = []
     for pose in poses[:10]:
-        t0 = time.perf_counter()
+        t0 = time.thread_time()
         expected = naive_ranges(robot, pose)
-        naive.append(time.perf_counter() - t0)
+        naive.append(time.thread_time() - t0)
         if not np.allclose(expected, robot.scanner.true_ranges_mm(pose), rtol=1e-9):
             print("bench_sim: the vectorised ranges differ from the beam loop's", file=sys.stderr)
             return 1
@@ -258,8 +270,32 @@ def main() -> int:
         f"{scans_per_s / LMS200_HZ:.0f}x the LMS200's {LMS200_HZ:g} Hz; per-beam Python loop "
         f"{naive_per_s:.0f} scans/s (same ranges), vectorised {scans_per_s / naive_per_s:.0f}x"
     )
-    cost_by_size(args.scene, args.size_frames)
-    return 0 if fps >= TARGET_FPS else 1
+    sizes = cost_by_size(args.scene, args.size_frames)
+    met = fps >= TARGET_FPS
+    write(
+        "bench_sim",
+        figure=f"{fps:.0f} stereo frames/s ({model.width}x{model.height} per eye, one core), "
+        f"{scans_per_s:,.0f} laser scans/s",
+        baseline=f"the {CAMERA_LOOP_HZ:g} Hz camera loop ({fps / CAMERA_LOOP_HZ:.1f}x); "
+        f"per-column Python loop {slow_fps:.1f} frames/s ({fps / slow_fps:.0f}x); "
+        f"per-beam loop {naive_per_s:.0f} scans/s ({scans_per_s / naive_per_s:.0f}x)",
+        target=f">= {TARGET_FPS:g} stereo frames/s on one core",
+        met=met,
+        figures={
+            "scene": robot.scene.name,
+            "stereo frames/s": round(fps, 1),
+            "median ms per frame": round(statistics.median(per_frame), 2),
+            "laser scans/s": round(scans_per_s),
+            **sizes,
+        },
+        baselines={
+            "camera loop Hz": CAMERA_LOOP_HZ,
+            "per-column loop frames/s": round(slow_fps, 2),
+            "per-beam loop scans/s": round(naive_per_s, 1),
+            "LMS200 scans/s": LMS200_HZ,
+        },
+    )
+    return 0 if met else 1
 
 
 if __name__ == "__main__":

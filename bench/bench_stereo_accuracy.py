@@ -10,6 +10,9 @@
 3. The real Middlebury pairs (aloe, cones): the scan row's disparity within 1 px of the
    truth for >= 90 % of the bearings with known truth and a range.
 
+Beside our settings, the paper's settings in the same run are the baseline. Writes
+``bench/results/bench_stereo_accuracy.json``; exits 1 on a miss.
+
     .venv/bin/python bench/bench_stereo_accuracy.py
 """
 
@@ -23,6 +26,7 @@ from pathlib import Path
 
 import cv2
 import numpy as np
+from _results import write
 
 from server.sim.robot import SimRobot
 from server.sim.scene import Pose
@@ -72,7 +76,7 @@ def sim_views(scene: str) -> list[tuple[np.ndarray, np.ndarray, np.ndarray, tupl
     return views
 
 
-def sim_accuracy(failures: list[str]) -> None:
+def sim_accuracy(failures: list[str], found: dict[str, dict[str, float]]) -> None:
     camera: CameraModel = SimRobot("desk_1m").camera_model
     print(
         f"1. range error on the simulator's paper scenes ({len(POSES)} poses each), "
@@ -104,6 +108,10 @@ def sim_accuracy(failures: list[str]) -> None:
                     differences.append((stereo - lms)[both])
                 error = float(np.median(np.concatenate(errors)))
                 cells.append(f"{error:7.2%} [{seen:3d}/{total:3d}]")
+                if label in ("ours", "paper"):
+                    found[label][f"{scene} {method}: median |error| / range, %"] = round(
+                        100 * error, 3
+                    )
                 if label == "ours":
                     figure6.setdefault(scene, {})[method] = np.concatenate(differences)
                     if error > target:
@@ -131,7 +139,7 @@ def sim_accuracy(failures: list[str]) -> None:
             )
 
 
-def real_accuracy(failures: list[str]) -> None:
+def real_accuracy(failures: list[str], found: dict[str, dict[str, float]]) -> None:
     print()
     print(
         "3. real pairs: scan-row disparity within 1 px of the truth (bearings with known "
@@ -172,6 +180,7 @@ def real_accuracy(failures: list[str]) -> None:
                     good += round(summary["within"] * summary["reported"])
                 within = good / reported
                 cells.append(f"{within:6.1%} [{reported / known:5.1%}]")
+                found[label][f"{name} {method}: within 1 px, %"] = round(100 * within, 1)
                 if label == "ours" and within < TARGET_WITHIN:
                     failures.append(f"{name} {method}: {within:.1%} < {TARGET_WITHIN:.0%}")
             print(
@@ -182,10 +191,29 @@ def real_accuracy(failures: list[str]) -> None:
 def main() -> None:
     cv2.setNumThreads(1)
     failures: list[str] = []
-    sim_accuracy(failures)
-    real_accuracy(failures)
+    found: dict[str, dict[str, float]] = {"ours": {}, "paper": {}}
+    sim_accuracy(failures, found)
+    real_accuracy(failures, found)
     print()
     print("targets met" if not failures else "MISSED: " + "; ".join(failures))
+    ours, paper = found["ours"], found["paper"]
+    errors = [v for k, v in ours.items() if "error" in k]
+    within = [v for k, v in ours.items() if "within" in k]
+    real = f"; real pairs {min(within):.1f}-{max(within):.1f}% within 1 px" if within else ""
+    write(
+        "bench_stereo_accuracy",
+        figure=f"simulator: median range error {min(errors):.2f}-{max(errors):.2f}% of range "
+        f"over the scenes and reducers{real}",
+        baseline="the paper's settings in the same run: "
+        f"{min(v for k, v in paper.items() if 'error' in k):.2f}-"
+        f"{max(v for k, v in paper.items() if 'error' in k):.2f}% "
+        "(the paper itself: ~5% at 2 m, ~3% at 1 m)",
+        target=f"<= 2% (2 m scenes), <= 1.5% (1 m), real pairs >= {TARGET_WITHIN:.0%} within 1 px",
+        met=not failures,
+        figures=ours,
+        baselines=paper,
+        notes="; ".join(failures) if within else "the real pairs were not found (MORDUC_DATA)",
+    )
     sys.exit(1 if failures else 0)
 
 

@@ -4,7 +4,8 @@ Beside it, in the same run, the whole frame the ordinary way: both eyes rectifie
 then block-matched in full with the same matcher. Pairs: the real chessboard pair
 ``left01``/``right01`` with the calibration of its set (distortion, so a real remap), when
 the data is there, and a synthetic textured pair on the simulator's ideal head. Targets:
-scan median <= 3 ms, >= 10x faster than the full frame.
+scan median <= 3 ms, >= 10x faster than the full frame (StereoBM; SGBM is shown beside it
+without a target). Writes ``bench/results/bench_stereo_speed.json``; exits 1 on a miss.
 
     .venv/bin/python bench/bench_stereo_speed.py [--repeats N]
 """
@@ -22,6 +23,7 @@ from pathlib import Path
 
 import cv2
 import numpy as np
+from _results import write
 
 from server.sources.base import CameraModel, StereoFrame
 from server.stereo.calibration import calibrate_chessboard, expand_images
@@ -35,9 +37,11 @@ SIM_CAMERA = CameraModel(640, 480, 500.0, 500.0, 319.5, 239.5, 120.0)
 
 
 def _ms(work: Callable[[], object]) -> float:
-    start = time.perf_counter()
+    """The CPU time of ``work`` on this thread (OpenCV on one thread): what a scan costs a
+    core, steady on a machine whose other load stretches the wall clock."""
+    start = time.thread_time()
     work()
-    return (time.perf_counter() - start) * 1000.0
+    return (time.thread_time() - start) * 1000.0
 
 
 def interleaved_ms(
@@ -110,6 +114,8 @@ def main() -> None:
     print(f"OpenCV {cv2.__version__}, threads {cv2.getNumThreads()}, 640x480 per eye")
     print(f"{'pair':38} {'matcher':>7} {'scan ms':>8} {'full ms':>8} {'ratio':>6}  targets")
     failures = 0
+    figures: dict[str, float] = {}
+    baselines: dict[str, float] = {}
     for name, base, left, right in pairs():
         frame = StereoFrame(image=np.hstack([left, right]), stamp=0.0)
         for matcher in ("bm", "sgbm"):
@@ -125,6 +131,23 @@ def main() -> None:
             else:
                 verdict = "(SGBM option, no target)"
             print(f"{name:38} {matcher:>7} {scan_ms:8.3f} {full_ms:8.2f} {ratio:6.1f}  {verdict}")
+            figures[f"{name} {matcher}: scan ms"] = round(scan_ms, 3)
+            figures[f"{name} {matcher}: ratio"] = round(ratio, 1)
+            baselines[f"{name} {matcher}: full frame ms"] = round(full_ms, 2)
+    bm_ms = [v for k, v in figures.items() if k.endswith("bm: scan ms") and "sgbm" not in k]
+    bm_ratio = [v for k, v in figures.items() if k.endswith(" bm: ratio")]
+    bm_full = [v for k, v in baselines.items() if k.endswith(" bm: full frame ms")]
+    write(
+        "bench_stereo_speed",
+        figure=f"StereoBM scan {max(bm_ms):.2f} ms at worst over {len(bm_ms)} pairs, "
+        f"{min(bm_ratio):.1f}x the full frame at least",
+        baseline=f"the whole frame rectified and matched: {min(bm_full):.1f}-{max(bm_full):.1f} ms",
+        target=f"scan median <= {TARGET_MS:g} ms and >= {TARGET_RATIO:g}x the full frame",
+        met=not failures,
+        figures=figures,
+        baselines=baselines,
+        notes="" if len(bm_ms) > 1 else "the real chessboard pair was not found (MORDUC_DATA)",
+    )
     raise SystemExit(1 if failures else 0)
 
 
