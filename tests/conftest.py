@@ -93,13 +93,15 @@ def data_root() -> Path:
     return Path(os.environ.get("MORDUC_DATA", REPO.parent / "shared" / "data"))
 
 
-@pytest.fixture
-def morduc_data() -> Path:
-    """The real data folder; skips, saying why, where it is absent."""
-    root = data_root()
-    if not (root / "stereo").is_dir():
-        pytest.skip(f"real stereo data not found under {root} (set MORDUC_DATA)")
-    return root
+def real_data(*parts: str) -> Path:
+    """A folder of the real data; where it is absent, a skip in one line saying how to get it."""
+    folder = data_root().joinpath(*parts)
+    if not folder.is_dir():
+        pytest.skip(
+            f"real data not found: no {folder}; put the project's shared/data beside the "
+            "checkout (../shared/data) or set MORDUC_DATA to a copy of it"
+        )
+    return folder
 
 
 @pytest.fixture

@@ -19,7 +19,9 @@ import numpy as np
 import numpy.typing as npt
 import pytest
 
-mcap_reader = pytest.importorskip("mcap.reader", reason="mcap is not installed")
+mcap_reader = pytest.importorskip(
+    "mcap.reader", reason="mcap not installed: make .venv/.installed (test extras)"
+)
 
 from rosbags.highlevel import AnyReader  # noqa: E402
 

@@ -24,7 +24,7 @@ import pytest
 
 from protocol.headers import parse_data_header, parse_server_header
 from server.process import SimulatedServer
-from tests.conftest import load_module
+from tests.conftest import REQUIRE_PEERS, load_module
 
 REPO = Path(__file__).resolve().parents[2]
 
@@ -34,7 +34,7 @@ load: Any = load_module(REPO / "bench" / "_load.py")  # _wrk imports it by that 
 wrk: Any = load_module(REPO / "bench" / "_wrk.py")
 
 pytestmark = pytest.mark.skipif(
-    nginx.nginx_binary() is None, reason="nginx not installed (Debian nginx-light)"
+    nginx.nginx_binary() is None, reason="nginx not found: apt-get install nginx-light"
 )
 
 INSIDE, OUTSIDE, OTHER = "127.0.0.1", "127.0.0.2", "127.0.0.3"
@@ -263,6 +263,8 @@ def test_a_thousand_viewers_cost_the_robot_one_request_per_resource_per_frame(
     if soft < 4096 <= hard or soft < hard < 4096:
         resource.setrlimit(resource.RLIMIT_NOFILE, (hard, hard))
     before = status(robot)
+    if wrk.WRK is None and REQUIRE_PEERS:
+        pytest.fail("wrk not found: apt-get install wrk (MORDUC_REQUIRE_PEERS=1 asks for it)")
     if wrk.WRK is not None:
         result = wrk.wrk(proxy.url, READ_ONLY, clients=1000, seconds=20)
         requests, errors = result.requests, result.errors

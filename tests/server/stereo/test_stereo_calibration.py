@@ -20,6 +20,7 @@ from server.stereo.calibration import (
     save_calibration,
 )
 from server.stereo.scan import StereoScanner
+from tests.conftest import real_data
 
 SQUARE_MM = 25.0
 
@@ -35,11 +36,8 @@ def _calibrate(folder: Path) -> ChessboardResult:
 
 
 @pytest.fixture
-def board_folder(morduc_data: Path) -> Path:
-    folder = morduc_data / "stereo" / "opencv_chessboard_stereo_calib"
-    if not folder.is_dir():
-        pytest.skip(f"chessboard set not found under {folder} (set MORDUC_DATA)")
-    return folder
+def board_folder() -> Path:
+    return real_data("stereo", "opencv_chessboard_stereo_calib")
 
 
 @pytest.fixture

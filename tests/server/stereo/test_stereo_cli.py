@@ -15,6 +15,7 @@ from protocol.headers import parse_data_header
 from protocol.laserscan import from_json
 from server.stereo.calibration import load_calibration
 from server.stereo.cli import main
+from tests.conftest import real_data
 
 PairMaker = Callable[..., tuple[npt.NDArray[np.uint8], npt.NDArray[np.uint8]]]
 PINHOLE = ["--focal-px", "500", "--baseline-mm", "120", "--cx", "319.5", "--cy", "239.5"]
@@ -76,10 +77,8 @@ def test_export_and_scan_with_calib(
 
 
 @pytest.mark.realdata
-def test_calibrate_real_set(
-    morduc_data: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
-) -> None:
-    folder = morduc_data / "stereo" / "opencv_chessboard_stereo_calib"
+def test_calibrate_real_set(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    folder = real_data("stereo", "opencv_chessboard_stereo_calib")
     out = tmp_path / "calib.yaml"
     args = ["calibrate", "--left", str(folder / "left*.jpg"), "--right", str(folder / "right*.jpg")]
     assert main([*args, "--board", "9x6", "--square-mm", "25", "--out", str(out)]) == 0

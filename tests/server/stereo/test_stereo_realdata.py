@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import math
 from dataclasses import replace
-from pathlib import Path
 
 import cv2
 import numpy as np
@@ -13,6 +12,7 @@ import pytest
 from server.sources.base import CameraModel
 from server.stereo.evaluate import evaluate_disparity, read_disparity
 from server.stereo.scan import REDUCERS, ScanConfig, StereoScanner
+from tests.conftest import real_data
 
 pytestmark = pytest.mark.realdata
 
@@ -24,11 +24,9 @@ PAIRS = {
 ROW_STEP = 40
 
 
-def _load(root: Path, name: str) -> tuple[np.ndarray, np.ndarray, np.ndarray, int]:
+def _load(name: str) -> tuple[np.ndarray, np.ndarray, np.ndarray, int]:
     folder, left, right, truth, scale, disparities = PAIRS[name]
-    base = root / "stereo" / folder
-    if not base.is_dir():
-        pytest.skip(f"{base} not found (set MORDUC_DATA)")
+    base = real_data("stereo", folder)
     cv2.utils.logging.setLogLevel(cv2.utils.logging.LOG_LEVEL_ERROR)  # unknown TIFF tags
     images = [np.asarray(cv2.imread(str(base / f), cv2.IMREAD_GRAYSCALE)) for f in (left, right)]
     return images[0], images[1], read_disparity(base / truth, scale), disparities
@@ -41,8 +39,8 @@ def _camera(width: int, height: int) -> CameraModel:
     return CameraModel(width, height, focal, focal, (width - 1) / 2, (height - 1) / 2, 100.0)
 
 
-def _summary(root: Path, name: str, config: ScanConfig) -> dict[str, float]:
-    left, right, truth, disparities = _load(root, name)
+def _summary(name: str, config: ScanConfig) -> dict[str, float]:
+    left, right, truth, disparities = _load(name)
     height, width = left.shape
     camera = _camera(width, height)
     known = reported = good = 0
@@ -62,15 +60,15 @@ def _summary(root: Path, name: str, config: ScanConfig) -> dict[str, float]:
 
 @pytest.mark.parametrize("name", sorted(PAIRS))
 @pytest.mark.parametrize("method", REDUCERS)
-def test_scan_row_disparity_within_one_pixel(morduc_data: Path, name: str, method: str) -> None:
-    result = _summary(morduc_data, name, ScanConfig(method=method))  # type: ignore[arg-type]
+def test_scan_row_disparity_within_one_pixel(name: str, method: str) -> None:
+    result = _summary(name, ScanConfig(method=method))  # type: ignore[arg-type]
     assert result["known"] > 500
     assert result["within"] >= 0.90, result
     assert result["coverage"] >= 0.70, result
 
 
-def test_the_improvements_beat_the_papers_settings(morduc_data: Path) -> None:
+def test_the_improvements_beat_the_papers_settings() -> None:
     for name in PAIRS:
-        ours = _summary(morduc_data, name, ScanConfig())
-        paper = _summary(morduc_data, name, ScanConfig.paper())
+        ours = _summary(name, ScanConfig())
+        paper = _summary(name, ScanConfig.paper())
         assert ours["within"] > paper["within"] + 0.02, (name, ours, paper)

@@ -5,11 +5,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from server.sim import robot as sim_robot
 from server.sources.base import StereoFrame
 from server.stereo.scan import ScanConfig, StereoScanner, column_yaw
 from server.stereo.source import StereoLaser
-
-sim_robot = pytest.importorskip("server.sim.robot", reason="the simulator is not there")
 
 
 @pytest.mark.parametrize(
