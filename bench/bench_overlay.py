@@ -13,8 +13,9 @@ left eye, turned into 3D points by the camera intrinsics and the head's offset:
   ``max_laser_dist_mm``, at or below ``map_top_px``) that are coloured.
 
 The per-frame cost is the fusion of one eye (colors+lines), thesis beside camera, on the same
-frames. Targets for camera: precision >= 95 %, floor share <= 2 %, recall >= 80 %, cost <=
-the thesis's. Writes ``bench/results/bench_overlay.json``; exits 1 on a miss.
+frames, in CPU time of one thread. Targets for camera: precision >= 95 %, floor share <= 2 %,
+recall >= 80 %, cost <= the thesis's. Writes ``bench/results/bench_overlay.json``; exits 1 on
+a miss.
 
     .venv/bin/python bench/bench_overlay.py [--poses N] [--scene NAME ...]
 """
@@ -181,11 +182,13 @@ def fusion_ms(
     model: StereoHeadModel,
     repeats: int = 3,
 ) -> float:
+    """The least CPU time of one fusion on this thread over ``repeats`` (OpenCV on one thread:
+    steady on a shared machine, where the wall clock is not)."""
     best = float("inf")
     for _ in range(repeats):
-        started = time.perf_counter()
+        started = time.thread_time()
         fuse_frame(stereo, samples, options, model)
-        best = min(best, time.perf_counter() - started)
+        best = min(best, time.thread_time() - started)
     return best * 1000.0
 
 
