@@ -6,13 +6,14 @@ parsing under 1% of a core at 75 scans/s; a line flooded with frame starts costi
 reader checking each frame start with a byte-by-byte CRC (the baseline: what the CRC's
 position table saves, most at the fastest line rate); and the driver
 delivering at least 95% of the line's own limit (bytes per telegram x 10 bits / baud; in
-continuous mode the mirror's 75 Hz caps it too). Runs in about 40 s.
+continuous mode the mirror's 75 Hz caps it too). Exits 1 on a miss. Runs in about 50 s.
 """
 
 from __future__ import annotations
 
 import argparse
 import random
+import sys
 import time
 
 from _results import write
@@ -148,7 +149,7 @@ def bench_driver(baud: int, mode: str, seconds: float) -> tuple[float, float]:
     return rate, limit
 
 
-def main() -> None:
+def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--seconds", type=float, default=5.0, help="per driver run")
     parser.add_argument("--telegrams", type=int, default=5000)
@@ -190,7 +191,8 @@ def main() -> None:
             **{f"limit {run}, scans/s": round(drivers[run][1], 2) for run in drivers},
         },
     )
+    return 0 if met else 1
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main())
