@@ -114,6 +114,17 @@ def bench_noisy_line(baud: int, seconds: float) -> tuple[float, float]:
     return worst
 
 
+def _scans_and_stamp(driver: LMS200Driver) -> tuple[int, float]:
+    """The scans delivered so far and when the latest was measured, read together: a rate
+    between two such marks has no window-phase error (one scan is 2% of 5 s at 38400 baud)."""
+    while True:
+        before = driver.latest()
+        count = driver.stats()["scans"]
+        after = driver.latest()
+        if before is not None and after is not None and before.stamp == after.stamp:
+            return int(count), after.stamp
+
+
 def bench_driver(baud: int, mode: str, seconds: float) -> tuple[float, float]:
     """Scans per second delivered and the limit of the line (or the mirror) here."""
     link = f"/tmp/bench-lms200-{baud}-{mode}"
@@ -133,11 +144,11 @@ def bench_driver(baud: int, mode: str, seconds: float) -> tuple[float, float]:
     ):
         driver.wait_for_scan(2.0)
         time.sleep(0.5)
-        first = driver.stats()["scans"]
-        started = time.monotonic()
+        first, started = _scans_and_stamp(driver)
         cpu = time.process_time()
         time.sleep(seconds)
-        rate = (driver.stats()["scans"] - first) / (time.monotonic() - started)
+        last, ended = _scans_and_stamp(driver)
+        rate = (last - first) / (ended - started)
         cpu_share = (time.process_time() - cpu) / seconds * 100
     ratio = rate / limit * 100
     print(
