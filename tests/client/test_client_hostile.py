@@ -20,6 +20,8 @@ from protocol.image import ImageSizeError
 from protocol.reply import MAX_BODY_BYTES, MAX_HEADER_BYTES, parse_reply
 from tests.conftest import load_module
 
+pytestmark = pytest.mark.slow  # every case runs a command in a process and reads its peak memory
+
 hostile: Any = load_module(Path(__file__).with_name("hostile.py"))
 
 MODEL_JSON: str = build_camera_model(hostile.MODEL)

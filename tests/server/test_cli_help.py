@@ -96,6 +96,7 @@ def test_a_missing_calibration_file_stops_start_up_whatever_the_laser(
     assert "is not a file" in capsys.readouterr().err
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(os.path.exists("/dev/video0"), reason="a camera is attached here")
 def test_a_missing_v4l2_camera_is_our_line_alone() -> None:
     done = subprocess.run(

@@ -61,6 +61,7 @@ def run_server(*args: str) -> subprocess.CompletedProcess[str]:
     )
 
 
+@pytest.mark.slow
 def test_bad_setting_stops_start_up_with_one_line() -> None:
     proc = run_server("--port", "70000")
     assert proc.returncode == 2
@@ -69,6 +70,7 @@ def test_bad_setting_stops_start_up_with_one_line() -> None:
     ]
 
 
+@pytest.mark.slow
 def test_unknown_source_stops_start_up_with_one_line() -> None:
     proc = run_server("--camera", "webcam", "--port", "0")
     assert proc.returncode == 2
@@ -98,12 +100,14 @@ def test_config_file_and_environment(tmp_path: Path) -> None:
     assert (settings.scene, settings.port, settings.step_mm) == ("empty", 9002, 50.0)
 
 
+@pytest.mark.slow
 def test_non_finite_settings_are_refused() -> None:
     proc = run_server("--move-rate", "inf")
     assert proc.returncode == 2
     assert "bad setting move_rate=" in proc.stderr and "finite" in proc.stderr
 
 
+@pytest.mark.slow
 def test_fused_with_stereo_as_its_primary_names_the_forms() -> None:
     proc = run_server("--laser", "fused:stereo", "--port", "0")
     assert proc.returncode == 2

@@ -33,9 +33,12 @@ nginx: Any = load_module(REPO / "tests" / "nginx_proxy.py")
 load: Any = load_module(REPO / "bench" / "_load.py")  # _wrk imports it by that name
 wrk: Any = load_module(REPO / "bench" / "_wrk.py")
 
-pytestmark = pytest.mark.skipif(
-    nginx.nginx_binary() is None, reason="nginx not found: apt-get install nginx-light"
-)
+pytestmark = [
+    pytest.mark.slow,  # each test drives a real nginx in front of a server process
+    pytest.mark.skipif(
+        nginx.nginx_binary() is None, reason="nginx not found: apt-get install nginx-light"
+    ),
+]
 
 INSIDE, OUTSIDE, OTHER = "127.0.0.1", "127.0.0.2", "127.0.0.3"
 REMOTE = "10.0.0.0/24"
@@ -98,7 +101,6 @@ def status(robot: SimulatedServer) -> dict[str, Any]:
     return data
 
 
-@pytest.mark.slow
 def test_odometry_and_laser_pass_intact_and_bodies_match(
     robot: SimulatedServer, proxy: Any
 ) -> None:
@@ -123,7 +125,6 @@ def test_odometry_and_laser_pass_intact_and_bodies_match(
     assert cv2.imdecode(np.frombuffer(image.body, np.uint8), cv2.IMREAD_COLOR) is not None
 
 
-@pytest.mark.slow
 def test_moves_through_the_proxy_by_the_real_client(robot: SimulatedServer, proxy: Any) -> None:
     refused = get(proxy.port, "/laser.lft.txt", source=OUTSIDE, **MOVE)
     assert refused.status == 403
@@ -149,7 +150,6 @@ def test_moves_through_the_proxy_by_the_real_client(robot: SimulatedServer, prox
     assert "X-Cache-Status" not in first.headers
 
 
-@pytest.mark.slow
 def test_spoofed_forwarded_for_straight_to_the_server_changes_nothing(
     robot: SimulatedServer,
 ) -> None:
@@ -255,7 +255,6 @@ def test_stream_flows_through_the_proxy_frame_by_frame(proxy: Any) -> None:
         assert cv2.imdecode(np.frombuffer(jpeg, np.uint8), cv2.IMREAD_COLOR) is not None
 
 
-@pytest.mark.slow
 def test_a_thousand_viewers_cost_the_robot_one_request_per_resource_per_frame(
     robot: SimulatedServer, proxy: Any
 ) -> None:
