@@ -15,7 +15,7 @@ import weakref
 import numpy as np
 import numpy.typing as npt
 
-from server import images
+from protocol.image import encode_jpeg
 from server.counters import Counters
 from server.snapshot import RobotStoppedError, Snapshot, UnavailableError
 from server.views import VIEWS, View
@@ -77,7 +77,7 @@ class ViewEncoder:
     def render(self, snapshot: Snapshot, view: View) -> bytes:
         """Render and encode one view (worker thread)."""
         spec = VIEWS[view]
-        jpeg = images.encode_jpeg(spec.render(snapshot.frame, snapshot.laser), self.jpeg_quality)
+        jpeg = encode_jpeg(spec.render(snapshot.frame, snapshot.laser), self.jpeg_quality)
         self.counters.count(spec.counter)
         return jpeg
 

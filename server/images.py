@@ -7,11 +7,10 @@ import numpy as np
 import numpy.typing as npt
 
 from protocol.headers import BEARING_AHEAD, BEARING_LEFT, BEYOND_MAX, LaserData
-from protocol.image import check_image, encode_jpeg
+from protocol.image import check_image
 
 __all__ = [
     "MAP_RANGE_MM",
-    "encode_jpeg",
     "grey_stereo",
     "laser_map",
     "laserimg",

@@ -139,3 +139,12 @@ def test_the_size_refusal_is_both_an_image_error_and_a_reply_to_skip() -> None:
     assert check_jpeg_pixels(declaring(16, 8), max_pixels=128) == (16, 8)
     with pytest.raises(ReplyError, match="not a JPEG"):
         check_jpeg_pixels(b"\x89PNG")
+
+
+def test_encode_jpeg_checks_its_input_and_names_it() -> None:
+    eye = np.zeros((8, 8, 3), np.uint8)
+    assert encode_jpeg(eye).startswith(b"\xff\xd8")
+    with pytest.raises(ValueError, match=r"image must be a BGR uint8 array .* float64"):
+        encode_jpeg(np.zeros((8, 8, 3)))
+    with pytest.raises(ValueError, match=r"image must be .* \(8, 8\)"):
+        encode_jpeg(np.zeros((8, 8), np.uint8))

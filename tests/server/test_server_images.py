@@ -1,9 +1,8 @@
-"""The server's images: the laser map's orientation, JPEG encoding's input checks."""
+"""The server's images: the laser map's orientation and its ring labels."""
 
 from __future__ import annotations
 
 import numpy as np
-import pytest
 
 from protocol.headers import LASER_SAMPLES, NO_RETURN, LaserData
 from server import images
@@ -19,15 +18,6 @@ def test_the_laser_map_draws_bearing_0_right_and_90_ahead() -> None:
     ahead = red[(red[:, 1] > 195) & (red[:, 1] < 205)]
     assert right.size and right[:, 1].min() > 290, "bearing 0 is the robot's right"
     assert ahead.size and ahead[:, 0].max() < 110, "bearing 90 is straight ahead (up)"
-
-
-def test_encode_jpeg_checks_its_input_and_names_it() -> None:
-    eye = np.zeros((8, 8, 3), np.uint8)
-    assert images.encode_jpeg(eye).startswith(b"\xff\xd8")
-    with pytest.raises(ValueError, match=r"image must be a BGR uint8 array .* float64"):
-        images.encode_jpeg(np.zeros((8, 8, 3)))
-    with pytest.raises(ValueError, match=r"image must be .* \(8, 8\)"):
-        images.encode_jpeg(np.zeros((8, 8), np.uint8))
 
 
 def test_the_range_rings_are_labelled_in_metres() -> None:
