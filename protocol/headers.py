@@ -28,14 +28,6 @@ BEYOND_MAX = 8183
 """LMS200 code: beyond the maximum range (8.183 m in mm mode)."""
 NO_RETURN_CODES = range(BEYOND_MAX, NO_RETURN + 1)
 """8183..8191: the LMS200's "no valid return" codes; they pass through unchanged."""
-NO_RETURN_NAMES = {
-    8191: "no echo",
-    8190: "dazzle",
-    8189: "overflow",
-    8187: "signal-to-noise",
-    8186: "read error",
-    8183: "beyond maximum",
-}
 MAX_SAMPLE = 0xFFFF
 TICK_WRAP = 1 << 32
 """TickCount wraps like Win32 GetTickCount (unsigned 32-bit milliseconds)."""
