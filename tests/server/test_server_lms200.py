@@ -68,8 +68,9 @@ async def test_no_scan_yet_is_503_then_stale_laser_refuses_forward(
         await until(client, "/laser.txt", lambda r, _: r.status == 200)
         ok = await client.get("/laser.fow.txt")
         assert ok.headers["X-Morduc-Motion"] == "ok"
-        lms.disconnect(1.5)
-        back = time.monotonic() + 1.5
+        # long enough that a loaded machine's slow polling still sees the laser go stale
+        lms.disconnect(3.0)
+        back = time.monotonic() + 3.0
         refused = await until(
             client,
             "/laser.fow.txt",
