@@ -21,9 +21,9 @@ def _joined_frames() -> None:
 
 
 def _default_malloc() -> None:
-    import server.cliargs
+    import commandline.runtime
 
-    server.cliargs.keep_frame_buffers = lambda: False
+    commandline.runtime.keep_frame_buffers = lambda: False
 
 
 TUNINGS: dict[str, Callable[[], None]] = {

@@ -201,7 +201,7 @@ def main() -> int:
     parser.add_argument("--size-frames", type=int, default=20, help="poses per image size")
     args = parser.parse_args()
     cv2.setNumThreads(1)
-    keep_frame_buffers()  # as the server's and the client's command lines do
+    keep_frame_buffers()  # as the client's command line does
 
     setup = time.perf_counter()
     robot = SimRobot(args.scene, seed=0)
