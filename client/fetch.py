@@ -13,6 +13,7 @@ import abc
 import asyncio
 import logging
 import time
+from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from types import TracebackType
@@ -43,12 +44,18 @@ RETRY_STATUSES = frozenset({429, 503})
 ``Retry-After``, else with back-off."""
 
 
-def thesis_request(resource: Resource, host: str, token: str | None = None) -> bytes:
+def thesis_request(
+    resource: Resource,
+    host: str,
+    token: str | None = None,
+    headers: Mapping[str, str] | None = None,
+) -> bytes:
     """The client's request exactly as the thesis prints it (docs/protocol.md section 2), with
-    the move token on a move when one is given."""
+    the move token on a move when one is given, and ``headers`` after it."""
     path = build_resource(resource)
     lines = [f"GET {path} HTTP/1.1", f"Host: {host}", f"User-agent: {USER_AGENT}"]
     lines += [f"{TOKEN_HEADER}: {value}" for value in move_token(resource, token).values()]
+    lines += [f"{name}: {value}" for name, value in (headers or {}).items()]
     return ("\r\n".join(lines) + "\r\n\r\n").encode("ascii")
 
 
@@ -109,15 +116,19 @@ class Fetcher(abc.ABC):
         """Release the connection or session; idempotent."""
 
     @abc.abstractmethod
-    async def _attempt(self, resource: Resource) -> tuple[MorducReply, bytes | None]:
-        """One try: send the request, return the reply (and its raw bytes when kept)."""
+    async def _attempt(
+        self, resource: Resource, headers: Mapping[str, str] | None = None
+    ) -> tuple[MorducReply, bytes | None]:
+        """One try: send the request (with ``headers`` besides the thesis's), return the
+        reply (and its raw bytes when kept)."""
 
     async def _drop_connection(self) -> None:  # noqa: B027 - a pooled session keeps none
         """Forget a connection after an error (nothing for a pooled session)."""
 
-    async def fetch(self, resource: Resource) -> Fetched:
-        """Request ``resource``, retrying connection errors with back-off and 429/503 after
-        their ``Retry-After`` (back-off without one).
+    async def fetch(self, resource: Resource, headers: Mapping[str, str] | None = None) -> Fetched:
+        """Request ``resource`` (``headers`` added to the request, e.g. ``If-None-Match``),
+        retrying connection errors with back-off and 429/503 after their ``Retry-After``
+        (back-off without one).
 
         Raises :class:`FetchError` when every try failed, :class:`ReplyError` for a reply
         that cannot be framed (the caller counts and skips it).
@@ -128,7 +139,7 @@ class Fetcher(abc.ABC):
             attempt += 1
             try:
                 async with asyncio.timeout(self.policy.timeout_s):
-                    reply, raw = await self._attempt(resource)
+                    reply, raw = await self._attempt(resource, headers)
             except (OSError, TimeoutError, aiohttp.ClientConnectionError) as err:
                 await self._drop_connection()
                 reason = _reason(err)
@@ -233,23 +244,25 @@ class HttpFetcher(Fetcher):
             await self._session.close()
             self._session = None
 
-    async def _attempt(self, resource: Resource) -> tuple[MorducReply, bytes | None]:
+    async def _attempt(
+        self, resource: Resource, headers: Mapping[str, str] | None = None
+    ) -> tuple[MorducReply, bytes | None]:
         if self._session is None:
             raise RuntimeError("HttpFetcher used outside 'async with'")
         try:
             async with self._session.get(
                 self.url_of(resource),
                 allow_redirects=False,
-                headers=move_token(resource, self.token),
+                headers={**move_token(resource, self.token), **(headers or {})},
             ) as response:
                 body = await _read_body(response, resource.name)
-                headers = tuple(
+                received = tuple(
                     (name.decode("latin-1"), value.decode("latin-1"))
                     for name, value in response.raw_headers
                 )
                 http = response.version
                 version = f"{http.major}.{http.minor}" if http is not None else "1.1"
-                reply = MorducReply(response.status, response.reason or "", headers, body, version)
+                reply = MorducReply(response.status, response.reason or "", received, body, version)
         except aiohttp.ClientPayloadError as err:
             raise ReplyError(f"{resource.name}: body cut short: {_reason(err)}") from err
         except aiohttp.ClientResponseError as err:
@@ -303,13 +316,15 @@ class RawFetcher(Fetcher):
             except OSError:
                 logger.debug("connection closed with an error", exc_info=True)
 
-    async def _attempt(self, resource: Resource) -> tuple[MorducReply, bytes | None]:
+    async def _attempt(
+        self, resource: Resource, headers: Mapping[str, str] | None = None
+    ) -> tuple[MorducReply, bytes | None]:
         if self._writer is None or self._writer.is_closing():
             host = self.base_url.host or "127.0.0.1"
             self._reader, self._writer = await asyncio.open_connection(host, self.base_url.port)
         reader, writer = self._reader, self._writer
         assert reader is not None
-        writer.write(thesis_request(resource, self.host_header, self.token))
+        writer.write(thesis_request(resource, self.host_header, self.token, headers))
         await writer.drain()
         parser = ReplyReader(max_body_bytes=MAX_BODY_BYTES)
         received = bytearray()
