@@ -24,3 +24,6 @@ PAGE_TOKEN_HEADER = "X-Teleguide-Token"
 """Ours: the token the teleguide console's page sends with each of its requests."""
 ACCEL_EXPIRES = "X-Accel-Expires"
 """nginx's: how long its cache may keep a reply (``@1``: stale from the start)."""
+ROBOT_HEADER = "X-Morduc-Robot"
+"""Ours: the run of the robot server answering, drawn at its start (a restarted or another
+robot sends another value; TickCount counts from that run's start)."""

@@ -322,16 +322,17 @@ async def websocket(request: web.Request) -> web.StreamResponse:
     ws = web.WebSocketResponse(heartbeat=20.0, max_msg_size=MAX_BODY_BYTES, compress=False)
     await ws.prepare(request)
     console.sockets.add(ws)
-    sender = asyncio.create_task(_send_frames(console, ws))
-    try:
-        async for message in ws:
-            if message.type is WSMsgType.ERROR:
-                break
-    finally:
-        sender.cancel()
-        with contextlib.suppress(asyncio.CancelledError):
-            await sender
-        console.sockets.discard(ws)
+    with console.session.watching():
+        sender = asyncio.create_task(_send_frames(console, ws))
+        try:
+            async for message in ws:
+                if message.type is WSMsgType.ERROR:
+                    break
+        finally:
+            sender.cancel()
+            with contextlib.suppress(asyncio.CancelledError):
+                await sender
+            console.sockets.discard(ws)
     return ws
 
 

@@ -6,6 +6,7 @@ Pure functions of a reply and its fused frame, so they are tested without a serv
 from __future__ import annotations
 
 import collections
+import math
 import re
 import time
 from typing import Any
@@ -41,6 +42,23 @@ def motion_banner(motion: str | None) -> str | None:
     return template.format(mm=mm)
 
 
+MAX_LASER_AGE_MS = 1.0e9
+"""A larger ``X-Laser-Age-Ms`` than this (over eleven days) is not an age."""
+
+
+def laser_age_ms(reply: MorducReply) -> float | None:
+    """The reply's ``X-Laser-Age-Ms``: ``None`` when absent, not a number, not finite or out
+    of range (``nan``, ``inf``, ``-3``): the page shows it as unknown."""
+    text = reply.header(LASER_AGE_HEADER)
+    if text is None or len(text) > 32:
+        return None
+    try:
+        age = float(text)
+    except ValueError:
+        return None
+    return age if math.isfinite(age) and 0.0 <= age <= MAX_LASER_AGE_MS else None
+
+
 def field_of_view(options: FusionOptions) -> tuple[int, int]:
     """The laser bearings at the image's left and right edges (the camera's view)."""
     return options.leftmost_bearing, AHEAD_BEARING - options.laser_right_deg
@@ -55,16 +73,11 @@ def frame_telemetry(
         laser = reply.laser
     except ProtocolError:
         laser = None
-    age = reply.header(LASER_AGE_HEADER)
-    try:
-        laser_age_ms: float | None = float(age) if age is not None else None
-    except ValueError:
-        laser_age_ms = None
     return {
         "resource": record["resource"],
         "odometry": record["odometry"],
         "laser": list(laser.samples) if laser is not None else None,
-        "laser_age_ms": laser_age_ms,
+        "laser_age_ms": laser_age_ms(reply),
         "laser_stale": reply.header(LASER_STALE_HEADER) is not None,
         "obstacles": record["obstacles"],
         "fov_bearings": list(field_of_view(options)),

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import re
 from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
@@ -47,19 +48,38 @@ class FakeRobot:
     def app(self) -> web.Application:
         app = web.Application()
         app.router.add_get("/status.json", self.status)
+        app.router.add_get("/safety.json", self.safety)
         app.router.add_get("/{name}", self.resource)
         return app
+
+    async def safety(self, request: web.Request) -> web.Response:
+        self.requests.append((request.path, request.headers.copy()))
+        return web.Response(status=404, text="no /safety.json here\n")
 
     @property
     def moves(self) -> list[str]:
         """The paths of the move requests received."""
         return [path for path, _ in self.requests if path.count(".") == 2]
 
+    def asked(self, path: str) -> int:
+        """How many requests for ``path`` arrived."""
+        return sum(1 for asked, _ in self.requests if asked == path)
+
     def tick(self) -> int:
-        elapsed = asyncio.get_running_loop().time() - self.started
-        return 1000 + int(elapsed * self.fps) * round(1000 / self.fps)
+        return 1000 + self.frame() * round(1000 / self.fps)
+
+    def frame(self) -> int:
+        return int((asyncio.get_running_loop().time() - self.started) * self.fps)
+
+    async def next_frame(self, etag: str | None) -> None:
+        """Hold a request naming the frame of now until the next one (as the robot does)."""
+        if etag == f'"{self.tick()}"':
+            frame = self.frame()
+            wait = (frame + 1) / self.fps - (asyncio.get_running_loop().time() - self.started)
+            await asyncio.sleep(max(0.0, wait) + 0.001)
 
     async def status(self, request: web.Request) -> web.Response:
+        self.requests.append((request.path, request.headers.copy()))
         return web.json_response(
             {"robot": {"frame_rate_hz": self.fps}, "settings": {"move_rate": self.move_rate}}
         )
@@ -78,11 +98,15 @@ class FakeRobot:
             if extra["X-Morduc-Motion"] == "ok":
                 self.x_mm += 100.0
             await asyncio.sleep(0.01)
+        else:
+            await self.next_frame(request.headers.get("If-None-Match"))
         tick = self.tick()
         odometry = Odometry(tick, self.x_mm, 0.0, 0.0, 0b11, 280)
         headers = dict(morduc_headers(resource, odometry, laser(1)))
         headers.update(extra)
         headers["X-Laser-Age-Ms"] = "12"
+        if resource.move is None:
+            headers["ETag"] = f'"{tick}"'
         return web.Response(body=stereo_jpeg(1), headers=headers)
 
 
@@ -108,16 +132,18 @@ class Console:
         )
 
     async def first_frame(self, timeout: float = 10.0) -> None:
+        """Wait for a fused frame and a live view."""
         async with asyncio.timeout(timeout):
-            while self.session.latest is None:
+            while self.session.latest is None or not self.session.liveness().live:
                 await asyncio.sleep(0.01)
 
 
 @asynccontextmanager
 async def console_on(
-    robot: FakeRobot, writer: FrameWriter | None = None, **config: Any
+    robot: FakeRobot, writer: FrameWriter | None = None, watching: bool = True, **config: Any
 ) -> AsyncIterator[Console]:
-    """A console linked to ``robot``, with a page token already issued."""
+    """A console linked to ``robot``, with a page token already issued and (``watching``)
+    a page open, so that every camera frame is fetched and fused."""
     robot_server = TestServer(robot.app(), host="127.0.0.1")
     await robot_server.start_server()
     try:
@@ -131,7 +157,11 @@ async def console_on(
             match = TOKEN_META.search(await page.text())
             assert match is not None
             origin = f"http://127.0.0.1:{client.port}"
-            yield Console(robot, session, client, match[1], origin)
+            with session.watching() if watching else contextlib.nullcontext():
+                console = Console(robot, session, client, match[1], origin)
+                if watching:
+                    await console.first_frame()
+                yield console
         finally:
             await client.close()
             await session.stop()

@@ -633,7 +633,7 @@ async def test_the_teleguide_console_drives_with_the_camera_model_into_a_bag(
     finally:
         await session.stop()
         bag.close()
-    assert session.camera is not None
+    assert session.head.model is not None  # the server's /camera.json, at the first frame
     messages = read_bag(tmp_path / "console")
     assert messages[IMAGE_TOPICS["augmented"]] and [m.data for _, m in messages["/motion"]] == [
         "ok"

@@ -248,13 +248,53 @@ async def test_an_unreachable_robot_is_reported_once_and_retried(free_port: int)
     await session.start()
     try:
         async with asyncio.timeout(10):
-            while session.state.reachable is not False:
+            while session.state.unreachable is None:
                 await asyncio.sleep(0.01)
         await asyncio.sleep(0.3)  # more failed tries, still one notice
         status = session.status()
         assert status["problem"].startswith("robot unreachable")
         assert len(notices) == 1
         result = await session.move(Move.FORWARD, "key ArrowUp")
-        assert result.status == 502
+        assert result.status == 409  # offline: not sent
+        assert "driving blind is refused" in result.text
     finally:
         await session.stop()
+
+
+async def test_with_nobody_watching_the_console_asks_only_for_a_heartbeat() -> None:
+    robot = FakeRobot()
+    async with console_on(robot, watching=False) as console:
+        await asyncio.sleep(2.5)
+        assert robot.asked("/datilaserandimg.jpg") == 0  # no page, no --out: no frames
+        assert 1 <= robot.asked("/status.json") <= 4  # one a second
+        with console.session.watching():  # a page opens: the frames come at once
+            await console.first_frame()
+        assert robot.asked("/datilaserandimg.jpg") >= 1
+
+
+async def test_a_subscriber_receives_each_fetched_frame_and_each_verdict() -> None:
+    robot = FakeRobot(fps=20.0)
+    async with console_on(robot, watching=False) as console:
+        session = console.session
+        with (
+            session.replies.subscribe(kept=64) as replies,
+            session.verdicts.subscribe() as verdicts,
+        ):
+            async with asyncio.timeout(10):  # a subscriber alone is enough to fetch frames
+                first = await replies.get()
+                while not session.liveness().live:
+                    await asyncio.sleep(0.01)
+            assert first.move is None and first.order.fresh
+            outcome = await session.move(Move.FORWARD, "foxglove /cmd_vel")
+            assert outcome.status == 200
+            assert await verdicts.get() == outcome
+            ticks = [first.stamp.tick_ms]
+            async with asyncio.timeout(10):
+                while True:
+                    reply = await replies.get()
+                    if reply.move is Move.FORWARD:
+                        assert reply.motion == "ok" and reply.cause == "foxglove /cmd_vel"
+                        break
+                    ticks.append(reply.stamp.tick_ms)
+            assert ticks == sorted(set(ticks))  # each frame once, in order
+        assert session.latest is None  # nobody needed them fused
