@@ -14,6 +14,7 @@ import asyncio
 import functools
 import html
 import logging
+import secrets
 import time
 from collections.abc import AsyncIterator, Awaitable, Callable, Mapping
 from dataclasses import dataclass, field
@@ -33,6 +34,7 @@ from protocol.names import (
     LASER_STALE_HEADER,
     MOTION_HEADER,
     RESOURCE_HEADER,
+    ROBOT_HEADER,
     STEREO_LASER_HEADER,
 )
 from protocol.reply import morduc_headers
@@ -72,10 +74,19 @@ class ServerState:
     streams: set[web.StreamResponse] = field(default_factory=set)
     started: float = field(default_factory=time.monotonic)
     camera_model: StereoHeadModel | None = None
+    run: str | None = None
+    """This run of the server, drawn at start-up: every reply names it (``X-Morduc-Robot``),
+    so a client tells a restarted robot from a late reply. ``None`` under ``--clock steps``,
+    whose replies are the same bytes on every run (a client goes by TickCount there)."""
 
 
 STATE = web.AppKey("state", ServerState)
 RobotFactory = Callable[[ServerSettings], Awaitable[Robot]]
+
+
+def run_header(state: ServerState) -> dict[str, str]:
+    """``X-Morduc-Robot`` naming this run, where the server names one."""
+    return {} if state.run is None else {ROBOT_HEADER: state.run}
 
 
 def text(status: int, body: str, **headers: str) -> web.Response:
@@ -100,34 +111,38 @@ def answered(
     async def answer(request: web.Request) -> web.StreamResponse:
         state = app[STATE]
         state.counters.count("requests")
+        response: web.StreamResponse
         try:
-            return await handler(request, state)
+            response = await handler(request, state)
         except web.HTTPNotFound:
             state.counters.count("404")
-            return text(404, f"no such resource {request.path!r}; {VALID_FORMS}")
+            response = text(404, f"no such resource {request.path!r}; {VALID_FORMS}")
         except web.HTTPMethodNotAllowed as err:
             state.counters.count("405")
             allowed = ", ".join(sorted(err.allowed_methods))
-            return text(
+            response = text(
                 405, f"method {request.method} not allowed here; use {allowed}", Allow=allowed
             )
         except web.HTTPException as err:
-            if err.status >= 400:
-                state.counters.count(str(err.status))
-                return text(
-                    err.status,
-                    err.text or err.reason,
-                    **{k: v for k, v in err.headers.items() if k.lower() in KEPT_ERROR_HEADERS},
-                )
-            raise
+            if err.status < 400:
+                raise
+            state.counters.count(str(err.status))
+            response = text(
+                err.status,
+                err.text or err.reason,
+                **{k: v for k, v in err.headers.items() if k.lower() in KEPT_ERROR_HEADERS},
+            )
         except (RobotStoppedError, ConnectionResetError):
-            return text(503, "the robot server is shutting down")
+            response = text(503, "the robot server is shutting down")
         except asyncio.CancelledError:
             raise
         except Exception:
             state.counters.count("500")
             log.exception("internal error answering %s %s", request.method, request.path)
-            return text(500, "internal server error (logged on the server)")
+            response = text(500, "internal server error (logged on the server)")
+        if state.run is not None and not response.prepared:  # a stream named it already
+            response.headers[ROBOT_HEADER] = state.run
+        return response
 
     return answer
 
@@ -311,6 +326,7 @@ async def stream_mjpg(request: web.Request, state: ServerState) -> web.StreamRes
             "Content-Type": mjpeg.CONTENT_TYPE,
             "Cache-Control": "no-cache, no-store",
             "Pragma": "no-cache",
+            **run_header(state),
         }
     )
     limit = state.settings.max_streams
@@ -489,6 +505,7 @@ def make_app(
                 access=MoveAccess(settings),
                 gate=MotionGate(settings),
                 camera_model=camera_model,
+                run=secrets.token_hex(8) if settings.clock == "wall" else None,
             )
             yield
         finally:
