@@ -92,8 +92,8 @@ class ClientConfig(BaseModel):
         10, ge=0, description="bad replies (malformed or refused) tolerated before giving up"
     )
     retries: int = Field(5, ge=0, description="retries of a connection error")
-    backoff: float = Field(0.2, ge=0, description="first retry delay in s, doubling")
-    timeout: float = Field(10.0, gt=0, description="seconds to wait for one reply")
+    backoff: float = Field(0.2, ge=0, le=60, description="first retry delay in s, doubling")
+    timeout: float = Field(10.0, gt=0, le=600, description="seconds to wait for one reply")
     camera_model: Path | None = Field(
         None, description="the head's camera.json (default: the server's, or the recording's)"
     )

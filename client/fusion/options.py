@@ -12,6 +12,12 @@ from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from protocol.headers import AHEAD_BEARING
 
+MAX_MM = 100_000
+"""Distances are at most 100 m (the LMS200 measures to 80 m): every option has finite bounds."""
+MAX_PX = 8192
+MAX_GRADIENT = 100_000.0
+"""Canny's gradients stay far below this even for a 7x7 Sobel aperture."""
+
 
 class Mode(enum.StrEnum):
     """The thesis's three teleguiding modes (section 5.8)."""
@@ -56,7 +62,7 @@ class FusionOptions(BaseModel):
     Distances are millimetres, sizes pixels of one eye's image, angles degrees.
     """
 
-    model_config = ConfigDict(frozen=True, extra="forbid")
+    model_config = ConfigDict(frozen=True, extra="forbid", allow_inf_nan=False)
 
     # Edge Detection Options (thesis 4.3, 5.7): Canny (which first smooths the image with a
     # Gaussian mask, thesis 2.2.2; OpenCV's cv2.Canny does not), then a dilation.
@@ -67,25 +73,31 @@ class FusionOptions(BaseModel):
         description="Gaussian mask width smoothing the image before Canny (odd; 0 or 1: none)",
     )
     canny_low_threshold: float = Field(
-        50.0, ge=0, description="Canny hysteresis: the gradient an edge may fall to (threshold1)"
+        50.0,
+        ge=0,
+        le=MAX_GRADIENT,
+        description="Canny hysteresis: the gradient an edge may fall to (threshold1)",
     )
     canny_high_threshold: float = Field(
-        150.0, ge=0, description="Canny hysteresis: the gradient an edge must reach (threshold2)"
+        150.0,
+        ge=0,
+        le=MAX_GRADIENT,
+        description="Canny hysteresis: the gradient an edge must reach (threshold2)",
     )
-    canny_aperture: int = Field(3, description="Sobel aperture of Canny: 3, 5 or 7")
+    canny_aperture: int = Field(3, ge=3, le=7, description="Sobel aperture of Canny: 3, 5 or 7")
     edge_dilation: int = Field(
         1, ge=0, le=10, description="3x3 dilations of the edge image that thicken the edges"
     )
 
     # Laser Options (thesis 5.4): the colour scale of figure 4.7.
     min_laser_dist_mm: int = Field(
-        200, ge=0, description="MIN LASER DIST: a NEAR OBJECT at or under it is pure red"
+        200, ge=0, le=MAX_MM, description="MIN LASER DIST: a NEAR OBJECT at or under it is pure red"
     )
     max_laser_dist_mm: int = Field(
-        4000, gt=0, description="MAX LASER DIST: a FAR OBJECT at or beyond it has no red"
+        4000, gt=0, le=MAX_MM, description="MAX LASER DIST: a FAR OBJECT at or beyond it has no red"
     )
     laser_disparity: float = Field(
-        1.0, gt=0, description="Laser Disparity: GREEN = 255 - RED / disparity"
+        1.0, gt=0, le=255, description="Laser Disparity: GREEN = 255 - RED / disparity"
     )
 
     # Laser Map Alignment (thesis 5.6): the bearings the camera sees, and the map's alpha.
@@ -102,16 +114,28 @@ class FusionOptions(BaseModel):
 
     # Teleguide Options (thesis 5.5) and the surface height (thesis 4.5).
     map_top_px: int = Field(
-        0, ge=0, description="Space from the top of the image to the colour map, in pixels"
+        0,
+        ge=0,
+        le=MAX_PX,
+        description="Space from the top of the image to the colour map, in pixels",
     )
     object_threshold_mm: int = Field(
-        300, gt=0, description="Threshold for different-object recognition between lines"
+        300,
+        gt=0,
+        le=MAX_MM,
+        description="Threshold for different-object recognition between lines",
     )
     max_line_dist_mm: int = Field(
-        2500, ge=0, description="MAX distance for lines: only obstacles this near get lines"
+        2500,
+        ge=0,
+        le=MAX_MM,
+        description="MAX distance for lines: only obstacles this near get lines",
     )
     surface_height_px: int = Field(
-        40, ge=0, description="Height of the coloured obstacle surface above its base edge"
+        40,
+        ge=0,
+        le=MAX_PX,
+        description="Height of the coloured obstacle surface above its base edge",
     )
 
     # The registered method (``registration = camera``): the camera model places each
@@ -124,11 +148,15 @@ class FusionOptions(BaseModel):
     band_height_mm: int = Field(
         800,
         gt=0,
+        le=MAX_MM,
         description="camera: colour each obstacle from the floor up to this height at most "
         "(lower where the two eyes see it end)",
     )
     floor_margin_mm: int = Field(
-        35, ge=0, description="camera: leave this much above the floor contact uncoloured"
+        35,
+        ge=0,
+        le=MAX_MM,
+        description="camera: leave this much above the floor contact uncoloured",
     )
     surface_alpha: float = Field(
         0.6, ge=0, le=1, description="camera: alpha of a near obstacle's surface (edges: 1)"

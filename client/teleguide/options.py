@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import argparse
 import enum
-import json
 import math
 from pathlib import Path
 from typing import Any, get_args
@@ -30,18 +29,46 @@ TELEGUIDE_TABLE = "teleguide"
 class TeleguideConfig(ClientConfig):
     """Everything ``morduc-client teleguide`` can be told."""
 
-    host: str = Field("127.0.0.1", description="address the console listens on (loopback)")
+    host: str = Field(
+        "127.0.0.1",
+        max_length=253,
+        pattern=r"^[A-Za-z0-9.:\-]+$",
+        description="address the console listens on (loopback)",
+    )
     port: int = Field(8090, ge=0, le=65535, description="port of the console (0: any free one)")
     repeat_hz: float = Field(
         5.0, gt=0, le=50, description="moves a second while a key or button is held"
+    )
+    max_pages: int = Field(
+        8, ge=1, le=64, description="pages open at once; beyond it a page load is a 503"
     )
 
     @field_validator("url")
     @classmethod
     def _check_url(cls, url: str | None) -> str | None:
-        if url is not None:
-            parse_server_url(url)
-        return url
+        return None if url is None else robot_url(url)
+
+
+MAX_URL_LENGTH = 200
+
+
+def robot_url(text: str) -> str:
+    """The robot's base URL in its plain ASCII form, ``http://host[:port]``.
+
+    An international host name is written in its ``xn--`` form (so a saved TOML reads back);
+    credentials, a path, a query or a fragment are refused: the console talks to the robot's
+    root, and a secret goes in ``token``.
+    """
+    if len(text) > MAX_URL_LENGTH:
+        raise ValueError(f"the robot's URL is over {MAX_URL_LENGTH} characters")
+    url = parse_server_url(text)
+    if url.user is not None or url.password is not None:
+        raise ValueError("the robot's URL takes no user or password (the move token: token)")
+    if url.path not in ("", "/") or url.query_string or url.fragment:
+        raise ValueError(f"the robot's URL is http://host[:port] alone, not {text!r}")
+    host = url.raw_host or ""
+    shown = f"[{host}]" if ":" in host else host
+    return f"http://{shown}" + ("" if url.explicit_port is None else f":{url.port}")
 
 
 # The options panel, in the thesis's order (5.3-5.7): which form each field belongs to.
@@ -153,7 +180,8 @@ def apply_changes(config: TeleguideConfig, changes: dict[str, Any]) -> Teleguide
     """``config`` with the form's ``changes`` (form names to values), validated as a whole.
 
     Raises :class:`OptionsError` naming each refused field; nothing is applied then. An empty
-    text for an optional field (the token) means "unset"; an omitted token stays as it is.
+    text for an optional field (the token) means "unset"; an omitted token stays as it is,
+    unless the robot's URL changes: then it is cleared (it was given for the other robot).
     """
     top: dict[str, Any] = {}
     fusion: dict[str, Any] = {}
@@ -169,6 +197,8 @@ def apply_changes(config: TeleguideConfig, changes: dict[str, Any]) -> Teleguide
     if unknown:
         raise OptionsError(unknown)
     data = config.model_dump(exclude={"fusion"})
+    if "url" in top and "token" not in top:
+        top["token"] = None  # the token goes only to the robot it was given for
     data.update(top)
     fusion_data = {**config.fusion.model_dump(), **fusion}
     try:
@@ -198,7 +228,7 @@ def _field_errors(err: ValidationError, changed: list[str]) -> dict[str, str]:
 
 SAVED_TOP = ("url", "timeout", "backoff", "jpeg_quality")
 """Keys every client command reads at the top level of ``--config``."""
-SAVED_TELEGUIDE = ("host", "port", "repeat_hz")
+SAVED_TELEGUIDE = ("host", "port", "repeat_hz", "max_pages")
 
 
 def _toml_value(value: Any) -> str:
@@ -212,7 +242,32 @@ def _toml_value(value: Any) -> str:
         if not math.isfinite(value):
             raise ValueError(f"{value!r} has no TOML form here")
         return repr(value)
-    return json.dumps(str(value))  # a TOML basic string: JSON's escapes are TOML's
+    return toml_string(str(value))
+
+
+_TOML_ESCAPES = {
+    '"': '\\"',
+    "\\": "\\\\",
+    "\b": "\\b",
+    "\t": "\\t",
+    "\n": "\\n",
+    "\f": "\\f",
+    "\r": "\\r",
+}
+
+
+def toml_string(text: str) -> str:
+    """``text`` as a TOML basic string: quotes, backslashes and control characters escaped,
+    everything else as it is (TOML files are UTF-8)."""
+    out = []
+    for char in text:
+        if char in _TOML_ESCAPES:
+            out.append(_TOML_ESCAPES[char])
+        elif ord(char) < 0x20 or ord(char) == 0x7F:
+            out.append(f"\\u{ord(char):04X}")
+        else:
+            out.append(char)
+    return '"' + "".join(out) + '"'
 
 
 def to_toml(config: TeleguideConfig) -> str:
@@ -254,4 +309,10 @@ def add_flags(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--timeout", type=float, metavar="S", help="seconds to wait for a reply")
     parser.add_argument(
         "--rosbag", type=Path, metavar="DIR", help="write a ROS 2 bag (MCAP) of the drive as well"
+    )
+    parser.add_argument(
+        "--max-pages",
+        type=int,
+        metavar="N",
+        help="pages open at once (default 8); one more is answered 503",
     )
