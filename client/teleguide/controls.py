@@ -40,11 +40,12 @@ CONTROLS: tuple[Control, ...] = (
     Control("mode1", ("1",), "mode", Mode.COLORS_AND_LINES.value, "colors and lines", "1"),
     Control("mode2", ("2",), "mode", Mode.LINES.value, "lines", "2"),
     Control("mode3", ("3",), "mode", Mode.COLORS.value, "colors", "3"),
-    Control("eye", ("e", "E"), "eye", "cycle", "eye: left, right, both", "E"),
+    Control("eye", ("e", "E"), "eye", "cycle", f"eye: {', '.join(Eye)}", "E"),
 )
 """Arrows and W/A/S/D move (held: repeated), 1/2/3 the thesis's modes, E the eye."""
 
-EYE_CYCLE = (Eye.LEFT, Eye.RIGHT, Eye.BOTH)
+EYE_CYCLE = tuple(Eye)
+"""E goes through every eye choice of the fusion, in the order :class:`Eye` names them."""
 _BY_NAME = {control.name: control for control in CONTROLS}
 
 
@@ -57,5 +58,5 @@ def control_of(name: str) -> Control:
 
 
 def next_eye(eye: Eye) -> Eye:
-    """The eye after ``eye`` in the cycle left, right, both."""
+    """The eye after ``eye`` in :data:`EYE_CYCLE`."""
     return EYE_CYCLE[(EYE_CYCLE.index(eye) + 1) % len(EYE_CYCLE)]

@@ -110,7 +110,7 @@ class StillLoop:
             try:
                 fetched = await link.fetch(STILL, headers)
             except FetchError as err:
-                await unreachable(self.state, self.signal, str(err))
+                await unreachable(self.state, self.signal, offline_words(err, link.host))
                 await self._sleep(delay)
                 delay = min(RECONNECT_MAX_S, max(0.05, delay * 2))
                 continue
@@ -215,7 +215,7 @@ class Heartbeat:
             return
         except DOCUMENT_ERRORS as err:
             if link is self.owner.link:
-                await unreachable(state, self.signal, _reason(err))
+                await unreachable(state, self.signal, offline_words(err, link.host))
             return
         if link is not self.owner.link:
             return
@@ -288,10 +288,21 @@ class SafetyWatch:
         return SAFETY_EVERY_S
 
 
-def _reason(err: BaseException) -> str:
-    if isinstance(err, TimeoutError):
-        return "timed out"
-    return (str(err) or type(err).__name__).splitlines()[0]
+def offline_words(err: BaseException, host: str) -> str:
+    """Why the robot at ``host`` did not answer, in the operator's words (no library text)."""
+    cause = err.__cause__ if isinstance(err, FetchError) and err.__cause__ else err
+    if isinstance(cause, TimeoutError | aiohttp.ServerTimeoutError):
+        return f"no answer from {host} in time"
+    if isinstance(cause, aiohttp.ClientConnectorDNSError):
+        return f"the name {host.rsplit(':', 1)[0]} does not resolve"
+    if isinstance(cause, aiohttp.ClientConnectorError):
+        refused = isinstance(cause.os_error, ConnectionRefusedError) or cause.os_error.errno == 111
+        return f"nothing listens at {host}" if refused else f"cannot reach {host}"
+    if isinstance(cause, aiohttp.ServerDisconnectedError | ConnectionResetError):
+        return f"{host} closed the connection"
+    if isinstance(cause, OSError) and cause.strerror:
+        return f"cannot reach {host}: {cause.strerror.lower()}"
+    return f"cannot reach {host}"
 
 
 async def unreachable(state: SessionState, signal: ChangeSignal, problem: str) -> None:

@@ -12,6 +12,7 @@ from __future__ import annotations
 import asyncio
 import functools
 import logging
+import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
@@ -19,6 +20,7 @@ from typing import Any
 from client.output import FrameWriter
 from client.pipeline import AugmentedFrame, process_reply
 from client.rosbag import DriveBag
+from client.teleguide.clearance import Hull
 from client.teleguide.events import FetchedReply
 from client.teleguide.fetching import malformed
 from client.teleguide.options import TeleguideConfig
@@ -55,6 +57,7 @@ class FusionWorkers:
         self,
         config: Callable[[], TeleguideConfig],
         camera: Callable[[], StereoHeadModel | None],
+        hull: Callable[[], Hull],
         state: SessionState,
         signal: ChangeSignal,
         *,
@@ -63,6 +66,7 @@ class FusionWorkers:
     ) -> None:
         self.config = config
         self.camera = camera
+        self.hull = hull
         self.state = state
         self.signal = signal
         self.writer = writer
@@ -162,21 +166,18 @@ class FusionWorkers:
             if reply.move is None and not newer:
                 self.state.counters["dropped"] += 1  # another worker published a newer one
                 return
-            cause = {
+            telemetry = {
+                **frame_telemetry(reply.fetched.reply, frame, config.fusion, self.hull()),
                 "cause": reply.cause,
                 "move": reply.move.value if reply.move else None,
                 "motion": reply.motion,
             }
-            record = {**frame.record, **cause}
+            record = {**frame.record, **self._console_keys(reply, telemetry)}
             await self._record(reply, frame.jpeg, record)
             self.state.counters["fused"] += 1
             if shown is None or reply.stamp != shown.stamp:
                 self.fps.tick()
             if newer or shown is None or reply.stamp == shown.stamp:
-                telemetry = {
-                    **frame_telemetry(reply.fetched.reply, frame, config.fusion),
-                    **cause,
-                }
                 self.latest = LiveFrame(
                     self.signal.version + 1,
                     frame.jpeg,
@@ -186,6 +187,25 @@ class FusionWorkers:
                     reply.received_s,
                 )
             await self.signal.bump()
+
+    def _console_keys(self, reply: FetchedReply, telemetry: dict[str, Any]) -> dict[str, Any]:
+        """What the console adds to a frame's frames.jsonl record: the move that caused it,
+        the hull's clearance along the path (the robot's verdict, else by the frame's laser)
+        and the frame's age when it was fused (ms since its reply arrived)."""
+        now = time.monotonic()
+        safety = self.state.current_safety(now)
+        estimate = telemetry["clearance"]
+        if safety is not None:
+            clearance = None if safety.clearance_mm is None else round(safety.clearance_mm)
+        else:
+            clearance = None if estimate is None else estimate["clearance_mm"]
+        return {
+            "cause": telemetry["cause"],
+            "move": telemetry["move"],
+            "motion": telemetry["motion"],
+            "clearance_mm": clearance,
+            "frame_age_ms": round((now - reply.received_s) * 1000.0, 1),
+        }
 
     async def _record(self, reply: FetchedReply, jpeg: bytes, record: dict[str, Any]) -> None:
         """Write the frame to ``--out`` and ``--rosbag`` (a failure is counted, not fatal)."""

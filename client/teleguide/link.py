@@ -57,6 +57,11 @@ class RobotLink:
         """The robot's base URL."""
         return self._fetcher.base_url
 
+    @property
+    def host(self) -> str:
+        """``host:port`` of the robot, as the operator gave it."""
+        return self._fetcher.host_header
+
     async def open(self) -> None:
         """Open the sessions."""
         await self._fetcher.__aenter__()

@@ -15,14 +15,15 @@ from collections.abc import Callable
 
 from client.pacing import retry_after_s, tick_count
 from client.plan import FetchError
+from client.teleguide.clearance import Hull
 from client.teleguide.events import FetchedReply, MoveOutcome
 from client.teleguide.feed import Feed
-from client.teleguide.fetching import body_text, malformed, unreachable
+from client.teleguide.fetching import body_text, malformed, offline_words, unreachable
 from client.teleguide.link import RobotLink
 from client.teleguide.liveness import Liveness
 from client.teleguide.ordering import FrameOrder
 from client.teleguide.state import ChangeSignal, SessionState
-from client.teleguide.telemetry import motion_banner
+from client.teleguide.telemetry import refusal_banner
 from protocol.errors import ProtocolError
 from protocol.names import MOTION_HEADER, ROBOT_HEADER
 from protocol.resources import Extension, Move, Resource, Service
@@ -31,6 +32,23 @@ MOVE_RATE_MARGIN = 1.05
 """Moves are spaced a little wider than the robot's rate, so its bucket never runs dry."""
 MAX_MOVE_WAIT_S = 1.0
 """A move that would wait longer than this for its turn is refused instead (never queued up)."""
+
+
+ROBOT_REFUSALS: tuple[tuple[int, str, str], ...] = (
+    (403, "needs the move token", "the robot wants its move token: give it under Network, token"),
+    (403, "not allowed from", "the robot takes no moves from this console's address"),
+    (429, "wrong move tokens", "the move token was wrong too often: the robot waits a while"),
+    (429, "too many moves", "too many moves: the robot takes at most {rate:g} a second"),
+)
+"""The robot's refusals of a move (status, a phrase of its text) in the operator's words."""
+
+
+def refusal_words(status: int, said: str, move_rate_hz: float) -> str:
+    """The banner for a robot's refusal of a move (its text ``said`` when not known)."""
+    for known_status, phrase, words in ROBOT_REFUSALS:
+        if status == known_status and phrase in said:
+            return "not moved: " + words.format(rate=move_rate_hz)
+    return f"not moved: the robot answered {status}: {said}"
 
 
 class MoveForwarder:
@@ -44,6 +62,7 @@ class MoveForwarder:
         *,
         verdicts: Feed[MoveOutcome],
         liveness: Callable[[], Liveness],
+        hull: Callable[[], Hull],
         take: Callable[[FetchedReply], None],
     ) -> None:
         self.state = state
@@ -51,6 +70,7 @@ class MoveForwarder:
         self.signal = signal
         self.verdicts = verdicts
         self.liveness = liveness
+        self.hull = hull
         self.take = take
         """Receives each move's reply (its frame shows the robot after the move)."""
         self._lock = asyncio.Lock()
@@ -104,8 +124,9 @@ class MoveForwarder:
         try:
             fetched = await link.fetch(resource)
         except FetchError as err:
-            await unreachable(state, self.signal, str(err))
-            return MoveOutcome(move, cause, 502, f"robot unreachable: {err}")
+            words = offline_words(err, link.host)
+            await unreachable(state, self.signal, words)
+            return MoveOutcome(move, cause, 502, f"not sent: {words}")
         except ProtocolError as err:
             malformed(state, err)
             return MoveOutcome(move, cause, 502, f"the robot's reply is malformed: {err}")
@@ -114,24 +135,24 @@ class MoveForwarder:
         reply = fetched.reply
         round_trip = round(fetched.elapsed_s * 1000.0, 1)
         state.round_trip_ms = round_trip
-        if reply.status == 429:
-            wait = retry_after_s(reply) or 1.0
-            self._blocked_until = time.monotonic() + wait
-            state.counters["rate_limited"] += 1
-            await self.signal.bump()
-            text = body_text(reply.body, "too many moves")
-            return MoveOutcome(move, cause, 429, text, None, wait, round_trip)
         if reply.status != 200:
+            wait: float | None = None
+            if reply.status == 429:
+                wait = retry_after_s(reply) or 1.0
+                self._blocked_until = time.monotonic() + wait
+                state.counters["rate_limited"] += 1
+            said = body_text(reply.body, reply.reason)
+            text = refusal_words(reply.status, said, state.move_rate_hz)
+            state.banner = text
             await self.signal.bump()
-            text = f"the robot answered {reply.status}: {body_text(reply.body, reply.reason)}"
-            status = 403 if reply.status == 403 else 502
-            return MoveOutcome(move, cause, status, text, None, None, round_trip)
+            status = reply.status if reply.status in (403, 429) else 502
+            return MoveOutcome(move, cause, status, text, None, wait, round_trip)
         motion = reply.header(MOTION_HEADER) or "ok"
         state.counters["moves"] += 1
         if motion != "ok":
             state.counters["refused"] += 1
         state.motion = motion
-        state.banner = motion_banner(motion)
+        state.banner = refusal_banner(reply, motion, self.hull())
         state.last_move = {"move": move.value, "cause": cause, "motion": motion}
         tick = tick_count(reply)
         if tick is not None:

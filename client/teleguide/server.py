@@ -1,21 +1,20 @@
 """The console's web side: the page, its WebSocket of frames and telemetry, its endpoints.
 
-``/`` is the page (with a fresh per-page token), ``/static/*`` its script and style, ``/ws``
-pushes every fused frame (a JSON message, then the JPEG) to every open page, skipping frames
-a slow page cannot take. ``/api/state``, ``/api/control``, ``/api/options`` and
-``/api/config.toml`` answer the page only: a Host the console serves, the page's own Origin
-and a token it issued; anything else is a 403 with a text body.
+``/`` is the page (with a token of its own, :mod:`client.teleguide.pages`), ``/static/*`` its
+script and style, ``/ws`` pushes every fused frame (a JSON message, then the JPEG) to every
+open page, skipping frames a slow page cannot take and closing a page that takes none for
+:data:`SEND_TIMEOUT_S`. ``/api/state``, ``/api/control``, ``/api/options`` and
+``/api/config.toml`` answer the page only: a Host the console serves, the page's own Origin,
+and a token it issued with the browser's cookie; anything else is a 403 with a text body.
 """
 
 from __future__ import annotations
 
 import asyncio
-import collections
 import contextlib
 import ipaddress
 import json
 import logging
-import secrets
 import socket
 from collections.abc import Awaitable, Callable
 from dataclasses import dataclass, field
@@ -26,15 +25,19 @@ from aiohttp import WSMsgType, web
 
 from client.teleguide.controls import CONTROLS, control_of, next_eye
 from client.teleguide.options import OptionsError, apply_changes, form_fields, to_toml
+from client.teleguide.pages import BROWSER_COOKIE, COOKIE_ATTRIBUTES, MINTING_SITES, PageTokens
+from client.teleguide.report import page_json
 from client.teleguide.session import RobotSession
 from protocol.names import PAGE_TOKEN_HEADER
 from protocol.resources import Move
 
 logger = logging.getLogger(__name__)
 
-PAGE_TOKENS_KEPT = 64
-"""Tokens of the most recent page loads that stay valid."""
 MAX_BODY_BYTES = 16 * 1024
+STATUS_EVERY_S = 0.25
+"""A page hears the view's state at least this often (a stale view without new frames)."""
+SEND_TIMEOUT_S = 10.0
+"""A page that takes no frame for this long is closed (its place goes to another page)."""
 STATIC_FILES = {
     "teleguide.js": "text/javascript",
     "teleguide.css": "text/css",
@@ -56,20 +59,12 @@ class Console:
 
     session: RobotSession
     host: str
-    tokens: collections.OrderedDict[str, None] = field(default_factory=collections.OrderedDict)
+    tokens: PageTokens
     sockets: set[web.WebSocketResponse] = field(default_factory=set)
     page: str = ""
     static: dict[str, bytes] = field(default_factory=dict)
     refused: int = 0
     """Requests refused as not coming from the console's own page."""
-
-    def issue_token(self) -> str:
-        """A fresh token for one page load (the oldest ones expire)."""
-        token = secrets.token_urlsafe(24)
-        self.tokens[token] = None
-        while len(self.tokens) > PAGE_TOKENS_KEPT:
-            self.tokens.popitem(last=False)
-        return token
 
     def host_allowed(self, host_header: str) -> bool:
         """Whether a ``Host`` header names this console: an address, localhost or ``--host``.
@@ -120,10 +115,16 @@ def _refusal(request: web.Request, *, token: bool, origin: bool) -> str | None:
         if site is not None and site != "same-origin":
             return f"only the console's own page may do this (Sec-Fetch-Site {site})"
     if token:
-        given_token = request.headers.get(PAGE_TOKEN_HEADER) or request.query.get("token", "")
-        if given_token not in console.tokens:
+        given_token = page_token(request)
+        browser = console.tokens.browser_of(request.cookies.get(BROWSER_COOKIE))
+        if not console.tokens.valid(given_token, browser):
             return "the page's token is missing or expired: reload the page"
     return None
+
+
+def page_token(request: web.Request) -> str:
+    """The page token a request carries (header, or ``?token=`` for the WebSocket)."""
+    return request.headers.get(PAGE_TOKEN_HEADER) or request.query.get("token", "")
 
 
 def _text(status: int, body: str, **headers: str) -> web.Response:
@@ -133,7 +134,7 @@ def _text(status: int, body: str, **headers: str) -> web.Response:
 def _json(body: Any, status: int = 200, **headers: str) -> web.Response:
     return web.Response(
         status=status,
-        text=json.dumps(body, allow_nan=False),
+        text=page_json(body),
         content_type="application/json",
         headers={"Cache-Control": "no-store", **headers},
     )
@@ -156,13 +157,44 @@ async def plain_errors(request: web.Request, handler: Handler) -> web.StreamResp
 
 
 async def page(request: web.Request) -> web.Response:
-    """``/``: the console page, carrying a token of its own."""
+    """``/``: the console page, carrying a token of its own (minted only for a load of the
+    console's own: see :mod:`client.teleguide.pages`)."""
     problem = refusal(request, token=False, origin=False)
     if problem is not None:
         return _text(403, problem)
     console = request.app[CONSOLE]
-    body = console.page.replace("{{PAGE_TOKEN}}", console.issue_token())
-    return web.Response(text=body, content_type="text/html", headers=SECURITY_HEADERS)
+    site = request.headers.get("Sec-Fetch-Site")
+    if site is not None and site not in MINTING_SITES:
+        console.refused += 1
+        if request.headers.get("Sec-Fetch-Dest") == "document":  # a link from elsewhere
+            return web.Response(text=OPEN_HERE, content_type="text/html", headers=SECURITY_HEADERS)
+        return _text(
+            403, f"the console's page is not served to another site (Sec-Fetch-Site {site})"
+        )
+    tokens = console.tokens
+    browser = tokens.browser_of(request.cookies.get(BROWSER_COOKIE))
+    cookie = None
+    if browser is None:
+        browser, cookie = tokens.new_browser()
+    token = tokens.issue(browser)
+    if token is None:
+        return _text(
+            503,
+            f"{tokens.max_pages} pages of this console are open (--max-pages): close one "
+            "and reload",
+            **{"Retry-After": "5"},
+        )
+    body = console.page.replace("{{PAGE_TOKEN}}", token)
+    response = web.Response(text=body, content_type="text/html", headers=SECURITY_HEADERS)
+    if cookie is not None:
+        response.headers["Set-Cookie"] = f"{BROWSER_COOKIE}={cookie}; {COOKIE_ATTRIBUTES}"
+    return response
+
+
+OPEN_HERE = """<!doctype html><meta charset="utf-8"><title>Morduc teleguide</title>
+<p>This link to the teleguide console came from another site. <a href="/">Open the console</a>
+(a page of the console's own: its move token is never given to another site).</p>
+"""
 
 
 async def static(request: web.Request) -> web.Response:
@@ -318,45 +350,58 @@ async def websocket(request: web.Request) -> web.StreamResponse:
     if problem is not None:
         return _text(403, problem)
     console = request.app[CONSOLE]
-    # JPEGs do not deflate: no permessage-deflate (nor its send tasks left behind on a close)
-    ws = web.WebSocketResponse(heartbeat=20.0, max_msg_size=MAX_BODY_BYTES, compress=False)
-    await ws.prepare(request)
-    console.sockets.add(ws)
-    with console.session.watching():
-        sender = asyncio.create_task(_send_frames(console, ws))
-        try:
-            async for message in ws:
-                if message.type is WSMsgType.ERROR:
-                    break
-        finally:
-            sender.cancel()
-            with contextlib.suppress(asyncio.CancelledError):
-                await sender
-            console.sockets.discard(ws)
+    token = page_token(request)
+    if len(console.sockets) >= console.tokens.max_pages or not console.tokens.open_socket(token):
+        return _text(503, "this page (or the console) has all the connections it may have")
+    try:
+        # JPEGs do not deflate: no permessage-deflate (nor its send tasks left behind on close)
+        ws = web.WebSocketResponse(heartbeat=20.0, max_msg_size=MAX_BODY_BYTES, compress=False)
+        await ws.prepare(request)
+        console.sockets.add(ws)
+        with console.session.watching():
+            sender = asyncio.create_task(_send_frames(console, ws, request))
+            try:
+                async for message in ws:
+                    if message.type is WSMsgType.ERROR:
+                        break
+            finally:
+                sender.cancel()
+                with contextlib.suppress(asyncio.CancelledError):
+                    await sender
+                console.sockets.discard(ws)
+    finally:
+        console.tokens.close_socket(token)
     return ws
 
 
-async def _send_frames(console: Console, ws: web.WebSocketResponse) -> None:
+async def _send_frames(console: Console, ws: web.WebSocketResponse, request: web.Request) -> None:
     session = console.session
     seen = -1
     sent_seq = 0
     with contextlib.suppress(ConnectionError, RuntimeError):
         while not ws.closed and not session.closing:
-            seen = await session.wait_change(seen, timeout=5.0)
+            seen = await session.wait_change(seen, timeout=STATUS_EVERY_S)
             latest = session.latest
             status = session.status()
-            if latest is not None and latest.seq != sent_seq:
-                sent_seq = latest.seq
-                message = {
-                    "type": "frame",
-                    "seq": latest.seq,
-                    "telemetry": latest.telemetry,
-                    "status": status,
-                }
-                await ws.send_str(json.dumps(message, allow_nan=False))
-                await ws.send_bytes(latest.jpeg)
-            else:
-                await ws.send_str(json.dumps({"type": "status", "status": status}))
+            try:
+                async with asyncio.timeout(SEND_TIMEOUT_S):
+                    if latest is not None and latest.seq != sent_seq:
+                        sent_seq = latest.seq
+                        message = {
+                            "type": "frame",
+                            "seq": latest.seq,
+                            "telemetry": latest.telemetry,
+                            "status": status,
+                        }
+                        await ws.send_str(page_json(message))
+                        await ws.send_bytes(latest.jpeg)
+                    else:
+                        await ws.send_str(page_json({"type": "status", "status": status}))
+            except TimeoutError:
+                logger.info("a page took no frame for %.0f s: closed", SEND_TIMEOUT_S)
+                if request.transport is not None:
+                    request.transport.abort()
+                return
 
 
 def _read_static() -> tuple[str, dict[str, bytes]]:
@@ -369,7 +414,13 @@ def make_app(session: RobotSession, host: str = "127.0.0.1") -> web.Application:
     """The console's aiohttp application around a (started) robot session."""
     app = web.Application(middlewares=[plain_errors], client_max_size=MAX_BODY_BYTES)
     page_html, static_files = _read_static()
-    app[CONSOLE] = Console(session=session, host=host, page=page_html, static=static_files)
+    app[CONSOLE] = Console(
+        session=session,
+        host=host,
+        tokens=PageTokens(session.config.max_pages),
+        page=page_html,
+        static=static_files,
+    )
 
     async def close_sockets(app: web.Application) -> None:
         for ws in list(app[CONSOLE].sockets):

@@ -21,6 +21,7 @@ from typing import Any
 
 from client.output import FrameWriter
 from client.rosbag import DriveBag
+from client.teleguide.clearance import Hull
 from client.teleguide.events import FetchedReply, MoveOutcome
 from client.teleguide.feed import Feed
 from client.teleguide.fetching import Heartbeat, SafetyWatch, StillLoop
@@ -61,10 +62,13 @@ class RobotSession:
         self.head = HeadCamera(self.notice, bag)
         self.viewers = 0
         """Pages open now."""
+        self.options_version = 0
+        """Bumped when the options change (a page then reloads its form)."""
         self.link: RobotLink | None = None
         self.fusion = FusionWorkers(
             lambda: self.config,
             lambda: self.head.model,
+            self.hull,
             self.state,
             self.signal,
             writer=writer,
@@ -91,6 +95,7 @@ class RobotSession:
             self.signal,
             verdicts=self.verdicts,
             liveness=self.liveness,
+            hull=self.hull,
             take=self._fetched,
         )
         self._tasks: list[asyncio.Task[None]] = []
@@ -132,6 +137,10 @@ class RobotSession:
             current,
             time.monotonic(),
         )
+
+    def hull(self) -> Hull:
+        """The robot's hull and stop, as its ``/status.json`` says (defaults where silent)."""
+        return Hull.of(self.state.robot_status.settings)
 
     def status(self) -> dict[str, Any]:
         """The session's state for the pages (JSON-ready)."""
@@ -182,6 +191,7 @@ class RobotSession:
     async def reconfigure(self, config: TeleguideConfig) -> None:
         """Use ``config`` from the next frame on; a new robot URL or token reconnects."""
         old, self.config = self.config, config
+        self.options_version += 1
         relink = any(getattr(old, name) != getattr(config, name) for name in LINK_FIELDS)
         if relink and self._tasks:
             stale, self.link = self.link, await self._open(config)

@@ -37,6 +37,8 @@ COUNTERS = (
 """The console's counters, as ``/api/state`` shows them."""
 Failure = Literal["fusion", "document", "recording"]
 """What can fail without stopping the console: each is counted (``<kind>_failed``)."""
+SAFETY_FRESH_S = 1.0
+"""A ``/safety.json`` older than this is no verdict for the move of now."""
 PROBLEM_SHOWN_S = 10.0
 """A failure (a fusion that raised, a bad document) stays on the page this long."""
 
@@ -84,6 +86,12 @@ class SessionState:
     def frame_period_s(self) -> float:
         """The robot's frame period as seen."""
         return 1.0 / self.frame_rate_hz
+
+    def current_safety(self, now: float) -> SafetyView | None:
+        """The robot's verdicts before the move, if read within :data:`SAFETY_FRESH_S`."""
+        if self.safety_at is None or now - self.safety_at >= SAFETY_FRESH_S:
+            return None
+        return self.safety
 
     def heard(self, now: float | None = None) -> None:
         """The robot answered."""

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import json
 import re
 from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
@@ -18,13 +19,22 @@ from client.output import FrameWriter
 from client.teleguide.options import TeleguideConfig
 from client.teleguide.server import make_app
 from client.teleguide.session import RobotSession
-from protocol.headers import Odometry
+from protocol.headers import LaserData, Odometry
 from protocol.reply import morduc_headers
 from protocol.resources import parse_resource
 from tests.conftest import load_module
 
 client_fakes = load_module(Path(__file__).with_name("client_fakes.py"))
 laser, stereo_jpeg = client_fakes.laser, client_fakes.stereo_jpeg
+
+
+def scan_with(obstacles: dict[int, int], free_mm: int = 5000) -> LaserData:
+    """A scan with nothing within ``free_mm`` but the given ``{bearing: range_mm}``."""
+    samples = [free_mm] * 181
+    for bearing, range_mm in obstacles.items():
+        samples[bearing] = range_mm
+    return LaserData(tuple(samples))
+
 
 TOKEN_META = re.compile(r'name="teleguide-token" content="([^"]+)"')
 
@@ -44,17 +54,55 @@ class FakeRobot:
     requests: list[tuple[str, Any]] = field(default_factory=list)
     x_mm: float = 0.0
     started: float = field(default_factory=lambda: asyncio.get_running_loop().time())
+    scan: LaserData = field(default_factory=lambda: laser(1))
+    safety_view: dict[str, Any] | None = None
+    """``/safety.json``'s document (None: the robot has none, 404)."""
+    status_body: dict[str, Any] | None = None
+    """``/status.json``'s document instead of the default one."""
+    status_raw: bytes | None = None
+    """``/status.json``'s bytes, whatever they are (a hostile robot)."""
+    endless: frozenset[str] = frozenset()
+    """Documents (``/status.json``, ``/camera.json``) sent as a body that never ends."""
+    laser_age: str = "12"
+    """The ``X-Laser-Age-Ms`` of every reply."""
+    body: bytes | None = None
+    """The image body of every reply instead of a stereo frame."""
+    run: str = "fake-robot-run-1"
 
     def app(self) -> web.Application:
         app = web.Application()
         app.router.add_get("/status.json", self.status)
         app.router.add_get("/safety.json", self.safety)
+        app.router.add_get("/camera.json", self.camera)
         app.router.add_get("/{name}", self.resource)
+        app.on_response_prepare.append(self._robot_run)
         return app
+
+    async def _robot_run(self, request: web.Request, response: web.StreamResponse) -> None:
+        response.headers["X-Morduc-Robot"] = self.run
 
     async def safety(self, request: web.Request) -> web.Response:
         self.requests.append((request.path, request.headers.copy()))
-        return web.Response(status=404, text="no /safety.json here\n")
+        if self.safety_view is None:
+            return web.Response(status=404, text="no /safety.json here\n")
+        return web.json_response(self.safety_view)
+
+    async def camera(self, request: web.Request) -> web.StreamResponse:
+        if request.path in self.endless:
+            return await self._endless(request)
+        return web.Response(status=404, text="no camera model\n")
+
+    async def _endless(self, request: web.Request) -> web.StreamResponse:
+        """A JSON document that never ends (``[[[[...`` for as long as it is read)."""
+        response = web.StreamResponse(headers={"Content-Type": "application/json"})
+        await response.prepare(request)
+        chunk = b"[" * 65536
+        try:
+            while True:
+                await response.write(chunk)
+        except (ConnectionError, RuntimeError):
+            pass
+        return response
 
     @property
     def moves(self) -> list[str]:
@@ -78,8 +126,14 @@ class FakeRobot:
             wait = (frame + 1) / self.fps - (asyncio.get_running_loop().time() - self.started)
             await asyncio.sleep(max(0.0, wait) + 0.001)
 
-    async def status(self, request: web.Request) -> web.Response:
+    async def status(self, request: web.Request) -> web.StreamResponse:
         self.requests.append((request.path, request.headers.copy()))
+        if request.path in self.endless:
+            return await self._endless(request)
+        if self.status_raw is not None:
+            return web.Response(body=self.status_raw, content_type="application/json")
+        if self.status_body is not None:
+            return web.Response(text=json.dumps(self.status_body), content_type="application/json")
         return web.json_response(
             {"robot": {"frame_rate_hz": self.fps}, "settings": {"move_rate": self.move_rate}}
         )
@@ -102,12 +156,12 @@ class FakeRobot:
             await self.next_frame(request.headers.get("If-None-Match"))
         tick = self.tick()
         odometry = Odometry(tick, self.x_mm, 0.0, 0.0, 0b11, 280)
-        headers = dict(morduc_headers(resource, odometry, laser(1)))
+        headers = dict(morduc_headers(resource, odometry, self.scan))
         headers.update(extra)
-        headers["X-Laser-Age-Ms"] = "12"
+        headers["X-Laser-Age-Ms"] = self.laser_age
         if resource.move is None:
             headers["ETag"] = f'"{tick}"'
-        return web.Response(body=stereo_jpeg(1), headers=headers)
+        return web.Response(body=self.body or stereo_jpeg(1), headers=headers)
 
 
 @dataclass

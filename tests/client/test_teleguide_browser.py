@@ -1,6 +1,8 @@
 """The teleguide console in a real browser (headless Chromium) against the simulated robot.
 
-Skipped with one line where Chromium, chromedriver or selenium is missing.
+The page is read through its ``data-field`` attributes (frames.jsonl keys) and the robot
+through its ``/status.json``. Skipped with one line where Chromium, chromedriver or selenium
+is missing.
 """
 
 from __future__ import annotations
@@ -43,14 +45,15 @@ from selenium.webdriver.common.keys import Keys  # noqa: E402
 screenshot = load_module(Path(__file__).resolve().parents[2] / "tools" / "teleguide_screenshot.py")
 BROWSER_FLAGS = (*screenshot.FLAGS, "--window-size=1400,1000")
 """The screenshot tool's headless flags, in a window tall enough for the whole page."""
+TOKEN = "s3cret-move-token"
 
 
-def _get_json(url: str) -> Any:
+def get_json(url: str) -> Any:
     with urllib.request.urlopen(url, timeout=10) as response:
         return json.load(response)
 
 
-def _wait(what: str, check: Callable[[], Any], timeout: float = 60.0) -> Any:
+def wait_for(what: str, check: Callable[[], Any], timeout: float = 60.0) -> Any:
     deadline = time.monotonic() + timeout
     while True:
         value = check()
@@ -64,20 +67,12 @@ def _wait(what: str, check: Callable[[], Any], timeout: float = 60.0) -> Any:
 class ConsoleProcess:
     """``morduc-client teleguide`` in a child process."""
 
-    def __init__(self, robot_url: str, log: Path) -> None:
+    def __init__(self, robot_url: str, log: Path, *extra: str) -> None:
         self.port = free_port()
         self.url = f"http://127.0.0.1:{self.port}/"
         self.log = log
-        command = [
-            sys.executable,
-            "-m",
-            "client.cli",
-            "teleguide",
-            "--url",
-            robot_url,
-            "--port",
-            str(self.port),
-        ]
+        command = [sys.executable, "-m", "client.cli", "teleguide", "--url", robot_url]
+        command += ["--port", str(self.port), *extra]
         with log.open("wb") as out:
             self.process = subprocess.Popen(
                 command,
@@ -85,15 +80,20 @@ class ConsoleProcess:
                 stderr=subprocess.STDOUT,
                 env={**os.environ, "PYTHONUNBUFFERED": "1"},
             )
-        _wait("the console to answer", self._answers, timeout=60)
+        wait_for("the console to answer", self._answers, timeout=60)
 
     def _answers(self) -> bool:
         assert self.process.poll() is None, self.log.read_text()
-        try:
-            with urllib.request.urlopen(self.url, timeout=2) as response:
+        try:  # not the page itself: each load of it takes a page's place
+            with urllib.request.urlopen(self.url + "static/teleguide.css", timeout=2) as response:
                 return bool(response.status == 200)
         except OSError:
             return False
+
+    def cpu_s(self) -> float:
+        """User + system CPU seconds the console has used."""
+        fields = Path(f"/proc/{self.process.pid}/stat").read_text().rsplit(")", 1)[1].split()
+        return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
     def stop(self) -> str:
         """Ctrl-C the console; its output."""
@@ -107,6 +107,56 @@ class ConsoleProcess:
         return self.log.read_text()
 
 
+class Page:
+    """The console's page in the browser, read by its ``data-field`` values."""
+
+    def __init__(self, browser: Any, console: ConsoleProcess) -> None:
+        self.browser = browser
+        self.console = console
+
+    def open(self) -> Page:
+        self.browser.get(self.console.url)
+        self.wait_live()
+        return self
+
+    def value(self, name: str) -> str:
+        script = "return document.querySelector(`[data-field='${arguments[0]}']`).dataset.value"
+        return str(self.browser.execute_script(script, name))
+
+    def text(self, name: str) -> str:
+        script = "return document.querySelector(`[data-field='${arguments[0]}']`).textContent"
+        return str(self.browser.execute_script(script, name))
+
+    def number(self, name: str) -> float:
+        return float(self.value(name))
+
+    def state(self) -> str:
+        return self.value("state")
+
+    def wait_live(self, timeout: float = 60.0) -> None:
+        wait_for(
+            "a live view", lambda: self.state() == "live" and self.value("tick_count_ms"), timeout
+        )
+
+    def by_id(self, element_id: str) -> Any:
+        return self.browser.find_element("id", element_id)
+
+    def press(self, key: str, times: int = 1) -> None:
+        actions = ActionChains(self.browser)
+        for _ in range(times):
+            actions.send_keys(key)
+        actions.perform()
+
+    def console_state(self) -> Any:
+        """``/api/state`` as the page itself asks for it."""
+        return self.browser.execute_async_script(
+            """const done = arguments[arguments.length - 1];
+            const token = document.querySelector('meta[name="teleguide-token"]').content;
+            fetch('/api/state', {headers: {'X-Teleguide-Token': token}})
+              .then((r) => r.json()).then(done, (e) => done(String(e)));"""
+        )
+
+
 @pytest.fixture(scope="module")
 def browser(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Any]:
     options = webdriver.ChromeOptions()
@@ -116,54 +166,60 @@ def browser(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Any]:
     options.binary_location = CHROMIUM
     driver = webdriver.Chrome(options=options, service=Service(CHROMEDRIVER))
     driver.set_page_load_timeout(30)
+    driver.set_script_timeout(30)
     yield driver
     driver.quit()
 
 
-def _start_robot_and_console(folder: Path, scene: str, *extra: str) -> tuple[Any, Any]:
-    robot = SimulatedServer(scene, log_path=folder / "server.log", extra_args=extra)
+def _start(
+    folder: Path, scene: str, robot_args: tuple[str, ...], console_args: tuple[str, ...]
+) -> tuple[SimulatedServer, ConsoleProcess]:
+    robot = SimulatedServer(scene, log_path=folder / "server.log", extra_args=robot_args)
     robot.start()
     try:
-        return robot, ConsoleProcess(robot.url, folder / "console.log")
+        return robot, ConsoleProcess(robot.url, folder / "console.log", *console_args)
     except BaseException:
         robot.stop()
         raise
 
 
-def _stop(robot: SimulatedServer, console: ConsoleProcess, outputs: list[str]) -> None:
-    outputs.append(console.stop())
-    robot.stop()
+SETUPS: dict[str, tuple[str, tuple[str, ...], tuple[str, ...]]] = {
+    "lab": ("lab", ("--move-token", TOKEN), ("--token", TOKEN)),
+    "corridor": ("corridor", ("--step-deg", "90"), ()),
+    "spare": ("lab", (), ()),
+}
+"""The robots and consoles of this module: started side by side, each with its own flags."""
 
 
 @pytest.fixture(scope="module")
 def simulated(tmp_path_factory: pytest.TempPathFactory) -> Iterator[dict[str, Any]]:
-    """The lab and the corridor (90 degree turns), each with a console, started side by side."""
-    scenes = {"lab": (), "corridor": ("--step-deg", "90")}
     started: dict[str, Any] = {}
     errors: list[BaseException] = []
 
-    def start(scene: str) -> None:
+    def start(name: str) -> None:
+        scene, robot_args, console_args = SETUPS[name]
         try:
-            started[scene] = _start_robot_and_console(
-                tmp_path_factory.mktemp(scene), scene, *scenes[scene]
-            )
+            started[name] = _start(tmp_path_factory.mktemp(name), scene, robot_args, console_args)
         except BaseException as err:
             errors.append(err)
 
-    threads = [threading.Thread(target=start, args=(scene,)) for scene in scenes]
+    threads = [threading.Thread(target=start, args=(name,)) for name in SETUPS]
     for thread in threads:
         thread.start()
     for thread in threads:
         thread.join()
     outputs: list[str] = []
+
+    def stop(robot: SimulatedServer, console: ConsoleProcess) -> None:
+        outputs.append(console.stop())
+        robot.stop()
+
     try:
         if errors:
             raise errors[0]
         yield started
     finally:
-        stoppers = [
-            threading.Thread(target=_stop, args=(*pair, outputs)) for pair in started.values()
-        ]
+        stoppers = [threading.Thread(target=stop, args=pair) for pair in started.values()]
         for thread in stoppers:
             thread.start()
         for thread in stoppers:
@@ -172,105 +228,162 @@ def simulated(tmp_path_factory: pytest.TempPathFactory) -> Iterator[dict[str, An
         assert "Traceback" not in output, output
 
 
-@pytest.fixture
-def lab(simulated: dict[str, Any]) -> tuple[SimulatedServer, ConsoleProcess]:
-    return simulated["lab"]  # type: ignore[no-any-return]
-
-
-@pytest.fixture
-def corridor(simulated: dict[str, Any]) -> tuple[SimulatedServer, ConsoleProcess]:
-    return simulated["corridor"]  # type: ignore[no-any-return]
-
-
-def _open(browser: Any, console: ConsoleProcess) -> None:
-    browser.get(console.url)
-
-    def live() -> bool:
-        return bool(_text(browser, "t-tick").isdigit())
-
-    _wait("a live frame", live)
-
-
-def _text(browser: Any, element_id: str) -> str:
-    return str(browser.find_element("id", element_id).text)
-
-
-def _page_x(browser: Any) -> float:
-    return float(_text(browser, "t-pose").split(",")[0])
+def _robot(robot: SimulatedServer) -> Any:
+    return get_json(robot.url + "/status.json")
 
 
 def _robot_x(robot: SimulatedServer) -> float:
-    return float(_get_json(robot.url + "/status.json")["robot"]["odometry"]["x_mm"])
+    return float(_robot(robot)["robot"]["odometry"]["x_mm"])
 
 
-def _console_state(console: ConsoleProcess, token: str) -> Any:
-    request = urllib.request.Request(
-        console.url + "api/state", headers={"X-Teleguide-Token": token}
-    )
-    with urllib.request.urlopen(request, timeout=10) as response:
-        return json.load(response)
-
-
-def _press(browser: Any, key: str, times: int = 1) -> None:
-    actions = ActionChains(browser)
-    for _ in range(times):
-        actions.send_keys(key)
-    actions.perform()
-
-
-def test_arrow_up_three_times_drives_300_mm_and_2_switches_to_lines(
-    browser: Any, lab: tuple[SimulatedServer, ConsoleProcess], tmp_path: Path
+def test_arrow_up_three_times_drives_300_mm_and_2_switches_to_lines_and_the_form(
+    browser: Any, simulated: dict[str, Any], tmp_path: Path
 ) -> None:
-    robot, console = lab
-    _open(browser, console)
-    start_robot, start_page = _robot_x(robot), _page_x(browser)
-    _press(browser, Keys.ARROW_UP, 3)
-    _wait("three steps on the robot", lambda: _robot_x(robot) - start_robot > 250)
+    robot, console = simulated["lab"]
+    page = Page(browser, console).open()
+    start_robot, start_page = _robot_x(robot), page.number("x_mm")
+    page.press(Keys.ARROW_UP, 3)
+    wait_for("three steps on the robot", lambda: _robot_x(robot) - start_robot > 250)
     time.sleep(0.5)  # no fourth step comes
     moved_robot = _robot_x(robot) - start_robot
-    _wait("the pose on the page", lambda: abs(_page_x(browser) - start_page - moved_robot) <= 2)
-    moved_page = _page_x(browser) - start_page
+    wait_for(
+        "the pose on the page", lambda: abs(page.number("x_mm") - start_page - moved_robot) <= 2
+    )
     assert moved_robot == pytest.approx(300, abs=30)
-    assert moved_page == pytest.approx(moved_robot, abs=2)
-    assert "(key ArrowUp)" in _text(browser, "t-motion")
+    assert page.text("motion") == "fow: ok (key ArrowUp)"
+    assert page.value("motion") == "ok"
 
-    _press(browser, "2")
-    frame = browser.find_element("id", "frame")
-    _wait("a frame in lines mode", lambda: frame.get_attribute("data-mode") == "lines")
+    page.press("2")
+    frame = page.by_id("frame")
+    wait_for("a frame in lines mode", lambda: frame.get_attribute("data-mode") == "lines")
     ticks: set[str] = set()
 
     def five_frames_in_lines_mode() -> bool:  # the following frames stay in lines mode
-        ticks.add(_text(browser, "t-tick"))
+        ticks.add(page.value("tick_count_ms"))
         assert frame.get_attribute("data-mode") == "lines"
         return len(ticks) >= 5
 
-    _wait("five more frames", five_frames_in_lines_mode)
-    assert "mode lines" in _text(browser, "mode")
+    wait_for("five more frames", five_frames_in_lines_mode)
+    mode = browser.find_element("css selector", "[name='fusion.mode']")
+    wait_for("the form to follow the key", lambda: mode.get_attribute("value") == "lines")
+    page.press("1")
+    wait_for("the form back", lambda: mode.get_attribute("value") == "colors+lines")
     browser.save_screenshot(str(tmp_path / "console.png"))
     assert (tmp_path / "console.png").stat().st_size > 10_000
 
 
-def test_driving_at_a_wall_shows_the_refusal_banner(
-    browser: Any, corridor: tuple[SimulatedServer, ConsoleProcess]
+def test_keys_drive_until_a_field_is_clicked_and_again_after_escape_or_the_image(
+    browser: Any, simulated: dict[str, Any]
 ) -> None:
-    robot, console = corridor
-    _open(browser, console)
-    _press(browser, Keys.ARROW_LEFT, 2)  # two 90 degree turns: facing the west wall, 1 m away
-    _wait("the turn", lambda: abs(float(_text(browser, "t-theta").rstrip("°"))) > 170)
+    robot, console = simulated["lab"]
+    page = Page(browser, console).open()
+    keys = page.by_id("keys")
+    assert keys.get_attribute("data-state") == "drive"
+    repeat = browser.find_element("css selector", "[name='repeat_hz']")
+    repeat.click()
+    assert keys.get_attribute("data-state") == "edit"
+    assert "Esc" in keys.text
+    before = _robot_x(robot)
+    page.press(Keys.ARROW_UP)  # edits the number field, moves nothing
+    time.sleep(0.6)
+    assert _robot_x(robot) == before
+    page.press(Keys.ESCAPE)
+    wait_for("keys driving again", lambda: keys.get_attribute("data-state") == "drive")
+    repeat.click()
+    ActionChains(browser).move_to_element(page.by_id("view")).click().perform()
+    wait_for("a click on the image", lambda: keys.get_attribute("data-state") == "drive")
+    page.press(Keys.ARROW_UP)
+    wait_for("the step", lambda: _robot_x(robot) > before + 50)
+
+
+def test_a_refused_token_is_a_banner_in_operator_words(
+    browser: Any, simulated: dict[str, Any]
+) -> None:
+    robot, console = simulated["lab"]
+    page = Page(browser, console).open()
+    token = browser.find_element("css selector", "[name='token']")
+    token.send_keys("not-the-token")
+    browser.find_element("id", "apply").click()
+    wait_for(
+        "the wrong token applied", lambda: "applied token" in page.by_id("options-result").text
+    )
+    page.by_id("view").click()
+    before = _robot_x(robot)
+    page.press(Keys.ARROW_UP)
+    banner = page.by_id("banner")
+    wait_for("the banner", banner.is_displayed, timeout=20)
+    assert banner.text == "not moved: the robot wants its move token: give it under Network, token"
+    assert _robot_x(robot) == before
+    token = browser.find_element("css selector", "[name='token']")
+    token.send_keys(TOKEN)
+    browser.find_element("id", "apply").click()
+    wait_for("the token applied", lambda: "applied token" in page.by_id("options-result").text)
+
+
+@pytest.mark.parametrize("size", [(1280, 720), (1920, 1080)])
+def test_the_image_and_the_drive_pad_fit_the_window_and_the_form_is_readable(
+    browser: Any, simulated: dict[str, Any], size: tuple[int, int]
+) -> None:
+    _, console = simulated["spare"]
+    browser.set_window_size(*size)
+    try:
+        page = Page(browser, console).open()
+        for eye in ("left", "both"):
+            wait_for(
+                f"eye {eye}", lambda eye=eye: page.by_id("frame").get_attribute("data-eye") == eye
+            )
+            time.sleep(0.3)  # the layout follows the frame
+            box = browser.execute_script(
+                """const rect = (id) => document.getElementById(id).getBoundingClientRect();
+                return {w: innerWidth, h: innerHeight, scroll: document.documentElement.scrollWidth,
+                        stage: rect('stage'), pad: rect('pad'), gauge: rect('gauge'),
+                        inputs: Array.from(document.querySelectorAll('#option-fields input'))
+                          .map((i) => i.getBoundingClientRect().width)};"""
+            )
+            assert box["scroll"] <= box["w"]  # nothing sideways out of the window
+            for part in ("stage", "pad", "gauge"):
+                rect = box[part]
+                assert rect["top"] >= 0 and rect["bottom"] <= box["h"] + 1, (eye, part, box)
+                assert rect["right"] <= box["w"] + 1, (eye, part, box)
+            assert box["stage"]["width"] >= 0.45 * box["w"]  # the image uses the room it has
+            assert min(box["inputs"]) >= 150  # every option's value readable, not a few letters
+            if eye == "left":
+                page.press("e", 2)  # right, then both
+        page.press("e")  # back to the left eye
+        wait_for("eye left again", lambda: page.by_id("frame").get_attribute("data-eye") == "left")
+    finally:
+        browser.set_window_size(1400, 1000)
+
+
+def test_driving_at_a_wall_shows_the_refusal_banner_with_the_clearance(
+    browser: Any, simulated: dict[str, Any]
+) -> None:
+    robot, console = simulated["corridor"]
+    page = Page(browser, console).open()
+    page.press(Keys.ARROW_LEFT, 2)  # two 90 degree turns: facing the west wall, 1 m away
+    wait_for("the turn", lambda: abs(page.number("theta_deg")) > 170)
     body = browser.find_element("tag name", "body")
     ActionChains(browser).key_down(Keys.ARROW_UP, body).perform()  # held: repeats
     try:
-        banner = browser.find_element("id", "banner")
-        _wait("the refusal banner", banner.is_displayed, timeout=30)
+        banner = page.by_id("banner")
+        wait_for("the refusal banner", banner.is_displayed, timeout=30)
     finally:
         ActionChains(browser).key_up(Keys.ARROW_UP, body).perform()
-    assert banner.text.startswith("refused: obstacle")
-    assert banner.text.endswith("mm ahead")
-    assert _get_json(robot.url + "/status.json")["http"]["moves_refused"] >= 1
+    assert banner.text.startswith("refused: obstacle ")
+    assert " mm from the hull" in banner.text
+    assert _robot(robot)["http"]["moves_refused"] >= 1
+    clearance = page.number("clearance_mm")
+    assert 0 <= clearance <= 400  # the wall, from the hull
+    assert page.text("clearance_mm").startswith(f"{round(clearance)} mm from the hull, ")
+    rows = browser.execute_script(  # read at once: the list is rebuilt with every frame
+        "return Array.from(document.querySelectorAll('#obstacles li'), (li) => li.textContent)"
+    )
+    assert rows and "mm from the hull" in rows[0] and "laser" in rows[0], rows
 
 
 class _ForeignPage(http.server.BaseHTTPRequestHandler):
-    """Another web site: its page posts a move to the console with a stolen page token."""
+    """Another web site: its page loads the console's page 100 times (to evict its token),
+    then posts a move with a stolen page token."""
 
     body = b""
 
@@ -284,34 +397,185 @@ class _ForeignPage(http.server.BaseHTTPRequestHandler):
         pass
 
 
-def test_a_page_from_another_origin_cannot_move_the_robot(
-    browser: Any, lab: tuple[SimulatedServer, ConsoleProcess]
+def test_another_site_can_neither_move_the_robot_nor_log_the_page_out(
+    browser: Any, simulated: dict[str, Any]
 ) -> None:
-    robot, console = lab
-    _open(browser, console)
+    robot, console = simulated["lab"]
+    page = Page(browser, console).open()
     token = browser.execute_script(
         "return document.querySelector('meta[name=\"teleguide-token\"]').content"
     )
     target = f"{console.url}api/control?token={token}"
-    page = f"""<!doctype html><title>foreign</title><script>
-    fetch({json.dumps(target)}, {{method: 'POST', mode: 'no-cors',
-      body: JSON.stringify({{control: 'fow', cause: 'foreign'}})}})
-      .then(() => {{ document.title = 'posted'; }}, () => {{ document.title = 'failed'; }});
+    foreign = f"""<!doctype html><title>foreign</title><script>
+    (async () => {{
+      for (let i = 0; i < 100; i += 1) {{
+        await fetch({json.dumps(console.url)}, {{mode: 'no-cors', credentials: 'include'}})
+          .catch(() => null);
+      }}
+      await fetch({json.dumps(target)}, {{method: 'POST', mode: 'no-cors', credentials: 'include',
+        body: JSON.stringify({{control: 'fow', cause: 'foreign'}})}}).catch(() => null);
+      document.title = 'done';
+    }})();
     </script>"""
-    handler = type("Handler", (_ForeignPage,), {"body": page.encode()})
+    handler = type("Handler", (_ForeignPage,), {"body": foreign.encode()})
     server = http.server.ThreadingHTTPServer(("127.0.0.1", 0), handler)
     thread = threading.Thread(target=server.serve_forever, daemon=True)
     thread.start()
     try:
         before = _robot_x(robot)
-        refused = _console_state(console, token)["refused_requests"]
-        browser.get(f"http://127.0.0.1:{server.server_address[1]}/")
-        _wait("the foreign page's post", lambda: browser.title in ("posted", "failed"))
+        refused = page.console_state()["refused_requests"]
+        browser.switch_to.new_window("tab")
+        browser.get(f"http://localhost:{server.server_address[1]}/")  # another site
+        wait_for("the foreign page's loads and post", lambda: browser.title == "done")
         time.sleep(0.5)
+        browser.close()
+        browser.switch_to.window(browser.window_handles[0])
         assert _robot_x(robot) == before
-        assert _console_state(console, token)["refused_requests"] == refused + 1
+        assert page.console_state()["refused_requests"] >= refused + 101
     finally:
         server.shutdown()
         server.server_close()
-    _open(browser, console)  # and the console's own page still drives
-    assert _robot_x(robot) == before
+    page.by_id("view").click()
+    page.press(Keys.ARROW_UP)  # the console's own page kept its token: it still drives
+    wait_for("the step", lambda: _robot_x(robot) > before + 50)
+
+
+def test_with_one_page_one_request_per_camera_frame(
+    browser: Any, simulated: dict[str, Any]
+) -> None:
+    robot, console = simulated["spare"]
+    Page(browser, console).open()
+    time.sleep(1.0)
+    first = _robot(robot)
+    time.sleep(5.0)
+    last = _robot(robot)
+    frames = last["robot"]["counters"]["frames"] - first["robot"]["counters"]["frames"]
+    replies = last["http"]["replies"] - first["http"]["replies"]
+    assert frames >= 20  # the camera runs for the page
+    assert replies / frames <= 1.1, (replies, frames)  # not two polls per frame
+
+
+def test_the_footprint_s_colour_is_the_move_s_verdict(
+    browser: Any, simulated: dict[str, Any]
+) -> None:
+    robot, console = simulated["corridor"]
+    if urllib.request.urlopen(robot.url + "/status.json").status and not _has_safety(robot):
+        pytest.skip("the robot server has no /safety.json yet (issue 31)")
+    page = Page(browser, console).open()
+    overlay = page.by_id("overlay")
+    for _ in range(12):
+        verdict = wait_for("a verdict", lambda: overlay.get_attribute("data-verdict") != "unknown")
+        said = page.console_state()["status"]["safety"]["moves"]["fow"]
+        page.press(Keys.ARROW_UP)
+        wait_for("the move", lambda said=said: page.value("motion") != "")
+        motion = page.value("motion")
+        assert (verdict == "refused") == motion.startswith("refused"), (verdict, said, motion)
+        if verdict == "refused":
+            return
+        time.sleep(0.4)
+    raise AssertionError("twelve steps toward the wall and no refusal")
+
+
+def _has_safety(robot: SimulatedServer) -> bool:
+    try:
+        with urllib.request.urlopen(robot.url + "/safety.json", timeout=5) as response:
+            return bool(response.status == 200)
+    except OSError:
+        return False
+
+
+def test_with_no_page_the_console_and_the_robot_idle(
+    browser: Any, simulated: dict[str, Any]
+) -> None:
+    robot, console = simulated["spare"]
+    browser.get("about:blank")  # no page of this console open
+    time.sleep(2.5)  # the robot's capture lingers a second after the last ask
+    first, cpu = _robot(robot), console.cpu_s()
+    time.sleep(10.0)
+    last, used = _robot(robot), console.cpu_s() - cpu
+    requests = last["http"]["requests"] - first["http"]["requests"]
+    assert requests <= 12, requests  # the heartbeat (1/s) and this test's own two
+    assert last["robot"]["counters"]["frames"] == first["robot"]["counters"]["frames"]
+    assert not last["robot"]["capturing"]  # the robot idles as with nobody connected
+    assert used <= 0.5, f"{used:.2f} s of CPU in 10 s"
+
+
+@pytest.fixture(scope="module")
+def restartable(tmp_path_factory: pytest.TempPathFactory) -> Iterator[tuple[SimulatedServer, Any]]:
+    """A robot on a port of its own (restarted on it by the tests) and a console on it."""
+    folder = tmp_path_factory.mktemp("restartable")
+    robot = SimulatedServer("lab", log_path=folder / "server.log")
+    robot.start()
+    console = None
+    try:
+        console = ConsoleProcess(robot.url, folder / "console.log")
+        yield robot, console
+    finally:
+        if console is not None:
+            assert "Traceback" not in console.stop()
+        if robot._process is not None:
+            os.kill(robot._process.pid, signal.SIGCONT)
+        robot.stop()
+
+
+def test_a_restarted_robot_is_live_again_within_5_s_with_its_new_tick_count(
+    browser: Any, restartable: tuple[SimulatedServer, Any]
+) -> None:
+    robot, console = restartable
+    page = Page(browser, console).open()
+    time.sleep(3.0)  # an old TickCount well ahead of the new robot's first ones
+    old_tick = page.number("tick_count_ms")
+    robot.stop()
+    wait_for("not live", lambda: page.state() != "live", timeout=10)
+    robot.start()
+    restarted = time.monotonic()
+    page.wait_live(timeout=30)
+    tick = page.number("tick_count_ms")
+    took = time.monotonic() - restarted
+    assert tick < old_tick  # the new robot's frames, not the old one's
+    assert took <= 5.0, f"live {took:.1f} s after the robot answered again"
+    current = _robot(robot)["robot"]["tick_count_ms"]
+    assert abs(current - tick) < 2000
+
+
+def test_a_stopped_robot_is_not_live_within_2_s_and_arrow_up_sends_no_move(
+    browser: Any, restartable: tuple[SimulatedServer, Any]
+) -> None:
+    robot, console = restartable
+    page = Page(browser, console).open()
+    moves = _robot(robot)["robot"]["counters"].get("moves", 0)
+    assert robot._process is not None
+    pid = robot._process.pid
+    os.kill(pid, signal.SIGSTOP)
+    try:
+        stopped = time.monotonic()
+        wait_for("not live", lambda: page.state() != "live", timeout=10)
+        assert time.monotonic() - stopped <= 2.0
+        page.press(Keys.ARROW_UP)
+        banner = page.by_id("banner")
+        wait_for("the refusal", banner.is_displayed, timeout=10)
+        assert "driving blind is refused" in banner.text
+        age = page.by_id("age")
+        assert age.is_displayed() and " s old" in age.text  # the frame greyed, its age on it
+        assert page.by_id("frame").get_attribute("data-state") in ("stale", "offline")
+    finally:
+        os.kill(pid, signal.SIGCONT)
+    page.wait_live(timeout=30)
+    assert _robot(robot)["robot"]["counters"].get("moves", 0) == moves  # nothing was sent
+
+
+def test_an_offline_robot_is_said_in_words(
+    browser: Any, restartable: tuple[SimulatedServer, Any]
+) -> None:
+    robot, console = restartable
+    page = Page(browser, console).open()
+    robot.stop()
+    try:
+        offline = page.by_id("offline")
+        wait_for("offline", lambda: page.state() == "offline", timeout=15)
+        wait_for("the reason", lambda: "nothing listens at" in offline.text, timeout=15)
+        assert offline.text.startswith("offline: the robot does not answer: nothing listens at")
+        assert "Connect call failed" not in offline.text and "ssl" not in offline.text
+    finally:
+        robot.start()
+    page.wait_live(timeout=30)

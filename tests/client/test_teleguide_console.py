@@ -38,11 +38,11 @@ async def test_a_move_is_forwarded_with_the_thesis_request_and_the_token() -> No
 
 
 async def test_a_refused_move_shows_a_banner_until_the_next_move() -> None:
-    robot = FakeRobot(motion="refused obstacle 280")
+    robot = FakeRobot(motion="refused obstacle 280", scan=fakes.scan_with({100: 530}))
     async with console_on(robot) as console:
         assert (await console.press("fow")).status == 200
         status = console.session.status()
-        assert status["banner"] == "refused: obstacle 280 mm ahead"
+        assert status["banner"] == "refused: obstacle 280 mm from the hull, 10° left"
         assert status["counters"]["refused"] == 1
         robot.motion = "ok"
         assert (await console.press("bak")).status == 200
