@@ -7,6 +7,7 @@ import contextlib
 import signal
 import sys
 
+from client.camera import read_camera_model
 from client.config import UsageError
 from client.output import RunStats
 from client.session import frame_writer, open_bag, run_session
@@ -55,6 +56,8 @@ def run_teleguide(config: TeleguideConfig) -> int:
     """``morduc-client teleguide``: the console until Ctrl-C or SIGTERM; the exit code."""
     if config.url is None:
         raise UsageError("--url is required (or url = ... in the config)")
+    if config.camera_model is not None:  # a bad file is one line now, not a silent thesis later
+        read_camera_model(config.camera_model, config.max_json_bytes)
     stats = RunStats()
     code = run_session("teleguide", _console(config, stats), stats)
     if config.out is not None:

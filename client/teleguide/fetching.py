@@ -23,7 +23,6 @@ import aiohttp
 from client.fetch import Fetched
 from client.pacing import Pacer, retry_after_s, tick_count
 from client.plan import FetchError
-from client.teleguide.documents import DocumentError
 from client.teleguide.events import FetchedReply
 from client.teleguide.link import RobotLink, Unpublished
 from client.teleguide.ordering import FrameOrder, Order
@@ -208,10 +207,11 @@ class Heartbeat:
         except Unpublished:
             state.heard()
             return
-        except DocumentError as err:
+        except ProtocolError as err:  # kept: the status of before (settings do not change)
             state.heard()
             if state.fail("document", str(err)):
                 logger.warning("%s", err)
+            await self.signal.bump()
             return
         except DOCUMENT_ERRORS as err:
             if link is self.owner.link:
@@ -269,7 +269,7 @@ class SafetyWatch:
             state.safety, state.safety_problem = None, str(err)
             await self.signal.bump()
             return UNPUBLISHED_RETRY_S
-        except DocumentError as err:
+        except ProtocolError as err:
             state.safety, state.safety_problem = None, str(err)
             if state.fail("document", str(err)):
                 logger.warning("%s", err)

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 
-from client.camera import choose_registration
+from client.camera import KnownCamera, choose_registration
 from client.config import UsageError
 from client.fetch import camera_for
 from client.rosbag import DriveBag
@@ -37,12 +37,20 @@ class HeadCamera:
         self.asked = False
         self.registration = NOT_KNOWN
 
-    async def learn(self, link: RobotLink, config: TeleguideConfig) -> None:
-        """Ask ``link``'s robot for its model, and say which registration it gives."""
+    async def learn(self, link: RobotLink, config: TeleguideConfig) -> str | None:
+        """Ask ``link``'s robot for its model and say which registration it gives; what was
+        wrong with the robot's ``/camera.json``, if anything (it is then not used)."""
         self.asked = True
-        known = await camera_for(
-            config.fusion, config.camera_model, link.base_url, config.retry_policy
-        )
+        try:
+            known = await camera_for(
+                config.fusion,
+                config.camera_model,
+                link.base_url,
+                config.retry_policy,
+                config.max_json_bytes,
+            )
+        except UsageError as err:  # --camera-model FILE changed since start-up
+            known = KnownCamera(None, str(err))
         self.model = known.model
         if self.bag is not None:
             self.bag.camera = known.model
@@ -52,3 +60,4 @@ class HeadCamera:
             said = f"registration thesis: {err}"
         self.registration = said.removeprefix("morduc-client teleguide: ")
         self.notice(self.registration)
+        return None if known.problem is None else str(known.problem)

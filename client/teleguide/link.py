@@ -1,21 +1,22 @@
 """The console's connection to one robot URL: its replies and its JSON documents.
 
 One aiohttp session without retries (the console retries itself, and a move is never sent
-twice), the move token only to the URL it was given for, and each JSON document read with a
-byte cap into a bounded model (:mod:`client.teleguide.documents`).
+twice), the move token only to the URL it was given for, and each JSON document read by the
+bounded reader (:mod:`protocol.jsondoc`, ``--max-json-bytes``) into a bounded model
+(:mod:`client.teleguide.documents`). A bad document raises a
+:class:`~protocol.errors.ProtocolError` naming it and what was wrong.
 """
 
 from __future__ import annotations
 
 import asyncio
-import json
 import logging
 from collections.abc import Mapping
 
 import aiohttp
 from yarl import URL
 
-from client.fetch import USER_AGENT, Fetched, HttpFetcher
+from client.fetch import Fetched, HttpFetcher, client_session, read_json_body
 from client.plan import RetryPolicy
 from client.teleguide.documents import (
     DocumentError,
@@ -32,8 +33,6 @@ logger = logging.getLogger(__name__)
 
 STATUS_PATH = "/status.json"
 SAFETY_PATH = "/safety.json"
-MAX_JSON_BYTES = 1024 * 1024
-"""The largest JSON document the console reads from the robot."""
 
 
 class Unpublished(Exception):  # noqa: N818 - a condition, not a failure
@@ -50,7 +49,7 @@ class RobotLink:
         self._documents: aiohttp.ClientSession | None = None
         """The documents' own session: they never carry the move token."""
         self.timeout_s = config.timeout
-        self.max_json_bytes = MAX_JSON_BYTES
+        self.max_json_bytes = config.max_json_bytes
 
     @property
     def base_url(self) -> URL:
@@ -65,7 +64,7 @@ class RobotLink:
     async def open(self) -> None:
         """Open the sessions."""
         await self._fetcher.__aenter__()
-        self._documents = aiohttp.ClientSession(headers={"User-agent": USER_AGENT})
+        self._documents = client_session()
 
     async def close(self) -> None:
         """Close the sessions; idempotent."""
@@ -80,8 +79,8 @@ class RobotLink:
         return await self._fetcher.fetch(resource, headers)
 
     async def status(self) -> tuple[RobotStatus, str | None]:
-        """``/status.json`` and the robot's run identity (:class:`DocumentError`,
-        :class:`Unpublished`, or ``OSError``/``TimeoutError`` when it does not answer)."""
+        """``/status.json`` and the robot's run identity (a ``ProtocolError`` for a bad
+        document, :class:`Unpublished`, ``OSError``/``TimeoutError`` without an answer)."""
         value, robot = await self._document(STATUS_PATH)
         return robot_status(value), robot
 
@@ -102,25 +101,5 @@ class RobotLink:
                     raise Unpublished(f"the robot has no {path}")
                 if response.status != 200:
                     raise DocumentError(f"{path}: the robot answered {response.status}")
-                body = await _read_capped(response, path, self.max_json_bytes)
-        return parse_json(body, path), robot
-
-
-async def _read_capped(response: aiohttp.ClientResponse, what: str, limit: int) -> bytes:
-    declared = response.content_length
-    if declared is not None and declared > limit:
-        raise DocumentError(f"{what}: Content-Length {declared} is over {limit} bytes")
-    body = bytearray()
-    async for chunk in response.content.iter_chunked(64 * 1024):
-        body += chunk
-        if len(body) > limit:
-            raise DocumentError(f"{what}: more than {limit} bytes")
-    return bytes(body)
-
-
-def parse_json(body: bytes, what: str) -> object:
-    """A JSON document; :class:`DocumentError` naming what is wrong."""
-    try:
-        return json.loads(body)
-    except (ValueError, RecursionError) as err:
-        raise DocumentError(f"{what} is not JSON: {str(err)[:120]}") from err
+                body = await read_json_body(response, path, self.max_json_bytes)
+        return body.document(), robot

@@ -66,7 +66,7 @@ def robot_url(text: str) -> str:
         raise ValueError("the robot's URL takes no user or password (the move token: token)")
     if url.path not in ("", "/") or url.query_string or url.fragment:
         raise ValueError(f"the robot's URL is http://host[:port] alone, not {text!r}")
-    host = url.raw_host or ""
+    host = (url.raw_host or "").lower()  # names are case-blind: one spelling, saved and read
     shown = f"[{host}]" if ":" in host else host
     return f"http://{shown}" + ("" if url.explicit_port is None else f":{url.port}")
 

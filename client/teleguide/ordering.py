@@ -112,6 +112,7 @@ class FrameOrder:
         if robot in self._retired:
             return False
         if self.robot is not None and robot != self.robot:
+            self._retired.append(self.robot)
             self.forget()
             self.robot = robot
             return True
@@ -119,10 +120,8 @@ class FrameOrder:
         return False
 
     def forget(self) -> None:
-        """Another robot from now on (a new URL): its first frame is a restart, in a new
-        epoch, and replies naming the robot of now are late from then on."""
-        if self.robot is not None:
-            self._retired.append(self.robot)
+        """Another URL from now on: its first frame is a restart, in a new epoch (the same
+        robot under another name is welcome: its run is not retired)."""
         self.epoch += 1
         self.newest = None
         self.robot = None

@@ -169,7 +169,7 @@ async def page(request: web.Request) -> web.Response:
         if request.headers.get("Sec-Fetch-Dest") == "document":  # a link from elsewhere
             return web.Response(text=OPEN_HERE, content_type="text/html", headers=SECURITY_HEADERS)
         return _text(
-            403, f"the console's page is not served to another site (Sec-Fetch-Site {site})"
+            403, f"the console's page is not served to other sites (Sec-Fetch-Site {site})"
         )
     tokens = console.tokens
     browser = tokens.browser_of(request.cookies.get(BROWSER_COOKIE))

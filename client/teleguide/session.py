@@ -247,11 +247,15 @@ class RobotSession:
         self._tasks.append(asyncio.create_task(work, name=name))
 
     async def _learn_camera(self, link: RobotLink) -> None:
-        await self.head.learn(link, self.config)
+        problem = await self.head.learn(link, self.config)
+        if problem is not None and self.state.fail("document", problem):
+            logger.warning("%s", problem)
         if link is not self.link:  # the URL changed meanwhile: that was another robot's
             self.head.forget()
         await self.signal.bump()
 
     async def _close_later(self, link: RobotLink, after_s: float) -> None:
-        await asyncio.sleep(after_s)
-        await link.close()
+        try:
+            await asyncio.sleep(after_s)
+        finally:  # at the latest when the console stops
+            await link.close()

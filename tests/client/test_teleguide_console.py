@@ -9,6 +9,7 @@ from typing import Any
 
 import pytest
 from aiohttp import WSMsgType
+from aiohttp.test_utils import TestServer
 
 from client.fetch import USER_AGENT
 from client.output import INDEX_NAME, FrameWriter
@@ -298,3 +299,49 @@ async def test_a_subscriber_receives_each_fetched_frame_and_each_verdict() -> No
                     ticks.append(reply.stamp.tick_ms)
             assert ticks == sorted(set(ticks))  # each frame once, in order
         assert session.latest is None  # nobody needed them fused
+
+
+async def test_the_token_goes_only_to_the_robot_it_was_given_for_and_never_to_a_page() -> None:
+    other = FakeRobot(run="another-robot")
+    other_server = TestServer(other.app(), host="127.0.0.1")
+    await other_server.start_server()
+    try:
+        async with console_on(FakeRobot(), token="for-the-first") as console:
+            page = await (await console.client.get("/")).text()
+            toml = await console.client.get(
+                "/api/config.toml", headers={"X-Teleguide-Token": console.token}
+            )
+            ws = await console.client.ws_connect(
+                f"/ws?token={console.token}", headers={"Origin": console.origin}
+            )
+            messages = [await ws.receive() for _ in range(4)]
+            await ws.close()
+            said = page + await toml.text() + "".join(str(m.data) for m in messages)
+            assert "for-the-first" not in said
+            url = str(other_server.make_url("")).rstrip("/")
+            response = await console.client.post(
+                "/api/options", json={"changes": {"url": url}}, headers=console.page_headers()
+            )
+            assert response.status == 200
+            assert console.session.config.token is None
+            await console.first_frame()
+            assert (await console.press("fow")).status == 200
+        (headers,) = [h for path, h in other.requests if path == "/datilaserandimg.fow.jpg"]
+        assert "X-Morduc-Token" not in headers
+    finally:
+        await other_server.close()
+
+
+async def test_a_restarted_robot_starts_the_view_over_at_once() -> None:
+    robot = FakeRobot()
+    async with console_on(robot) as console:
+        await asyncio.sleep(1.0)  # an old TickCount a second ahead of the restarted one
+        old = console.session.latest.stamp
+        robot.run = "fake-robot-run-2"  # the robot restarts: another run, TickCount anew
+        robot.started = asyncio.get_running_loop().time()
+        async with asyncio.timeout(5):
+            while console.session.latest.stamp.epoch == old.epoch:
+                await asyncio.sleep(0.01)
+        await console.first_frame()  # live again
+        assert console.session.latest.stamp.tick_ms < old.tick_ms
+        assert console.session.state.counters["restarts"] >= 1

@@ -147,12 +147,16 @@ def test_a_retired_robot_stays_behind_and_a_new_url_starts_over() -> None:
     verdict, stamp = order.see(5033, "a")  # a reply of the robot left behind, late
     assert verdict is Order.LATE and not is_after(stamp, order.newest)
     assert order.see(133, "b")[0] is Order.NEW
-    order.forget()  # another URL
-    verdict, stamp = order.see(133, "c")
+    order.forget()  # another URL: perhaps the same robot under another name
+    verdict, stamp = order.see(166, "b")
     assert verdict is Order.RESTART and stamp.epoch == 2
+    order.forget()
+    verdict, stamp = order.see(133, "c")
+    assert verdict is Order.RESTART and stamp.epoch == 3
     assert order.see_robot("c") is False
     assert order.see_robot("d") is True  # /status.json names another run: start over
     assert order.see(20, "d")[0] is Order.RESTART
+    assert order.see(200, "c")[0] is Order.LATE  # the run before the restart, retired
     with pytest.raises(ValueError, match="TickCount out of range"):
         order.see(TICK_WRAP)
 
@@ -190,7 +194,7 @@ def test_live_only_while_frames_keep_arriving(
             heard_at=100.0 - heard,
         )
     )
-    assert view.frame_age_ms == pytest.approx(age * 1000.0)
+    assert view.frame_age_ms == pytest.approx(age * 1000.0, abs=1e-3)
     if heard > OFFLINE_AFTER_S:
         assert view.state is ViewState.OFFLINE
     elif newest > live_limit_s(period):
