@@ -1,104 +1,224 @@
-"""Fused frames/s of the teleguide console beside the simulated server's own frame rate.
+"""Key press to displayed frame in the teleguide console, in a real browser (headless Chromium).
 
-The server (640x480 per eye, 30 Hz camera) runs as a subprocess; the console runs here with
-one page (a WebSocket client, as the browser's) receiving every frame it is sent. Baseline:
-the frames the server captured in the same window (its counter in /status.json); a console
-cannot fuse more camera frames than there are. Target: >= 25 fused frames/s of the left eye.
+The simulated server (lab, 640x480 per eye, 30 Hz camera) and ``morduc-client teleguide``
+run as subprocesses on loopback; the page is the console's own in Chromium (selenium). For
+each press of a key (ArrowUp/ArrowDown steps, ArrowLeft/ArrowRight turns, each followed by
+its opposite so the robot stays in open space) the page times, from the keydown event to
+the first animation frame after it displayed a frame with the new pose (its
+``teleguide:frame`` event). Measured for the left eye and for both eyes.
+
+Baseline, same run: the robot's own answer to a move (``GET /datilaserandimg.fow.jpg`` from
+this process, the step plus the first camera frame after it): what the console adds is the
+fusion, two local hops and the browser's decode. Target: p50 <= 45 ms and p95 <= 70 ms.
+Writes ``bench/results/bench_teleguide.json``.
 """
 
 from __future__ import annotations
 
 import argparse
-import asyncio
-import json
-import re
+import os
+import shutil
+import signal
 import statistics
+import subprocess
+import sys
+import tempfile
 import time
 import urllib.request
+from typing import Any
 
-import aiohttp
-from _load import free_port, start, stop
+from _load import REPO, free_port, start, stop
+from _results import write
+from selenium import webdriver
+from selenium.webdriver.chrome.service import Service
+from selenium.webdriver.common.action_chains import ActionChains
+from selenium.webdriver.common.keys import Keys
 
-from client.teleguide.options import TeleguideConfig
-from client.teleguide.server import make_app, serve
-from client.teleguide.session import FUSION_WORKERS, RobotSession
-from commandline.runtime import keep_frame_buffers
-
-
-def server_frames(port: int) -> int:
-    with urllib.request.urlopen(f"http://127.0.0.1:{port}/status.json") as response:
-        return int(json.loads(response.read())["robot"]["counters"]["frames"])
-
-
-async def measure(robot_port: int, seconds: float) -> tuple[float, float, float, float]:
-    """Fused/s, received/s, the server's frames/s and the median ms of one frame's fusion."""
-    config = TeleguideConfig(url=f"http://127.0.0.1:{robot_port}", port=0)
-    session = RobotSession(config, notice=print)
-    await session.start()
-    runner, port = await serve(make_app(session), "127.0.0.1", 0)
-    origin = f"http://127.0.0.1:{port}"
-    try:
-        async with aiohttp.ClientSession() as http:
-            async with http.get(origin + "/") as page:
-                token = re.search(r'teleguide-token" content="([^"]+)"', await page.text())
-            assert token is not None
-            ws = await http.ws_connect(f"{origin}/ws?token={token[1]}", headers={"Origin": origin})
-            while session.latest is None:  # warm up: the first frames, the rates read
-                await asyncio.sleep(0.05)
-            await asyncio.sleep(1.0)
-            received = 0
-            work_ms: list[float] = []
-            fused_before = session.state.counters["fused"]
-            frames_before = await asyncio.to_thread(server_frames, robot_port)
-            started = time.perf_counter()
-            async with asyncio.timeout(seconds + 5):
-                while time.perf_counter() - started < seconds:
-                    message = await ws.receive()
-                    if message.type is aiohttp.WSMsgType.BINARY:
-                        received += 1
-                    elif message.type is aiohttp.WSMsgType.TEXT:
-                        data = json.loads(message.data)
-                        if data["type"] == "frame":
-                            timings = data["telemetry"]["timings"]
-                            work_ms.append(
-                                timings["decode_ms"] + timings["fusion_ms"] + timings["encode_ms"]
-                            )
-            elapsed = time.perf_counter() - started
-            frames_after = await asyncio.to_thread(server_frames, robot_port)
-            fused = session.state.counters["fused"] - fused_before
-            await ws.close()
-        print(f"counters: {session.state.counters}")
-        return (
-            fused / elapsed,
-            received / elapsed,
-            (frames_after - frames_before) / elapsed,
-            statistics.median(work_ms),
-        )
-    finally:
-        await runner.cleanup()
-        await session.stop()
+TARGET_P50_MS = 45.0
+TARGET_P95_MS = 70.0
+FLAGS = (
+    "--headless",
+    "--no-sandbox",
+    "--disable-gpu",
+    "--disable-quic",
+    "--no-first-run",
+    "--disable-background-networking",
+    "--disable-component-update",
+    "--disable-sync",
+    "--window-size=1400,1000",
+)
+TIMER = """
+window.__presses = [];
+window.__pending = null;
+document.addEventListener('keydown', (event) => {
+  const pose = (name) => Number(document.querySelector(`[data-field="${name}"]`).dataset.value);
+  window.__pending = {key: event.key, at: performance.now(),
+                      x: pose('x_mm'), theta: pose('theta_deg')};
+}, true);
+window.addEventListener('teleguide:frame', (event) => {
+  const pending = window.__pending;
+  const odometry = event.detail && event.detail.odometry;
+  if (!pending || !odometry) return;
+  const moved = Math.abs(odometry.x_mm - pending.x) > 1
+    || Math.abs(odometry.theta_deg - pending.theta) > 0.5;
+  if (!moved) return;
+  window.__pending = null;
+  requestAnimationFrame(() => window.__presses.push(
+    {key: pending.key, ms: performance.now() - pending.at}));
+});
+"""
+PAIRS = {"moves": (Keys.ARROW_UP, Keys.ARROW_DOWN), "turns": (Keys.ARROW_LEFT, Keys.ARROW_RIGHT)}
 
 
-def main() -> None:
+def percentile(values: list[float], share: float) -> float:
+    ordered = sorted(values)
+    return ordered[min(len(ordered) - 1, round(share * (len(ordered) - 1)))]
+
+
+def robot_round_trips(robot_url: str, count: int) -> list[float]:
+    """The robot's own answer to a move, ms (fow then bak, a pause between)."""
+    times = []
+    for index in range(count):
+        move = "fow" if index % 2 == 0 else "bak"
+        started = time.perf_counter()
+        with urllib.request.urlopen(f"{robot_url}/datilaserandimg.{move}.jpg") as response:
+            response.read()
+        times.append((time.perf_counter() - started) * 1000.0)
+        time.sleep(0.25)
+    return times
+
+
+def measure(browser: Any, console_url: str, presses: int) -> dict[str, list[float]]:
+    """Key press to displayed frame (ms) for moves and turns on the page as it is."""
+    results: dict[str, list[float]] = {}
+    for kind, keys in PAIRS.items():
+        times: list[float] = []
+        for index in range(presses):
+            browser.execute_script("window.__presses = [];")
+            ActionChains(browser).send_keys(keys[index % 2]).perform()
+            deadline = time.monotonic() + 3.0
+            while time.monotonic() < deadline:
+                seen = browser.execute_script("return window.__presses;")
+                if seen:
+                    times.append(float(seen[0]["ms"]))
+                    break
+                time.sleep(0.02)
+            time.sleep(0.3)  # within the robot's move rate; the next press from rest
+        results[kind] = times
+    return results
+
+
+def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__)
-    parser.add_argument("--seconds", type=float, default=8.0, help="measured window")
+    parser.add_argument("--presses", type=int, default=30, help="presses per kind and eye")
     args = parser.parse_args()
-    keep_frame_buffers()  # as morduc-client's command line does
-    port = free_port()
-    server = start(["-m", "server.cli", "--port", str(port), "--scene", "lab"], port)
-    try:
-        fused, received, camera, work_ms = asyncio.run(measure(port, args.seconds))
-    finally:
-        stop(server)
-    print(f"fused {fused:.1f} frames/s (left eye, 640x480), page received {received:.1f}/s")
-    print(f"baseline: the server's own frame rate {camera:.1f} frames/s in the same window")
-    print(f"ratio fused/server {fused / camera:.2f}; target >= 25 fused frames/s")
-    print(
-        f"one frame's decode + fusion + encode: median {work_ms:.1f} ms "
-        f"({FUSION_WORKERS} workers: a ceiling of {FUSION_WORKERS * 1000 / work_ms:.0f} "
-        "frames/s with a core each)"
+    chromium = shutil.which("chromium") or shutil.which("chromium-browser")
+    driver_path = shutil.which("chromedriver")
+    if chromium is None or driver_path is None:
+        print("bench_teleguide: chromium and chromedriver are needed", file=sys.stderr)
+        return 2
+    robot_port, console_port = free_port(), free_port()
+    robot = start(["-m", "server.cli", "--port", str(robot_port), "--scene", "lab"], robot_port)
+    robot_url = f"http://127.0.0.1:{robot_port}"
+    console = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "client.cli",
+            "teleguide",
+            "--url",
+            robot_url,
+            "--port",
+            str(console_port),
+        ],
+        cwd=REPO,
+        env={**os.environ, "PYTHONPATH": str(REPO)},
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
     )
+    console_url = f"http://127.0.0.1:{console_port}/"
+    options = webdriver.ChromeOptions()
+    for flag in FLAGS:
+        options.add_argument(flag)
+    profile = tempfile.mkdtemp(prefix="bench-teleguide-")
+    options.add_argument(f"--user-data-dir={profile}")
+    options.binary_location = chromium
+    browser = None
+    try:
+        baseline = robot_round_trips(robot_url, 2 * args.presses)
+        browser = webdriver.Chrome(options=options, service=Service(driver_path))
+        deadline = time.monotonic() + 60
+        while True:
+            try:
+                browser.get(console_url)
+                break
+            except Exception:
+                if time.monotonic() > deadline:
+                    raise
+                time.sleep(0.5)
+        state = "return document.querySelector('[data-field=state]').dataset.value"
+        while browser.execute_script(state) != "live":
+            time.sleep(0.1)
+        browser.execute_script(TIMER)
+        figures: dict[str, object] = {}
+        everything: list[float] = []
+        for eye, presses_of_e in (("left", 0), ("both", 2)):
+            for _ in range(presses_of_e):
+                ActionChains(browser).send_keys("e").perform()
+                time.sleep(0.5)
+            shown = "return document.getElementById('frame').dataset.eye"
+            while browser.execute_script(shown) != eye:
+                time.sleep(0.1)
+            time.sleep(1.0)
+            for kind, times in measure(browser, console_url, args.presses).items():
+                figures[f"{kind}_{eye}_p50_ms"] = round(statistics.median(times), 1)
+                figures[f"{kind}_{eye}_p95_ms"] = round(percentile(times, 0.95), 1)
+                figures[f"{kind}_{eye}_n"] = len(times)
+                everything += times
+                print(
+                    f"{kind:5} {eye:4}: p50 {statistics.median(times):5.1f} ms, "
+                    f"p95 {percentile(times, 0.95):5.1f} ms ({len(times)} presses)"
+                )
+    finally:
+        if browser is not None:
+            browser.quit()
+        console.send_signal(signal.SIGINT)
+        console.wait(15)
+        stop(robot)
+        shutil.rmtree(profile, ignore_errors=True)
+    p50, p95 = statistics.median(everything), percentile(everything, 0.95)
+    robot_p50 = statistics.median(baseline)
+    met = p50 <= TARGET_P50_MS and p95 <= TARGET_P95_MS
+    print(
+        f"all: p50 {p50:.1f} ms, p95 {p95:.1f} ms; target p50 <= 45, p95 <= 70: "
+        f"{'met' if met else 'missed'}"
+    )
+    print(
+        f"baseline: the robot's own answer to a move, p50 {robot_p50:.1f} ms "
+        f"(ratio {p50 / robot_p50:.2f})"
+    )
+    load = os.getloadavg()
+    write(
+        "bench_teleguide",
+        figure=f"key to displayed frame p50 {p50:.1f} ms, p95 {p95:.1f} ms",
+        baseline=f"the robot's answer to a move p50 {robot_p50:.1f} ms "
+        f"(ratio {p50 / robot_p50:.2f})",
+        target="p50 <= 45 ms, p95 <= 70 ms",
+        met=met,
+        figures={
+            **figures,
+            "p50_ms": round(p50, 1),
+            "p95_ms": round(p95, 1),
+            "load_average_1min": round(load[0], 2),
+        },
+        baselines={
+            "robot_move_p50_ms": round(robot_p50, 1),
+            "robot_move_p95_ms": round(percentile(baseline, 0.95), 1),
+        },
+        notes="moves and turns, left eye and both eyes; headless Chromium on loopback",
+    )
+    return 0 if met else 1
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main())

@@ -205,15 +205,17 @@ def floor_shapes(hull: Hull, clearance_mm: float | None) -> dict[str, list[list[
 
 
 def image_shapes(
-    shapes: dict[str, list[list[float]]], camera: StereoHeadModel
+    shapes: dict[str, list[list[float]]], camera: StereoHeadModel, radius_mm: float
 ) -> dict[str, dict[str, list[list[float]]]]:
     """The floor shapes in each eye's image, as fractions of its width and height (the part
-    the eye sees: a shape under the view is left out)."""
+    the eye sees: a shape under the view is left out), and ``edge``: where the path enters
+    the view at its bottom row (the next steps lie below it when the head looks level)."""
     eyes: dict[str, dict[str, list[list[float]]]] = {}
     for side in EyeSide:
         eye = EyeGeometry.of(camera, side)
         nearest = eye.forward_mm + eye.fy * eye.height_mm / max(1.0, eye.height - 1 - eye.cy)
-        drawn = {}
+        column, row, _ = eye.project([nearest, nearest], [-radius_mm, radius_mm], 0.0)
+        drawn = {"edge": np.round(np.stack([column / eye.width, row / eye.height], 1), 4).tolist()}
         for name, points in shapes.items():
             clipped = _clip_beyond(np.asarray(points, np.float64), nearest, closed=name != "stop")
             if len(clipped) < 2:

@@ -10,10 +10,11 @@ counts it, shows it on the page and goes on with the next frame.
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import functools
 import logging
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from typing import Any
 
@@ -78,6 +79,8 @@ class FusionWorkers:
         self._work = asyncio.Event()
         self._publish = asyncio.Lock()
         self._closing = False
+        self._moving = 0
+        """Moves sent and not answered yet: no still is started meanwhile."""
 
     def put(self, reply: FetchedReply) -> None:
         """Fuse ``reply`` next (a move's at once; a still replaces the one waiting)."""
@@ -88,6 +91,17 @@ class FusionWorkers:
                 self.state.counters["dropped"] += 1  # the fusion is behind the camera
             self._still = reply
         self._work.set()
+
+    @contextlib.contextmanager
+    def moving(self) -> Iterator[None]:
+        """A move is on its way: the workers finish what they fuse and start no still, so
+        that one is free the moment the move's frame comes (key to view, issue 33)."""
+        self._moving += 1
+        try:
+            yield
+        finally:
+            self._moving -= 1
+            self._work.set()
 
     def stop(self) -> None:
         """Let the workers end."""
@@ -120,6 +134,8 @@ class FusionWorkers:
     def _take(self) -> FetchedReply | None:
         if self._moves:
             return self._moves.pop(0)
+        if self._moving:
+            return None  # the still waits (or is replaced) until the move's frame is in
         reply, self._still = self._still, None
         shown = self.latest
         if reply is not None and shown is not None and not is_after(reply.stamp, shown.stamp):

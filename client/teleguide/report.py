@@ -113,7 +113,8 @@ def _footprint(
 ) -> dict[str, Any]:
     """The next step and the path on the floor (mm) and, with a camera model, in each eye."""
     floor = floor_shapes(hull, clearance_mm)
-    return {"floor": floor, "eyes": image_shapes(floor, camera) if camera is not None else None}
+    eyes = image_shapes(floor, camera, hull.radius_mm) if camera is not None else None
+    return {"floor": floor, "eyes": eyes}
 
 
 def page_json(body: object) -> str:

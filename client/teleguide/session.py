@@ -206,7 +206,8 @@ class RobotSession:
 
     async def move(self, move: Move, cause: str | None) -> MoveOutcome:
         """Forward one move to the robot (if live, within its move rate); the outcome."""
-        outcome = await self.moves.move(self.link, move, cause)
+        with self.fusion.moving():
+            outcome = await self.moves.move(self.link, move, cause)
         if outcome.sent:
             self.safety.wake()
         return outcome

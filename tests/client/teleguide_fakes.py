@@ -28,6 +28,21 @@ client_fakes = load_module(Path(__file__).with_name("client_fakes.py"))
 laser, stereo_jpeg = client_fakes.laser, client_fakes.stereo_jpeg
 
 
+def fake_camera_model() -> str:
+    """The lab's camera model for the fake robot's 160x120 eyes (a quarter of the size)."""
+    eye = {"width": 160, "height": 120, "fx": 96.1, "fy": 96.1, "cx": 79.5, "cy": 59.5}
+    return json.dumps(
+        {
+            "left": eye,
+            "right": eye,
+            "baseline_mm": 120.0,
+            "head_forward_mm": 100.0,
+            "head_height_mm": 1000.0,
+            "laser_height_mm": 300.0,
+        }
+    )
+
+
 def scan_with(obstacles: dict[int, int], free_mm: int = 5000) -> LaserData:
     """A scan with nothing within ``free_mm`` but the given ``{bearing: range_mm}``."""
     samples = [free_mm] * 181
@@ -67,6 +82,10 @@ class FakeRobot:
     """The ``X-Laser-Age-Ms`` of every reply."""
     body: bytes | None = None
     """The image body of every reply instead of a stereo frame."""
+    camera_model: str | None = None
+    """``/camera.json`` (None: the robot has none, 404)."""
+    verdicts_of_safety: bool = False
+    """Moves answer what ``safety_view`` says they would (the contract of issue 31)."""
     run: str = "fake-robot-run-1"
 
     def app(self) -> web.Application:
@@ -90,6 +109,8 @@ class FakeRobot:
     async def camera(self, request: web.Request) -> web.StreamResponse:
         if request.path in self.endless:
             return await self._endless(request)
+        if self.camera_model is not None:
+            return web.Response(text=self.camera_model, content_type="application/json")
         return web.Response(status=404, text="no camera model\n")
 
     async def _endless(self, request: web.Request) -> web.StreamResponse:
@@ -148,6 +169,8 @@ class FakeRobot:
                 if status != 200:
                     return web.Response(status=status, text="scripted refusal\n", headers=headers)
                 extra.update(headers)
+            if self.verdicts_of_safety and self.safety_view is not None:
+                extra.setdefault("X-Morduc-Motion", self.safety_view["moves"][resource.move.value])
             extra.setdefault("X-Morduc-Motion", self.motion)
             if extra["X-Morduc-Motion"] == "ok":
                 self.x_mm += 100.0

@@ -579,3 +579,70 @@ def test_an_offline_robot_is_said_in_words(
     finally:
         robot.start()
     page.wait_live(timeout=30)
+
+
+def _safety(fow: str, clearance_mm: float | None) -> dict[str, Any]:
+    nearest = (
+        None
+        if clearance_mm is None
+        else {"bearing_deg": 95, "range_mm": clearance_mm + 250, "source": "laser"}
+    )
+    moves = {"fow": fow, "bak": "ok", "lft": "ok", "rgh": "ok"}
+    return {"moves": moves, "clearance_mm": clearance_mm, "nearest": nearest}
+
+
+COLOURS = {"clear": "#3fb950", "near": "#d29922", "refused": "#ff4d4d"}
+
+
+def test_the_footprint_and_the_gauge_say_what_the_move_will_answer(
+    browser: Any, tmp_path: Path
+) -> None:
+    """A robot keeping issue 31's contract (a move answers what /safety.json said): clear,
+    near (within two steps of the stop), refused; the footprint's colour each time, then
+    ArrowUp, and the move's answer agrees with it."""
+    from aiohttp.test_utils import TestServer
+
+    fakes = load_module(Path(__file__).with_name("teleguide_fakes.py"))
+    threaded = load_module(Path(__file__).resolve().parents[1] / "threaded_servers.py")
+    loop = threaded.ThreadLoop()
+
+    async def serve() -> tuple[Any, Any]:
+        robot = fakes.FakeRobot(
+            camera_model=fakes.fake_camera_model(),
+            scan=fakes.scan_with({90: 2250}),
+            verdicts_of_safety=True,
+            safety_view=_safety("ok", 2000),
+        )
+        server = TestServer(robot.app(), host="127.0.0.1")
+        await server.start_server()
+        return robot, server
+
+    robot, server = loop.call(serve)
+    console = ConsoleProcess(str(server.make_url("")).rstrip("/"), tmp_path / "console.log")
+    try:
+        page = Page(browser, console).open()
+        overlay, gauge = page.by_id("overlay"), page.by_id("gauge")
+        cases = [
+            ("clear", _safety("ok", 2000), "ok"),
+            ("near", _safety("ok", 450), "ok"),
+            ("refused", _safety("refused obstacle 250", 250), "refused obstacle 250"),
+        ]
+        for verdict, view, answer in cases:
+            robot.safety_view = view
+            wait_for(verdict, lambda v=verdict: overlay.get_attribute("data-verdict") == v)
+            assert gauge.get_attribute("data-verdict") == verdict
+            fills = "return Array.from(document.querySelectorAll('#overlay .edge'), (p) => p.getAttribute('stroke'))"  # noqa: E501
+            drawn = wait_for("the path in the image", lambda f=fills: browser.execute_script(f))
+            assert set(drawn) == {COLOURS[verdict]}
+            assert str(round(view["clearance_mm"])) in page.text("clearance_mm")
+            assert "5° left" in page.text("clearance_mm")  # bearing 95: the direction
+            before = len(robot.moves)
+            page.press(Keys.ARROW_UP)
+            wait_for("the move", lambda b=before: len(robot.moves) > b)
+            wait_for("its answer", lambda a=answer: page.value("motion") == a)
+        banner = page.by_id("banner")
+        assert banner.is_displayed() and banner.text.startswith("refused: obstacle 250 mm")
+    finally:
+        assert "Traceback" not in console.stop()
+        loop.call(server.close)
+        loop.close()

@@ -21,7 +21,6 @@ const page = {
   held: null, // {control, timer}
   moveInFlight: false,
   waitUntil: 0,
-  frameUrl: null,
   frameToken: 0,
   pendingTelemetry: null,
   socket: null,
@@ -233,25 +232,25 @@ async function reconnect() {
 }
 
 async function showFrame(blob, telemetry) {
+  // decoded once, off the main thread, then drawn at once: the newest frame wins
   const mine = ++page.frameToken;
-  const url = URL.createObjectURL(blob);
-  const image = new Image();
-  image.src = url;
+  let bitmap;
   try {
-    await image.decode();
+    bitmap = await createImageBitmap(blob);
   } catch (error) {
-    URL.revokeObjectURL(url);
     return;
   }
   if (mine !== page.frameToken) { // a newer frame is on its way
-    URL.revokeObjectURL(url);
+    bitmap.close();
     return;
   }
   const view = $('view');
-  const previous = page.frameUrl;
-  view.src = url;
-  page.frameUrl = url;
-  if (previous) URL.revokeObjectURL(previous);
+  if (view.width !== bitmap.width || view.height !== bitmap.height) {
+    view.width = bitmap.width;
+    view.height = bitmap.height;
+  }
+  view.getContext('2d').drawImage(bitmap, 0, 0);
+  bitmap.close();
   if (telemetry) showTelemetry(telemetry);
   window.dispatchEvent(new CustomEvent('teleguide:frame', { detail: telemetry }));
 }
@@ -452,6 +451,11 @@ function drawFootprint(footprint) {
     if (shapes.step) {
       overlay.append(polygon(shapes.step, width, height, x0, scaleX, {
         fill: colour, 'fill-opacity': '0.5', stroke: colour, 'stroke-width': '2', class: 'step',
+      }));
+    }
+    if (shapes.edge) { // where the path comes into the view: the next steps are below it
+      overlay.append(polygon(shapes.edge, width, height, x0, scaleX, {
+        line: true, fill: 'none', stroke: colour, 'stroke-width': '10', class: 'edge',
       }));
     }
     if (shapes.stop) {
