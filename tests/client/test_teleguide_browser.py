@@ -328,10 +328,9 @@ def test_the_image_and_the_drive_pad_fit_the_window_and_the_form_is_readable(
     browser.set_window_size(*size)
     try:
         page = Page(browser, console).open()
-        for eye in ("left", "both"):
-            wait_for(
-                f"eye {eye}", lambda eye=eye: page.by_id("frame").get_attribute("data-eye") == eye
-            )
+        frame = page.by_id("frame")
+        for eye in ("left", "right", "both", "anaglyph", "side-by-side"):  # E's cycle
+            wait_for(f"eye {eye}", lambda eye=eye: frame.get_attribute("data-eye") == eye)
             time.sleep(0.3)  # the layout follows the frame
             box = browser.execute_script(
                 """const rect = (id) => document.getElementById(id).getBoundingClientRect();
@@ -345,12 +344,10 @@ def test_the_image_and_the_drive_pad_fit_the_window_and_the_form_is_readable(
                 rect = box[part]
                 assert rect["top"] >= 0 and rect["bottom"] <= box["h"] + 1, (eye, part, box)
                 assert rect["right"] <= box["w"] + 1, (eye, part, box)
-            assert box["stage"]["width"] >= 0.45 * box["w"]  # the image uses the room it has
+            assert box["stage"]["width"] >= 0.45 * box["w"], (eye, box)  # the room it has
             assert min(box["inputs"]) >= 150  # every option's value readable, not a few letters
-            if eye == "left":
-                page.press("e", 2)  # right, then both
-        page.press("e")  # back to the left eye
-        wait_for("eye left again", lambda: page.by_id("frame").get_attribute("data-eye") == "left")
+            page.press("e")
+        wait_for("eye left again", lambda: frame.get_attribute("data-eye") == "left")
     finally:
         browser.set_window_size(1400, 1000)
 

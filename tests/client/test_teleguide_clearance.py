@@ -49,7 +49,7 @@ def _naive_nearest(scan: list[int], hull: Hull) -> tuple[float, int] | None:
             continue
         angle = math.radians(bearing - 90)
         ahead, left = value * math.cos(angle), value * math.sin(angle)
-        if ahead <= 0 or abs(left) > hull.radius_mm + hull.margin_mm:
+        if ahead <= 1e-9 or abs(left) > hull.radius_mm + hull.margin_mm:  # 0 and 180: beside
             continue
         clearance = max(0.0, value - hull.radius_mm)
         if best is None or clearance < best[0]:

@@ -12,6 +12,7 @@ from aiohttp import WSMsgType
 from aiohttp.test_utils import TestServer
 
 from client.fetch import USER_AGENT
+from client.fusion import Eye
 from client.output import INDEX_NAME, FrameWriter
 from client.teleguide.options import TeleguideConfig
 from client.teleguide.session import RobotSession
@@ -152,10 +153,10 @@ async def test_modes_and_the_eye_change_by_control() -> None:
         assert (await console.press("mode2")).status == 200
         assert console.session.config.fusion.mode.value == "lines"
         eyes = []
-        for _ in range(3):
+        for _ in range(len(Eye)):
             response = await console.press("eye")
             eyes.append((await response.json())["status"]["eye"])
-        assert eyes == ["right", "both", "left"]
+        assert eyes == [eye.value for eye in (*Eye, Eye.LEFT)][1:]  # every choice, then back
         config = console.session.config
         assert (await console.press("stop")).status == 200
         assert console.session.config is config  # stop only ends the page's repeat

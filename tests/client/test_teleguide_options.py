@@ -150,7 +150,8 @@ def test_the_controls_table() -> None:
     assert len(keys) == len(set(keys))
     assert {"ArrowUp", "w", "1", "2", "3", "e", " "} <= set(keys)
     assert {c.value for c in CONTROLS if c.action == "mode"} == {m.value for m in Mode}
-    assert next_eye(Eye.LEFT) is Eye.RIGHT and next_eye(Eye.BOTH) is Eye.LEFT
+    assert next_eye(Eye.LEFT) is Eye.RIGHT and next_eye(Eye.BOTH) is Eye.ANAGLYPH
+    assert next_eye(Eye.SIDE_BY_SIDE) is Eye.LEFT
     with pytest.raises(KeyError, match="valid: fow"):
         control_of("jump")
 
