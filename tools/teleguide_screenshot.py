@@ -44,10 +44,20 @@ def _answers(url: str) -> bool:
         return False
 
 
+def _wait_live(driver: webdriver.Chrome, timeout_s: float = 60.0) -> None:
+    """Until the page says its view is live (its ``data-field="state"``)."""
+    state = "return document.querySelector('[data-field=state]').dataset.value"
+    deadline = time.monotonic() + timeout_s
+    while driver.execute_script(state) != "live":
+        if time.monotonic() > deadline:
+            raise SystemExit("teleguide_screenshot: the page never went live")
+        time.sleep(0.1)
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--out", type=Path, default=REPO / "docs" / "teleguide.png")
-    parser.add_argument("--size", default="1400,900", help="window width,height")
+    parser.add_argument("--size", default="1280,800", help="window width,height")
     args = parser.parse_args()
     with SimulatedServer("lab") as robot:
         port = free_port("127.0.0.1")
@@ -79,12 +89,13 @@ def main() -> int:
                 driver = webdriver.Chrome(options=options, service=Service("/usr/bin/chromedriver"))
                 try:
                     driver.get(url)
-                    time.sleep(2)
+                    _wait_live(driver)
                     keys = [Keys.ARROW_UP] * 5 + [Keys.ARROW_LEFT]
                     for key in keys:
                         ActionChains(driver).send_keys(key).perform()
                         time.sleep(0.3)
-                    time.sleep(2)
+                    time.sleep(1)
+                    _wait_live(driver)
                     args.out.parent.mkdir(parents=True, exist_ok=True)
                     driver.save_screenshot(str(args.out))
                 finally:

@@ -61,7 +61,7 @@ def page_status(session: RobotSession) -> dict[str, Any]:
         "registration": session.head.registration,
         "eye": fusion.eye.value,
         "recording": str(session.writer.out_dir) if session.writer is not None else None,
-        "viewers": session.viewers,
+        "viewers": session.consumers.pages,
         "counters": dict(state.counters),
         "options_version": session.options_version,
         **safety_part(state, session.hull(), session.head.model, now),

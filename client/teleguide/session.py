@@ -16,12 +16,13 @@ import asyncio
 import contextlib
 import logging
 import time
-from collections.abc import Callable, Coroutine, Iterator
+from collections.abc import Callable, Coroutine
 from typing import Any
 
 from client.output import FrameWriter
 from client.rosbag import DriveBag
 from client.teleguide.clearance import Hull
+from client.teleguide.consumers import Consumers
 from client.teleguide.events import FetchedReply, MoveOutcome
 from client.teleguide.feed import Feed
 from client.teleguide.fetching import Heartbeat, SafetyWatch, StillLoop
@@ -60,8 +61,9 @@ class RobotSession:
         self.signal = ChangeSignal()
         self.order = FrameOrder()
         self.head = HeadCamera(self.notice, bag)
-        self.viewers = 0
-        """Pages open now."""
+        self.consumers = Consumers(
+            writer is not None or bag is not None, lambda: self.replies.wants_frames
+        )
         self.options_version = 0
         """Bumped when the options change (a page then reloads its form)."""
         self.link: RobotLink | None = None
@@ -79,7 +81,7 @@ class RobotSession:
             self.state,
             self.order,
             self.signal,
-            wanted=self._wants_frames,
+            wanted=self.consumers.want_frames,
             take=self._fetched,
             backoff_s=config.backoff,
         )
@@ -88,7 +90,7 @@ class RobotSession:
         self.verdicts: Feed[MoveOutcome] = Feed()
         """Every move's outcome, sent or not."""
         self.heartbeat = Heartbeat(self, self.state, self.order, self.signal, self._restarted)
-        self.safety = SafetyWatch(self, self.state, self.signal, lambda: self.viewers > 0)
+        self.safety = SafetyWatch(self, self.state, self.signal, lambda: self.consumers.pages > 0)
         self.moves = MoveForwarder(
             self.state,
             self.order,
@@ -127,16 +129,8 @@ class RobotSession:
         The frame "shown" is the newest fused one while anything fuses (a page, ``--out``,
         ``--rosbag``), else the newest fetched one (what a feed subscriber sees).
         """
-        shown = self.latest if self._fuses() else self._newest
-        current = shown is not None and shown.stamp.epoch == self.order.epoch
-        newest = self._newest
-        return liveness(
-            self.state,
-            shown.received_s if shown else None,
-            newest.received_s if newest else None,
-            current,
-            time.monotonic(),
-        )
+        shown = self.latest if self.consumers.fuse() else self._newest
+        return liveness(self.state, shown, self._newest, self.order.epoch, time.monotonic())
 
     def hull(self) -> Hull:
         """The robot's hull and stop, as its ``/status.json`` says (defaults where silent)."""
@@ -177,16 +171,13 @@ class RobotSession:
         """Wait until :attr:`version` passes ``seen`` (or ``timeout``); the version now."""
         return await self.signal.wait(seen, timeout)
 
-    @contextlib.contextmanager
-    def watching(self) -> Iterator[None]:
+    def watching(self) -> contextlib.AbstractContextManager[None]:
         """A page is open for as long as this lasts: every camera frame is fetched."""
-        self.viewers += 1
+        return self.consumers.page(self._page_opened)
+
+    def _page_opened(self) -> None:
         self.stills.wake()
         self.safety.wake()
-        try:
-            yield
-        finally:
-            self.viewers -= 1
 
     async def reconfigure(self, config: TeleguideConfig) -> None:
         """Use ``config`` from the next frame on; a new robot URL or token reconnects."""
@@ -212,23 +203,12 @@ class RobotSession:
             self.safety.wake()
         return outcome
 
-    def _wants_frames(self) -> bool:
-        return (
-            self.viewers > 0
-            or self.writer is not None
-            or self.bag is not None
-            or self.replies.wants_frames
-        )
-
-    def _fuses(self) -> bool:
-        return self.viewers > 0 or self.writer is not None or self.bag is not None
-
     def _fetched(self, reply: FetchedReply) -> None:
         """A fresh frame (or a move's reply): to the subscribers and the fusion."""
         if reply.order.fresh:
             self._newest = reply
         self.replies.publish(reply)
-        if self._fuses():
+        if self.consumers.fuse():
             self.fusion.put(reply)
         if not self.head.asked and self.link is not None:
             self._spawn(self._learn_camera(self.link), "teleguide-camera")

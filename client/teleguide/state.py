@@ -10,11 +10,12 @@ import logging
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any, Literal
+from typing import Any, Literal, Protocol
 
 from client.pacing import DEFAULT_MOVE_RATE_HZ
 from client.teleguide.documents import RobotStatus, SafetyView
 from client.teleguide.liveness import LinkClock, Liveness, judge
+from client.teleguide.ordering import FrameStamp
 
 logger = logging.getLogger(__name__)
 
@@ -151,20 +152,31 @@ class ChangeSignal:
         return self.version
 
 
+class Received(Protocol):
+    """A frame as the view's judgement needs it (a fused frame or a fetched reply)."""
+
+    @property
+    def stamp(self) -> FrameStamp: ...
+
+    @property
+    def received_s(self) -> float: ...
+
+
 def liveness(
     state: SessionState,
-    shown_received_at: float | None,
-    newest_received_at: float | None,
-    current_robot: bool,
+    shown: Received | None,
+    newest: Received | None,
+    epoch: int,
     now: float,
 ) -> Liveness:
-    """The view's state now, from what ``state`` knows, the frame shown and the newest."""
+    """The view's state now, from what ``state`` knows, the frame shown and the newest one
+    received (``epoch``: the robot run of now)."""
     return judge(
         LinkClock(
             now=now,
-            shown_received_at=shown_received_at,
-            newest_received_at=newest_received_at,
-            shown_is_current_robot=current_robot,
+            shown_received_at=shown.received_s if shown is not None else None,
+            newest_received_at=newest.received_s if newest is not None else None,
+            shown_is_current_robot=shown is not None and shown.stamp.epoch == epoch,
             heard_at=state.heard_at,
             unreachable=state.unreachable,
             frame_period_s=state.frame_period_s,

@@ -66,6 +66,8 @@ class FakeRobot:
     move_rate: float = 10.0
     motion: str = "ok"
     answers: list[tuple[int, dict[str, str]]] = field(default_factory=list)
+    refusal_text: str = "scripted refusal"
+    """The body of a scripted refusal (``answers`` with a status other than 200)."""
     requests: list[tuple[str, Any]] = field(default_factory=list)
     x_mm: float = 0.0
     started: float = field(default_factory=lambda: asyncio.get_running_loop().time())
@@ -167,7 +169,7 @@ class FakeRobot:
             if self.answers:
                 status, headers = self.answers.pop(0)
                 if status != 200:
-                    return web.Response(status=status, text="scripted refusal\n", headers=headers)
+                    return web.Response(status=status, text=self.refusal_text, headers=headers)
                 extra.update(headers)
             if self.verdicts_of_safety and self.safety_view is not None:
                 extra.setdefault("X-Morduc-Motion", self.safety_view["moves"][resource.move.value])

@@ -346,3 +346,42 @@ async def test_a_restarted_robot_starts_the_view_over_at_once() -> None:
         await console.first_frame()  # live again
         assert console.session.latest.stamp.tick_ms < old.tick_ms
         assert console.session.state.counters["restarts"] >= 1
+
+
+@pytest.mark.parametrize(
+    ("status", "said", "banner"),
+    [
+        (
+            403,
+            "move fow needs the move token (header X-Morduc-Token or query token=); none",
+            "not moved: the robot wants its move token: give it under Network, token",
+        ),
+        (
+            403,
+            "moves are not allowed from 127.0.0.1; read-only services still answer",
+            "not moved: the robot takes no moves from this console's address",
+        ),
+        (
+            429,
+            "too many moves from 127.0.0.1: at most 10 per second",
+            "not moved: too many moves: the robot takes at most 10 a second",
+        ),
+        (
+            429,
+            "too many wrong move tokens from 127.0.0.1: at most 1 per second",
+            "not moved: the move token was wrong too often: the robot waits a while",
+        ),
+        (500, "something broke", "not moved: the robot answered 500: something broke"),
+    ],
+)
+async def test_a_robot_s_refusal_is_a_banner_in_operator_words(
+    status: int, said: str, banner: str
+) -> None:
+    robot = FakeRobot(refusal_text=said)
+    robot.answers.append((status, {"Retry-After": "1"} if status == 429 else {}))
+    async with console_on(robot) as console:
+        response = await console.press("fow")
+        assert response.status == (status if status in (403, 429) else 502)
+        assert (await response.json())["text"] == banner
+        assert console.session.status()["banner"] == banner
+        assert (await console.press("fow")).status in (200, 429)  # the next one: as it comes
