@@ -21,7 +21,7 @@ const page = {
   held: null, // {control, timer}
   moveInFlight: false,
   waitUntil: 0,
-  frameToken: 0,
+  shownSeq: 0,
   pendingTelemetry: null,
   socket: null,
   reconnectDelay: 250,
@@ -232,18 +232,20 @@ async function reconnect() {
 }
 
 async function showFrame(blob, telemetry) {
-  // decoded once, off the main thread, then drawn at once: the newest frame wins
-  const mine = ++page.frameToken;
+  // decoded off the main thread, drawn unless a newer frame was drawn meanwhile (a frame in
+  // decoding never holds back one that is ready: no starving when frames come fast)
+  const seq = telemetry ? telemetry.seq : page.shownSeq + 1;
   let bitmap;
   try {
     bitmap = await createImageBitmap(blob);
   } catch (error) {
     return;
   }
-  if (mine !== page.frameToken) { // a newer frame is on its way
+  if (seq <= page.shownSeq) {
     bitmap.close();
     return;
   }
+  page.shownSeq = seq;
   const view = $('view');
   if (view.width !== bitmap.width || view.height !== bitmap.height) {
     view.width = bitmap.width;
