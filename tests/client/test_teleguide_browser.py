@@ -452,25 +452,46 @@ def test_with_one_page_one_request_per_camera_frame(
     assert replies / frames <= 1.1, (replies, frames)  # not two polls per frame
 
 
-def test_the_footprint_s_colour_is_the_move_s_verdict(
+def test_the_footprint_s_colour_is_the_move_s_verdict_and_warns_before_the_wall(
     browser: Any, simulated: dict[str, Any]
 ) -> None:
+    """Facing the corridor's wall (the refusal test left it so): back off, then step toward
+    it; at each step the footprint's colour is what the step then answers, and it turns
+    amber before the first refusal."""
     robot, console = simulated["corridor"]
-    if urllib.request.urlopen(robot.url + "/status.json").status and not _has_safety(robot):
-        pytest.skip("the robot server has no /safety.json yet (issue 31)")
     page = Page(browser, console).open()
     overlay = page.by_id("overlay")
-    for _ in range(12):
-        verdict = wait_for("a verdict", lambda: overlay.get_attribute("data-verdict") != "unknown")
-        said = page.console_state()["status"]["safety"]["moves"]["fow"]
+    if not _has_safety(robot):  # a server before issue 31's /safety.json: no verdict to show
+        wait_for("no verdict", lambda: overlay.get_attribute("data-verdict") == "unknown")
+        assert "no verdict before the move" in page.by_id("gauge-text").text
+        return
+    page.press(Keys.ARROW_DOWN, 4)
+    wait_for("the steps back", lambda: page.value("motion") == "ok", timeout=20)
+    time.sleep(1.0)
+    seen: list[str] = []
+    for _ in range(20):
+        moves = _robot(robot)["robot"]["counters"].get("moves", 0)
+        time.sleep(0.6)  # a verdict read after the last step
+        verdict = overlay.get_attribute("data-verdict")
         page.press(Keys.ARROW_UP)
-        wait_for("the move", lambda said=said: page.value("motion") != "")
+        wait_for(
+            "the answer",
+            lambda m=moves: (
+                page.value("motion") != ""
+                and (
+                    page.value("motion").startswith("refused")
+                    or _robot(robot)["robot"]["counters"].get("moves", 0) > m
+                )
+            ),
+        )
+        time.sleep(0.3)
         motion = page.value("motion")
-        assert (verdict == "refused") == motion.startswith("refused"), (verdict, said, motion)
+        assert (verdict == "refused") == motion.startswith("refused"), (verdict, motion, seen)
+        seen.append(verdict)
         if verdict == "refused":
+            assert "near" in seen  # the gauge warned before the wall
             return
-        time.sleep(0.4)
-    raise AssertionError("twelve steps toward the wall and no refusal")
+    raise AssertionError(f"twenty steps toward the wall and no refusal: {seen}")
 
 
 def _has_safety(robot: SimulatedServer) -> bool:
