@@ -4,8 +4,8 @@ The simulated server (lab, 640x480 per eye, 30 Hz camera) and ``morduc-client te
 run as subprocesses on loopback; the page is the console's own in Chromium (selenium). For
 each press of a key (ArrowUp/ArrowDown steps, ArrowLeft/ArrowRight turns, each followed by
 its opposite so the robot stays in open space) the page times, from the keydown event to
-the first animation frame after it displayed a frame with the new pose (its
-``teleguide:frame`` event). Measured for the left eye and for both eyes.
+the animation frame that draws the first frame with the new pose (its ``teleguide:frame``
+event, dispatched as the frame is drawn). Measured for the left eye and for both eyes.
 
 Baseline, same run: the robot's own answer to a move (``GET /datilaserandimg.fow.jpg`` from
 this process, the step plus the first camera frame after it): what the console adds is the
@@ -62,9 +62,8 @@ window.addEventListener('teleguide:frame', (event) => {
   const moved = Math.abs(odometry.x_mm - pending.x) > 1
     || Math.abs(odometry.theta_deg - pending.theta) > 0.5;
   if (!moved) return;
-  window.__pending = null;
-  requestAnimationFrame(() => window.__presses.push(
-    {key: pending.key, ms: performance.now() - pending.at}));
+  window.__pending = null;  // drawn in this animation frame: painted as it ends
+  window.__presses.push({key: pending.key, ms: performance.now() - pending.at});
 });
 """
 PAIRS = {"moves": (Keys.ARROW_UP, Keys.ARROW_DOWN), "turns": (Keys.ARROW_LEFT, Keys.ARROW_RIGHT)}

@@ -22,6 +22,10 @@ const page = {
   moveInFlight: false,
   waitUntil: 0,
   shownSeq: 0,
+  nextFrame: null, // {seq, bitmap, telemetry}: decoded, to be drawn at the next animation frame
+  renderPending: false,
+  statusDirty: false,
+  footprintDrawn: null,
   pendingTelemetry: null,
   socket: null,
   reconnectDelay: 250,
@@ -147,7 +151,7 @@ async function send(control, cause, pressed = false) {
       page.banner = null;
       notice(`${control.legend}: ${result.data.motion}`);
     } else {
-      if (result.data.status) showStatus(result.data.status);
+      if (result.data.status) takeStatus(result.data.status);
       notice(result.data.text);
     }
   } catch (error) {
@@ -201,11 +205,11 @@ function connect() {
   socket.addEventListener('message', (event) => {
     if (typeof event.data === 'string') {
       const message = JSON.parse(event.data);
-      showStatus(message.status);
       if (message.type === 'frame') page.pendingTelemetry = { seq: message.seq, ...message.telemetry };
+      takeStatus(message.status);
       return;
     }
-    showFrame(event.data, page.pendingTelemetry);
+    decodeFrame(event.data, page.pendingTelemetry);
   });
   socket.addEventListener('close', () => {
     page.socket = null;
@@ -231,9 +235,9 @@ async function reconnect() {
   connect();
 }
 
-async function showFrame(blob, telemetry) {
-  // decoded off the main thread, drawn unless a newer frame was drawn meanwhile (a frame in
-  // decoding never holds back one that is ready: no starving when frames come fast)
+async function decodeFrame(blob, telemetry) {
+  // decoded off the main thread; the newest decoded frame waits for the next animation
+  // frame (a frame in decoding never holds back one that is ready)
   const seq = telemetry ? telemetry.seq : page.shownSeq + 1;
   let bitmap;
   try {
@@ -241,20 +245,50 @@ async function showFrame(blob, telemetry) {
   } catch (error) {
     return;
   }
-  if (seq <= page.shownSeq) {
+  const waiting = page.nextFrame;
+  if (seq <= page.shownSeq || (waiting && seq <= waiting.seq)) {
     bitmap.close();
     return;
   }
-  page.shownSeq = seq;
-  const view = $('view');
-  if (view.width !== bitmap.width || view.height !== bitmap.height) {
-    view.width = bitmap.width;
-    view.height = bitmap.height;
+  if (waiting) waiting.bitmap.close();
+  page.nextFrame = { seq, bitmap, telemetry };
+  scheduleRender();
+}
+
+function takeStatus(status) {
+  page.status = status;
+  page.statusAt = performance.now();
+  page.statusDirty = true;
+  scheduleRender();
+}
+
+function scheduleRender() {
+  if (!page.renderPending) {
+    page.renderPending = true;
+    requestAnimationFrame(render);
   }
-  view.getContext('2d').drawImage(bitmap, 0, 0);
-  bitmap.close();
-  if (telemetry) showTelemetry(telemetry);
-  window.dispatchEvent(new CustomEvent('teleguide:frame', { detail: telemetry }));
+}
+
+function render() {
+  // once per animation frame, whatever came meanwhile: the newest frame, then the state
+  page.renderPending = false;
+  const next = page.nextFrame;
+  page.nextFrame = null;
+  if (next) {
+    page.shownSeq = next.seq;
+    const view = $('view');
+    if (view.width !== next.bitmap.width || view.height !== next.bitmap.height) {
+      view.width = next.bitmap.width;
+      view.height = next.bitmap.height;
+    }
+    view.getContext('2d').drawImage(next.bitmap, 0, 0);
+    next.bitmap.close();
+    if (next.telemetry) showTelemetry(next.telemetry);
+  }
+  if (page.statusDirty && page.status) showStatus(page.status);
+  page.statusDirty = false;
+  if (next || page.status) showSafety(page.status);
+  if (next) window.dispatchEvent(new CustomEvent('teleguide:frame', { detail: next.telemetry }));
 }
 
 function showOffline(text) {
@@ -310,7 +344,6 @@ function renderBanner() {
 function showStatus(status) {
   if (!status) return;
   page.status = status;
-  page.statusAt = performance.now();
   $('robot').textContent = status.robot || '';
   $('mode').textContent = `mode ${status.mode} · eye ${status.eye}`;
   const motion = status.last_move
@@ -328,7 +361,6 @@ function showStatus(status) {
   }
   renderState();
   renderBanner();
-  showSafety(status);
 }
 
 function showTelemetry(telemetry) {
@@ -337,7 +369,10 @@ function showTelemetry(telemetry) {
   frame.dataset.mode = telemetry.mode; // the mode and eye this frame was fused with
   frame.dataset.eye = telemetry.eye;
   frame.dataset.seq = String(telemetry.seq);
-  fitView(telemetry.size);
+  const [width, height] = telemetry.size;
+  if (!page.frameSize || page.frameSize[0] !== width || page.frameSize[1] !== height) {
+    fitView(telemetry.size);
+  }
   const odometry = telemetry.odometry;
   if (odometry) {
     field('x_mm', odometry.x_mm, odometry.x_mm === null ? '?' : `${whole(odometry.x_mm)} mm`);
@@ -360,7 +395,6 @@ function showTelemetry(telemetry) {
     list.append(item);
   }
   if (!telemetry.rows.length) list.innerHTML = '<li class="none">none within line range</li>';
-  if (page.status) showSafety(page.status);
   drawBumpers(odometry ? odometry.collisions : 0);
 }
 
@@ -390,6 +424,7 @@ function fitView(size) {
 // ---- the verdict before the move: gauge, footprint in the image and on the map ---------
 
 function showSafety(status) {
+  if (!status) return;
   const safety = status.safety;
   const estimate = page.telemetry && page.telemetry.clearance;
   const gauge = $('gauge');
@@ -415,7 +450,12 @@ function showSafety(status) {
   field('clearance_mm', clearance, clearance === null ? 'nothing in the path'
     : `${clearance} mm from the hull${where ? `, ${where}` : ''}`
       + (laser === null ? '' : ` (laser ${laser} mm)`));
-  drawFootprint(status.footprint);
+  const drawn = page.telemetry
+    ? JSON.stringify([status.footprint, page.telemetry.eye, page.frameSize]) : null;
+  if (drawn !== page.footprintDrawn) { // the SVG is rebuilt only when the footprint changes
+    drawFootprint(status.footprint);
+    page.footprintDrawn = drawn;
+  }
   if (page.telemetry) drawMap(page.telemetry, status.footprint);
 }
 
@@ -674,7 +714,7 @@ async function applyOptions(event) {
   } else if (result.status === 200) {
     buildOptions(result.data.options);
     page.optionsVersion = result.data.status.options_version;
-    showStatus(result.data.status);
+    takeStatus(result.data.status);
     $('options-result').textContent = `applied ${Object.keys(changes).join(', ')}`;
   } else {
     $('options-result').textContent = String(result.data);
@@ -698,7 +738,7 @@ function applyState(state) {
   buildControls(state.controls);
   buildOptions(state.options);
   page.optionsVersion = state.status.options_version;
-  showStatus(state.status);
+  takeStatus(state.status);
 }
 
 async function start() {
