@@ -378,7 +378,7 @@ function showTelemetry(telemetry) {
     field('x_mm', odometry.x_mm, odometry.x_mm === null ? '?' : `${whole(odometry.x_mm)} mm`);
     field('y_mm', odometry.y_mm, `${whole(odometry.y_mm)} mm`);
     field('theta_deg', odometry.theta_deg, `${odometry.theta_deg.toFixed(1)}° (left of the start)`);
-    field('tick_count_ms', odometry.tick_count_ms, String(odometry.tick_count_ms));
+    field('tick_count_ms', odometry.tick_count_ms, `${odometry.tick_count_ms} ms since its start`);
     field('min_laser_mm', odometry.min_laser_mm, `${odometry.min_laser_mm} mm from the laser`);
   }
   const age = telemetry.laser_age_ms;
@@ -440,7 +440,8 @@ function showSafety(status) {
   if (safety.verdict !== 'unknown') {
     text = safety.text;
   } else if (estimate) {
-    text = `${estimate.clearance_mm} mm, ${estimate.direction} (by the frame's laser; ${safety.text})`;
+    text = `clearance ${estimate.clearance_mm} mm along the path, ${estimate.direction} `
+      + `(by the frame's laser; ${safety.text})`;
   } else {
     text = `nothing in the path (by the frame's laser; ${safety.text})`;
   }
