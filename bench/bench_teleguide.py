@@ -7,15 +7,18 @@ its opposite so the robot stays in open space) the page times, from the keydown 
 the animation frame that draws the first frame with the new pose (its ``teleguide:frame``
 event, dispatched as the frame is drawn). Measured for the left eye and for both eyes.
 
-Baseline, same run: the robot's own answer to a move (``GET /datilaserandimg.fow.jpg`` from
-this process, the step plus the first camera frame after it): what the console adds is the
-fusion, two local hops and the browser's decode. Target: p50 <= 45 ms and p95 <= 70 ms.
+Baselines, same run: the robot's own answer to a move (``GET /datilaserandimg.fow.jpg`` from
+this process before the page opens: the step plus the first camera frame after it), and the
+same answer as the console saw it for each press while the page watched (under the load of
+the camera, the fusion and the browser): what the console adds beyond it is the fusion, two
+local hops and the browser's decode. Target: p50 <= 45 ms and p95 <= 70 ms.
 Writes ``bench/results/bench_teleguide.json``.
 """
 
 from __future__ import annotations
 
 import argparse
+import math
 import os
 import shutil
 import signal
@@ -87,11 +90,16 @@ def robot_round_trips(robot_url: str, count: int) -> list[float]:
     return times
 
 
-def measure(browser: Any, console_url: str, presses: int) -> dict[str, list[float]]:
-    """Key press to displayed frame (ms) for moves and turns on the page as it is."""
-    results: dict[str, list[float]] = {}
+ROUND_TRIP = "return document.querySelector('[data-field=round_trip_ms]').dataset.value"
+
+
+def measure(browser: Any, presses: int) -> dict[str, tuple[list[float], list[float]]]:
+    """For moves and turns on the page as it is: key press to displayed frame (ms), and the
+    robot's answer to each move as the console saw it (ms, under the same load)."""
+    results: dict[str, tuple[list[float], list[float]]] = {}
     for kind, keys in PAIRS.items():
         times: list[float] = []
+        robot: list[float] = []
         for index in range(presses):
             browser.execute_script("window.__presses = [];")
             ActionChains(browser).send_keys(keys[index % 2]).perform()
@@ -100,10 +108,11 @@ def measure(browser: Any, console_url: str, presses: int) -> dict[str, list[floa
                 seen = browser.execute_script("return window.__presses;")
                 if seen:
                     times.append(float(seen[0]["ms"]))
+                    robot.append(float(browser.execute_script(ROUND_TRIP) or "nan"))
                     break
                 time.sleep(0.02)
             time.sleep(0.3)  # within the robot's move rate; the next press from rest
-        results[kind] = times
+        results[kind] = (times, [ms for ms in robot if math.isfinite(ms)])
     return results
 
 
@@ -161,6 +170,7 @@ def main() -> int:
         browser.execute_script(TIMER)
         figures: dict[str, object] = {}
         everything: list[float] = []
+        answers: list[float] = []
         for eye, presses_of_e in (("left", 0), ("both", 2)):
             for _ in range(presses_of_e):
                 ActionChains(browser).send_keys("e").perform()
@@ -169,7 +179,8 @@ def main() -> int:
             while browser.execute_script(shown) != eye:
                 time.sleep(0.1)
             time.sleep(1.0)
-            for kind, times in measure(browser, console_url, args.presses).items():
+            for kind, (times, robot_ms) in measure(browser, args.presses).items():
+                answers += robot_ms
                 figures[f"{kind}_{eye}_p50_ms"] = round(statistics.median(times), 1)
                 figures[f"{kind}_{eye}_p95_ms"] = round(percentile(times, 0.95), 1)
                 figures[f"{kind}_{eye}_n"] = len(times)
@@ -187,6 +198,7 @@ def main() -> int:
         shutil.rmtree(profile, ignore_errors=True)
     p50, p95 = statistics.median(everything), percentile(everything, 0.95)
     robot_p50 = statistics.median(baseline)
+    loaded_p50 = statistics.median(answers) if answers else float("nan")
     met = p50 <= TARGET_P50_MS and p95 <= TARGET_P95_MS
     print(
         f"all: p50 {p50:.1f} ms, p95 {p95:.1f} ms; target p50 <= 45, p95 <= 70: "
@@ -194,14 +206,16 @@ def main() -> int:
     )
     print(
         f"baseline: the robot's own answer to a move, p50 {robot_p50:.1f} ms "
-        f"(ratio {p50 / robot_p50:.2f})"
+        f"(ratio {p50 / robot_p50:.2f}); while the page watched, as the console saw it, "
+        f"p50 {loaded_p50:.1f} ms (ratio {p50 / loaded_p50:.2f})"
     )
     load = os.getloadavg()
     write(
         "bench_teleguide",
         figure=f"key to displayed frame p50 {p50:.1f} ms, p95 {p95:.1f} ms",
-        baseline=f"the robot's answer to a move p50 {robot_p50:.1f} ms "
-        f"(ratio {p50 / robot_p50:.2f})",
+        baseline=f"the robot's answer to a move p50 {robot_p50:.1f} ms (ratio "
+        f"{p50 / robot_p50:.2f}); {loaded_p50:.1f} ms while the page watched (ratio "
+        f"{p50 / loaded_p50:.2f})",
         target="p50 <= 45 ms, p95 <= 70 ms",
         met=met,
         figures={
@@ -213,6 +227,7 @@ def main() -> int:
         baselines={
             "robot_move_p50_ms": round(robot_p50, 1),
             "robot_move_p95_ms": round(percentile(baseline, 0.95), 1),
+            "robot_move_while_watched_p50_ms": round(loaded_p50, 1),
         },
         notes="moves and turns, left eye and both eyes; headless Chromium on loopback",
     )
