@@ -130,6 +130,15 @@ class Page:
     def number(self, name: str) -> float:
         return float(self.value(name))
 
+    def field(self, name: str) -> tuple[str, str]:
+        """A field's value and text, read at once (the page updates them with each frame)."""
+        script = (
+            "const e = document.querySelector(`[data-field='${arguments[0]}']`);"
+            "return [e.dataset.value, e.textContent];"
+        )
+        value, text = self.browser.execute_script(script, name)
+        return str(value), str(text)
+
     def state(self) -> str:
         return self.value("state")
 
@@ -369,9 +378,9 @@ def test_driving_at_a_wall_shows_the_refusal_banner_with_the_clearance(
     assert banner.text.startswith("refused: obstacle ")
     assert " mm from the hull" in banner.text
     assert _robot(robot)["http"]["moves_refused"] >= 1
-    clearance = page.number("clearance_mm")
-    assert 0 <= clearance <= 400  # the wall, from the hull
-    assert page.text("clearance_mm").startswith(f"{round(clearance)} mm from the hull, ")
+    value, text = page.field("clearance_mm")
+    assert 0 <= float(value) <= 400  # the wall, from the hull
+    assert text.startswith(f"{round(float(value))} mm from the hull, ")
     rows = browser.execute_script(  # read at once: the list is rebuilt with every frame
         "return Array.from(document.querySelectorAll('#obstacles li'), (li) => li.textContent)"
     )
